@@ -1,0 +1,103 @@
+<?xml version="1.0"?>
+<!--
+  SMH dialect: the project's own messages and command on top of common.xml.
+
+  Ids were chosen to collide with nothing in common.xml, ardupilotmega.xml (and the vendor
+  files it includes) nor any other definition file shipped with the mavlink 0.21.0 crate:
+  messages 52800-52801 (csAirLink uses 52000-52001, marsh 52501-52505, stemstudios
+  52600-52601), command 31100 (common's user commands end at 31014, CAN_FORWARD is 32000).
+  mav-dialect/tests/ids.rs checks this against the XML files at test time.
+
+  Frames: "paper" quantities are in the paper's z-up frame; MAVLink-facing quantities
+  (command targets) are LOCAL_NED.
+-->
+<mavlink>
+  <include>common.xml</include>
+  <enums>
+    <enum name="SMH_LIMIT_FLAGS" bitmask="true">
+      <description>Limits / protections active in the SMH controller during the last control step.</description>
+      <entry value="1" name="SMH_LIMIT_FLAGS_THRUST">
+        <description>Thrust T1 saturated at its lower or upper bound.</description>
+      </entry>
+      <entry value="2" name="SMH_LIMIT_FLAGS_TILT">
+        <description>Commanded tilt (roll/pitch reference) clamped at the tilt limit.</description>
+      </entry>
+      <entry value="4" name="SMH_LIMIT_FLAGS_LX">
+        <description>Moving-mass position l_x saturated at its travel limit.</description>
+      </entry>
+      <entry value="8" name="SMH_LIMIT_FLAGS_LY">
+        <description>Moving-mass position l_y saturated at its travel limit.</description>
+      </entry>
+      <entry value="16" name="SMH_LIMIT_FLAGS_YAW_TORQUE">
+        <description>Yaw torque M_psi saturated.</description>
+      </entry>
+      <entry value="32" name="SMH_LIMIT_FLAGS_ANTI_WINDUP">
+        <description>Anti-windup active: the robust-loop integrator is held or bled off.</description>
+      </entry>
+      <entry value="64" name="SMH_LIMIT_FLAGS_INPUT_FAULT">
+        <description>A controller input (state or setpoint) was non-finite or out of range and was rejected.</description>
+      </entry>
+    </enum>
+    <enum name="SMH_DECOUPLING_MODE">
+      <description>Decoupling used by the SMH controller.</description>
+      <entry value="0" name="SMH_DECOUPLING_MODE_PAPER">
+        <description>Decoupling as in the paper.</description>
+      </entry>
+      <entry value="1" name="SMH_DECOUPLING_MODE_BODY">
+        <description>Body-frame decoupling.</description>
+      </entry>
+    </enum>
+    <enum name="SMH_TRAJECTORY">
+      <description>Built-in trajectories of the SMH flight controller.</description>
+      <entry value="0" name="SMH_TRAJECTORY_NONE">
+        <description>No built-in trajectory active.</description>
+      </entry>
+      <entry value="1" name="SMH_TRAJECTORY_HELIX">
+        <description>Helix: the paper's scenario B curve.</description>
+      </entry>
+      <entry value="2" name="SMH_TRAJECTORY_REST_TO_REST">
+        <description>Rest-to-rest quintic from the current hover to a target point.</description>
+      </entry>
+    </enum>
+    <enum name="MAV_CMD">
+      <entry value="31100" name="MAV_CMD_SMH_FLY_TRAJECTORY" hasLocation="false" isDestination="false">
+        <description>Fly one of the SMH built-in trajectories, starting from the current hover. Acknowledged with COMMAND_ACK (ACCEPTED when the trajectory has started). MAV_CMD_NAV_LAND or a mode change aborts it. Progress is reported in SMH_CONTROLLER (traj_id, traj_progress).</description>
+        <param index="1" label="Trajectory" enum="SMH_TRAJECTORY">Trajectory to fly [SMH_TRAJECTORY]: 1 = helix (the paper's scenario B curve), 2 = rest-to-rest quintic.</param>
+        <param index="2" label="Duration" units="s" minValue="0">Duration of the rest-to-rest trajectory [s]. NaN or 0: default 10 s. Ignored by the helix.</param>
+        <param index="3" reserved="true" default="NaN"/>
+        <param index="4" label="Yaw" units="rad">Final yaw [rad, NED]. NaN: keep the current yaw.</param>
+        <param index="5" label="X" units="m">Rest-to-rest target x [m, LOCAL_NED].</param>
+        <param index="6" label="Y" units="m">Rest-to-rest target y [m, LOCAL_NED].</param>
+        <param index="7" label="Z" units="m">Rest-to-rest target z [m, LOCAL_NED] (negative is up).</param>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="52800" name="SMH_ACTUATORS">
+      <description>SMH actuator commands: what the controller commanded and what was applied after saturation.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot) [ms].</field>
+      <field type="float" name="t1_cmd">Main rotor thrust T1 commanded [N].</field>
+      <field type="float" name="t1">Main rotor thrust T1 applied (after saturation) [N].</field>
+      <field type="float" name="l_x_cmd" units="m">Moving-mass position l_x commanded [m].</field>
+      <field type="float" name="l_x" units="m">Moving-mass position l_x applied [m].</field>
+      <field type="float" name="l_y_cmd" units="m">Moving-mass position l_y commanded [m].</field>
+      <field type="float" name="l_y" units="m">Moving-mass position l_y applied [m].</field>
+      <field type="float" name="m_psi_cmd">Yaw torque M_psi commanded [N m].</field>
+      <field type="float" name="m_psi">Yaw torque M_psi applied [N m].</field>
+      <field type="uint16_t" name="limits" enum="SMH_LIMIT_FLAGS" display="bitmask">Limits active in this step [SMH_LIMIT_FLAGS bitmask, no unit].</field>
+    </message>
+    <message id="52801" name="SMH_CONTROLLER">
+      <description>SMH controller internals: robust-loop state, tracking error, attitude references and trajectory progress.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot) [ms].</field>
+      <field type="float[6]" name="zeta">Robust-loop integrator state, paper z-up coordinates: [0..2] x, y, z [m*s], [3..5] phi, theta, psi [rad*s].</field>
+      <field type="float[6]" name="error">Tracking error q - q*, paper z-up coordinates: [0..2] x, y, z [m], [3..5] phi, theta, psi [rad].</field>
+      <field type="float" name="phi_ref" units="rad">Roll reference [rad] (paper z-up frame).</field>
+      <field type="float" name="theta_ref" units="rad">Pitch reference [rad] (paper z-up frame).</field>
+      <field type="float" name="psi_ref" units="rad">Yaw reference [rad] (paper z-up frame).</field>
+      <field type="uint8_t" name="robust">Robust loop enabled: 0 off, 1 on [boolean, no unit].</field>
+      <field type="uint8_t" name="decoupling" enum="SMH_DECOUPLING_MODE">Decoupling mode [SMH_DECOUPLING_MODE, no unit].</field>
+      <field type="uint8_t" name="traj_id" enum="SMH_TRAJECTORY">Built-in trajectory being flown [SMH_TRAJECTORY, no unit]; NONE when none.</field>
+      <field type="float" name="traj_progress">Fraction of the built-in trajectory flown [0..1, no unit]; 0 when none.</field>
+    </message>
+  </messages>
+</mavlink>
