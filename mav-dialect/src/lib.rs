@@ -4,7 +4,8 @@
 //!
 //! Built on `mavlink-core` (not the `mavlink` crate, which refuses `std` and `embedded`
 //! together). Features: `std` for the host, `embedded` for `no_std` targets; one of them is
-//! required, both together work (std wins).
+//! required (`std` is the default), both together work (std wins). From a no_std crate:
+//! `smh-dialect = { path = "../mav-dialect", default-features = false, features = ["embedded"] }`.
 //!
 //! The generated code refers to `crate::...` items of `mavlink-core`, so everything of
 //! `mavlink_core` is re-exported here: `smh_dialect::MavHeader`, `smh_dialect::MAVLinkV2MessageRaw`,
