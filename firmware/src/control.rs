@@ -1,0 +1,606 @@
+//! The per-tick controller (spec section 5): position PD+ -> inverse kinematics -> causal
+//! attitude-reference filter -> attitude PD+ -> decoupling, with the robust PI outer loop,
+//! saturation at +-L and conditional anti-windup.
+//!
+//! Plain data in ([`VehicleState`], [`ReferenceSample`]), plain data out ([`TickOutput`]).
+//! The controller keeps no clock: it runs at a fixed period `ts` and is called once per tick.
+
+use crate::model::{self, Params};
+use crate::trajectory::ReferenceSample;
+use core::f32::consts::PI;
+// Float math comes from nalgebra's traits in no_std; which trait supplies a method depends on
+// nalgebra's features, so one of the two can look unused on some builds.
+#[allow(unused_imports)]
+use nalgebra::{ComplexField, Matrix2, Matrix3, RealField, Vector2, Vector3};
+
+/// Gains of the six channels `(x, y, z, phi, theta, psi)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gains {
+    /// Stiffness `Kp` [1/s^2].
+    pub kp: [f32; 6],
+    /// Damping `Kd` [1/s].
+    pub kd: [f32; 6],
+    /// Robust-loop integral weights `KI` (diagonal), dimensionless.
+    pub ki: [f32; 6],
+}
+
+impl Gains {
+    /// The paper's scenario A gains.
+    pub const SCENARIO_A: Gains = Gains {
+        kp: [1.0, 1.0, 6.0, 12.0, 12.0, 3.0],
+        kd: [2.5, 2.7, 3.5, 6.0, 6.0, 1.5],
+        ki: [1.0; 6],
+    };
+    /// The paper's scenario B gains.
+    pub const SCENARIO_B: Gains = Gains {
+        kp: [0.8, 0.6, 5.0, 16.0, 16.0, 1.9],
+        kd: [3.8, 3.8, 1.5, 10.0, 10.0, 2.0],
+        ki: [1.0; 6],
+    };
+
+    /// True when every gain is finite and positive (the loop is then stable, spec 5.7).
+    pub fn is_valid(&self) -> bool {
+        let ok = |a: &[f32; 6]| a.iter().all(|g| g.is_finite() && *g > 0.0);
+        ok(&self.kp) && ok(&self.kd) && ok(&self.ki)
+    }
+}
+
+/// Actuator and reference limits (spec 1, 5.3, 5.8).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Stroke limit: `|l_x|, |l_y| <= l_max` [m].
+    pub l_max: f32,
+    /// Thrust floor of the controller [N].
+    pub thrust_min: f32,
+    /// Thrust ceiling [N].
+    pub thrust_max: f32,
+    /// Largest commanded tilt `phi*`, `theta*` [rad].
+    pub tilt_max: f32,
+    /// Yaw torque limit [N m]; infinite means none.
+    pub m_psi_max: f32,
+    /// Clamp of each robust-loop integrator state.
+    pub zeta_max: [f32; 6],
+}
+
+impl Limits {
+    /// The spec's defaults for the paper vehicle: `T_min = 0.1 m_t g`, `T_max = 2 m_t g`,
+    /// tilt 30 deg, no yaw-torque limit, `zeta_max = max(10 |zeta_inf|, 1)` for scenario B's
+    /// design disturbance (which gives 1.462, 1.462, 3.704, 1, 1, 4).
+    pub fn paper(params: &Params<f32>) -> Self {
+        let w = params.hover_thrust();
+        Limits {
+            l_max: params.stroke,
+            thrust_min: 0.1 * w,
+            thrust_max: 2.0 * w,
+            tilt_max: PI / 6.0,
+            m_psi_max: f32::INFINITY,
+            zeta_max: [1.462, 1.462, 3.704, 1.0, 1.0, 4.0],
+        }
+    }
+}
+
+/// How `upsilon_bar` becomes `(l_x, l_y, M_psi)` (spec 5.6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Decoupling {
+    /// The paper's (5)-(6): exact on the paper plant.
+    Paper,
+    /// Computed torque on the rigid body: for the Newton-Euler plant and hardware.
+    Body,
+}
+
+/// Where `psi*` comes from (spec 5.4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum YawMode {
+    /// `psi*` and its derivatives from the reference sample.
+    Given,
+    /// Along the reference velocity; the sample's yaw before any motion.
+    Heading,
+    /// The paper's (15): along the position error, held when the error is small.
+    Error,
+}
+
+/// Which yaw the inverse kinematics aims the thrust with (spec 5.3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IkYaw {
+    /// `psi*` (the paper).
+    Reference,
+    /// The measured yaw: the force is aimed correctly even while yaw lags.
+    Measured,
+}
+
+/// Everything that configures the controller. Every gain and limit is a plain field.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerConfig {
+    pub params: Params<f32>,
+    pub gains: Gains,
+    pub limits: Limits,
+    /// Robust PI outer loop on (`true`) or plain IDA-PBC.
+    pub robust: bool,
+    pub decoupling: Decoupling,
+    pub yaw_mode: YawMode,
+    pub ik_yaw: IkYaw,
+    /// Bandwidth of the attitude-reference filter [rad/s] (spec 5.5).
+    pub filter_bandwidth: f32,
+    /// Controller period [s].
+    pub ts: f32,
+}
+
+impl ControllerConfig {
+    /// The paper's controller with the given gains: robust loop on, Paper decoupling, 100 Hz.
+    pub fn paper(gains: Gains, yaw_mode: YawMode) -> Self {
+        let params = Params::paper();
+        ControllerConfig {
+            params,
+            gains,
+            limits: Limits::paper(&params),
+            robust: true,
+            decoupling: Decoupling::Paper,
+            yaw_mode,
+            ik_yaw: IkYaw::Reference,
+            filter_bandwidth: 20.0,
+            ts: 0.01,
+        }
+    }
+}
+
+/// What the controller knows of the vehicle (paper frame: z up, ZYX Euler angles).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VehicleState {
+    /// Position `p` [m].
+    pub pos: Vector3<f32>,
+    /// Velocity `p'` [m/s].
+    pub vel: Vector3<f32>,
+    /// `(phi, theta, psi)` [rad].
+    pub eta: Vector3<f32>,
+    /// Euler-angle rates `eta'` [rad/s] (from body rates: `E omega`).
+    pub eta_dot: Vector3<f32>,
+    /// Measured servo positions `(l_x, l_y)` [m], if the hardware reports them; otherwise
+    /// the controller uses the values it applied on its previous tick.
+    pub servo: Option<Vector2<f32>>,
+}
+
+impl VehicleState {
+    /// At rest at `pos` with yaw `psi`.
+    pub fn at_rest(pos: Vector3<f32>, psi: f32) -> Self {
+        VehicleState {
+            pos,
+            vel: Vector3::zeros(),
+            eta: Vector3::new(0.0, 0.0, psi),
+            eta_dot: Vector3::zeros(),
+            servo: None,
+        }
+    }
+
+    fn is_finite(&self) -> bool {
+        let v = |x: &Vector3<f32>| x.iter().all(|c| c.is_finite());
+        v(&self.pos)
+            && v(&self.vel)
+            && v(&self.eta)
+            && v(&self.eta_dot)
+            && self.servo.is_none_or(|s| s.iter().all(|c| c.is_finite()))
+    }
+}
+
+/// The physical command (spec 2), in named fields rather than the paper's order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command {
+    /// Rotor thrust `T1` [N].
+    pub thrust: f32,
+    /// Swash-pair position `l_x` [m] (torques about `+x_B`).
+    pub l_x: f32,
+    /// Swash-pair position `l_y` [m] (torques about `-y_B`).
+    pub l_y: f32,
+    /// Yaw torque `M_psi` [N m].
+    pub m_psi: f32,
+}
+
+impl Command {
+    /// Hover thrust, masses centred, no yaw torque.
+    pub fn safe(params: &Params<f32>) -> Self {
+        Command { thrust: params.hover_thrust(), l_x: 0.0, l_y: 0.0, m_psi: 0.0 }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.thrust.is_finite()
+            && self.l_x.is_finite()
+            && self.l_y.is_finite()
+            && self.m_psi.is_finite()
+    }
+}
+
+/// Which limits were active on a tick (bit values match the dialect's `SMH_LIMIT_FLAGS`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SatFlags(pub u8);
+
+impl SatFlags {
+    pub const THRUST: u8 = 1;
+    pub const TILT: u8 = 2;
+    pub const L_X: u8 = 4;
+    pub const L_Y: u8 = 8;
+    pub const YAW_TORQUE: u8 = 16;
+    /// At least one integrator channel was frozen.
+    pub const ANTI_WINDUP: u8 = 32;
+    /// Non-finite input or result: the safe command was output.
+    pub const INPUT_FAULT: u8 = 64;
+
+    pub fn has(self, bit: u8) -> bool {
+        self.0 & bit != 0
+    }
+    fn set(&mut self, bit: u8, on: bool) {
+        if on {
+            self.0 |= bit;
+        }
+    }
+    /// Any actuator or reference limit (not anti-windup or fault).
+    pub fn any_limit(self) -> bool {
+        self.has(Self::THRUST | Self::TILT | Self::L_X | Self::L_Y | Self::YAW_TORQUE)
+    }
+}
+
+/// Result of one tick: the command plus the internal signals telemetry publishes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TickOutput {
+    pub command: Command,
+    pub flags: SatFlags,
+    /// Robust-loop state `zeta` (after this tick's update).
+    pub zeta: [f32; 6],
+    /// Tracking errors `q - q*` of `(x, y, z, phi, theta, psi)` (attitude against `eta_r`,
+    /// yaw wrapped into `(-pi, pi]`).
+    pub error: [f32; 6],
+    /// Attitude reference `(phi*, theta*, psi*)` [rad] from the inverse kinematics and yaw.
+    pub attitude_ref: Vector3<f32>,
+}
+
+impl TickOutput {
+    pub fn input_fault(&self) -> bool {
+        self.flags.has(SatFlags::INPUT_FAULT)
+    }
+}
+
+/// Critically damped, strictly causal second-order reference filter (spec 5.5).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct RefFilter {
+    r: f32,
+    r_dot: f32,
+    u_prev: f32,
+}
+
+impl RefFilter {
+    fn new(u0: f32) -> Self {
+        RefFilter { r: u0, r_dot: 0.0, u_prev: u0 }
+    }
+
+    /// Advances one period with the previous tick's input held, then latches `u`.
+    /// Returns `(r, r', r'')` at this tick.
+    fn step(&mut self, phi: &Matrix2<f32>, wf: f32, u: f32) -> (f32, f32, f32) {
+        let x = *phi * Vector2::new(self.r - self.u_prev, self.r_dot);
+        self.r = x.x + self.u_prev;
+        self.r_dot = x.y;
+        let r_ddot = wf * wf * (self.u_prev - self.r) - 2.0 * wf * self.r_dot;
+        self.u_prev = u;
+        (self.r, self.r_dot, r_ddot)
+    }
+}
+
+/// Wraps an angle into `(-pi, pi]`.
+pub fn wrap_pi(a: f32) -> f32 {
+    let mut w = a % (2.0 * PI);
+    if w > PI {
+        w -= 2.0 * PI;
+    } else if w <= -PI {
+        w += 2.0 * PI;
+    }
+    w
+}
+
+/// The controller: configuration plus its state (`zeta`, two filters, `psi*_prev`,
+/// the applied `l`).
+#[derive(Clone, Debug)]
+pub struct Controller {
+    config: ControllerConfig,
+    /// Filter transition matrix, rebuilt when the bandwidth or period changes.
+    filter_phi: Matrix2<f32>,
+    zeta: [f32; 6],
+    filters: Option<[RefFilter; 2]>,
+    psi_ref_prev: Option<f32>,
+    l_applied: Vector2<f32>,
+}
+
+/// Intermediate results of the position loop and inverse kinematics.
+struct ThrustAim {
+    thrust: f32,
+    phi_ref: f32,
+    theta_ref: f32,
+}
+
+impl Controller {
+    pub fn new(config: ControllerConfig) -> Self {
+        Controller {
+            filter_phi: filter_matrix(config.filter_bandwidth, config.ts),
+            config,
+            zeta: [0.0; 6],
+            filters: None,
+            psi_ref_prev: None,
+            l_applied: Vector2::zeros(),
+        }
+    }
+
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// Replaces the configuration; takes effect at the next tick. The integrator and filter
+    /// states are kept, so a gain change does not jump the command through a reset.
+    pub fn set_config(&mut self, config: ControllerConfig) {
+        self.filter_phi = filter_matrix(config.filter_bandwidth, config.ts);
+        self.config = config;
+    }
+
+    /// Forgets all dynamic state (integrator, filters, yaw memory, applied `l`).
+    pub fn reset(&mut self) {
+        self.zeta = [0.0; 6];
+        self.filters = None;
+        self.psi_ref_prev = None;
+        self.l_applied = Vector2::zeros();
+    }
+
+    /// Robust-loop integrator state.
+    pub fn zeta(&self) -> [f32; 6] {
+        self.zeta
+    }
+
+    /// Sets the integrator state (used for a bumpless hand-over, clamped to `zeta_max`).
+    pub fn set_zeta(&mut self, zeta: [f32; 6]) {
+        for (i, z) in zeta.iter().enumerate() {
+            let m = self.config.limits.zeta_max[i];
+            self.zeta[i] = if z.is_finite() { z.clamp(-m, m) } else { 0.0 };
+        }
+    }
+
+    fn safe_output(&self) -> TickOutput {
+        TickOutput {
+            command: Command::safe(&self.config.params),
+            flags: SatFlags(SatFlags::INPUT_FAULT),
+            zeta: self.zeta,
+            error: [0.0; 6],
+            attitude_ref: Vector3::new(0.0, 0.0, self.psi_ref_prev.unwrap_or(0.0)),
+        }
+    }
+
+    /// One controller tick (spec 5.9). Never panics; non-finite input or a non-finite result
+    /// gives the safe command with `INPUT_FAULT` set and leaves the controller state untouched.
+    pub fn tick(&mut self, state: &VehicleState, reference: &ReferenceSample) -> TickOutput {
+        if !state.is_finite() || !reference.is_finite() || !self.config_is_finite() {
+            return self.safe_output();
+        }
+        // Work on a copy so that a fault half-way leaves the state as it was.
+        let mut next = self.clone();
+        let out = next.tick_inner(state, reference);
+        let finite = out.command.is_finite()
+            && out.zeta.iter().chain(out.error.iter()).all(|v| v.is_finite())
+            && out.attitude_ref.iter().all(|v| v.is_finite());
+        if finite {
+            *self = next;
+            out
+        } else {
+            self.safe_output()
+        }
+    }
+
+    fn config_is_finite(&self) -> bool {
+        let c = &self.config;
+        let l = &c.limits;
+        c.ts.is_finite()
+            && c.ts > 0.0
+            && l.l_max.is_finite()
+            && l.thrust_min > 0.0
+            && l.thrust_max >= l.thrust_min
+            && l.thrust_max.is_finite()
+            && l.tilt_max > 0.0
+            && l.tilt_max < PI / 2.0
+            && c.gains.kp.iter().chain(&c.gains.kd).chain(&c.gains.ki).all(|g| g.is_finite())
+    }
+
+    fn tick_inner(&mut self, state: &VehicleState, reference: &ReferenceSample) -> TickOutput {
+        let cfg = self.config;
+        let p = &cfg.params;
+        let g = &cfg.gains;
+        let mut flags = SatFlags::default();
+
+        // 1. Errors and yaw reference.
+        let e_pos = state.pos - reference.pos;
+        let e_vel = state.vel - reference.vel;
+        let (psi_ref, psi_ref_rate, psi_ref_acc) = self.yaw_reference(state, reference);
+
+        // Channel input gains g_i of G: alpha = 1/m_t for translation, 1 for rotation.
+        let inv_g = |i: usize| if i < 3 { p.mass_total } else { 1.0 };
+        // Robust term u_o,i = -(kI/g^3) kp e - (kd kI/g^2) zeta, using this tick's errors
+        // and the zeta from before the update.
+        let robust = cfg.robust;
+        let u_o = |i: usize, e: f32, zeta: f32| {
+            if !robust {
+                return 0.0;
+            }
+            let ig = inv_g(i);
+            -(g.ki[i] * ig * ig * ig) * g.kp[i] * e - (g.kd[i] * g.ki[i] * ig * ig) * zeta
+        };
+
+        // 2. Position PD+ (u = G^-1 w) plus the robust term.
+        let mut u_t = Vector3::zeros();
+        for i in 0..3 {
+            let gv = if i == 2 { p.gravity } else { 0.0 };
+            u_t[i] = p.mass_total * (gv + reference.acc[i] - g.kp[i] * e_pos[i] - g.kd[i] * e_vel[i])
+                + u_o(i, e_pos[i], self.zeta[i]);
+        }
+
+        // 3. Inverse kinematics.
+        let psi_ik = match cfg.ik_yaw {
+            IkYaw::Reference => psi_ref,
+            IkYaw::Measured => state.eta.z,
+        };
+        let aim = self.inverse_kinematics(&u_t, state, psi_ik, &mut flags);
+
+        // 4. Attitude reference filters (strictly causal).
+        let wf = cfg.filter_bandwidth;
+        let filters = self
+            .filters
+            .get_or_insert([RefFilter::new(aim.phi_ref), RefFilter::new(aim.theta_ref)]);
+        let (r_phi, rd_phi, rdd_phi) = filters[0].step(&self.filter_phi, wf, aim.phi_ref);
+        let (r_th, rd_th, rdd_th) = filters[1].step(&self.filter_phi, wf, aim.theta_ref);
+        let eta_r = Vector3::new(r_phi, r_th, psi_ref);
+        let eta_r_dot = Vector3::new(rd_phi, rd_th, psi_ref_rate);
+        let eta_r_ddot = Vector3::new(rdd_phi, rdd_th, psi_ref_acc);
+
+        // 5. Attitude PD+ plus the robust term.
+        let mut e_att = state.eta - eta_r;
+        e_att.z = wrap_pi(e_att.z);
+        let e_att_dot = state.eta_dot - eta_r_dot;
+        let mut upsilon_bar = Vector3::zeros();
+        for i in 0..3 {
+            let c = i + 3;
+            upsilon_bar[i] = eta_r_ddot[i] - g.kp[c] * e_att[i] - g.kd[c] * e_att_dot[i]
+                + u_o(c, e_att[i], self.zeta[c]);
+        }
+
+        // 6. Decoupling and saturation.
+        let command = self.decouple(&upsilon_bar, state, aim.thrust, &mut flags);
+        self.l_applied = Vector2::new(command.l_x, command.l_y);
+
+        // 7. Robust integrator with conditional anti-windup.
+        let error = [e_pos.x, e_pos.y, e_pos.z, e_att.x, e_att.y, e_att.z];
+        if robust {
+            let freeze_t = flags.has(SatFlags::THRUST | SatFlags::TILT);
+            let freeze_l = flags.has(SatFlags::L_X | SatFlags::L_Y);
+            let freeze_psi = flags.has(SatFlags::YAW_TORQUE);
+            for (i, e) in error.iter().enumerate() {
+                let frozen = match i {
+                    0..=2 => freeze_t,
+                    3 | 4 => freeze_l,
+                    _ => freeze_psi,
+                };
+                if frozen {
+                    flags.set(SatFlags::ANTI_WINDUP, true);
+                    continue;
+                }
+                let m = cfg.limits.zeta_max[i];
+                self.zeta[i] = (self.zeta[i] + cfg.ts * g.kp[i] * e * inv_g(i)).clamp(-m, m);
+            }
+        }
+
+        TickOutput {
+            command,
+            flags,
+            zeta: self.zeta,
+            error,
+            attitude_ref: Vector3::new(aim.phi_ref, aim.theta_ref, psi_ref),
+        }
+    }
+
+    /// `psi*`, `psi*'`, `psi*''` for the configured mode, unwrapped next to the previous value.
+    fn yaw_reference(&mut self, state: &VehicleState, r: &ReferenceSample) -> (f32, f32, f32) {
+        let prev = self.psi_ref_prev;
+        let (raw, rate, acc) = match self.config.yaw_mode {
+            YawMode::Given => (r.yaw, r.yaw_rate, r.yaw_acc),
+            YawMode::Heading => {
+                let speed2 = r.vel.x * r.vel.x + r.vel.y * r.vel.y;
+                if speed2 > 1e-6 {
+                    let rate = (r.vel.x * r.acc.y - r.vel.y * r.acc.x) / speed2;
+                    (r.vel.y.atan2(r.vel.x), rate, 0.0)
+                } else {
+                    (prev.unwrap_or(r.yaw), 0.0, 0.0)
+                }
+            }
+            YawMode::Error => {
+                let dx = r.pos.x - state.pos.x;
+                let dy = r.pos.y - state.pos.y;
+                if dx * dx + dy * dy > 0.05 * 0.05 {
+                    (dy.atan2(dx), 0.0, 0.0)
+                } else {
+                    (prev.unwrap_or(r.yaw), 0.0, 0.0)
+                }
+            }
+        };
+        let psi = match prev {
+            Some(p) => p + wrap_pi(raw - p),
+            None => raw,
+        };
+        self.psi_ref_prev = Some(psi);
+        (psi, rate, acc)
+    }
+
+    /// Inverse kinematics (spec 5.3): thrust and desired roll/pitch from the virtual force.
+    fn inverse_kinematics(
+        &self,
+        u: &Vector3<f32>,
+        state: &VehicleState,
+        psi_ik: f32,
+        flags: &mut SatFlags,
+    ) -> ThrustAim {
+        const C_MIN: f32 = 0.5;
+        let lim = &self.config.limits;
+        let u_z = u.z.max(C_MIN * lim.thrust_min);
+        let tilt = state.eta.x.cos() * state.eta.y.cos();
+        let t_raw = u_z / tilt.max(C_MIN);
+        let thrust = t_raw.clamp(lim.thrust_min, lim.thrust_max);
+        flags.set(SatFlags::THRUST, thrust != t_raw || u_z != u.z);
+        let s_max = lim.tilt_max.sin();
+        let (sp, cp) = psi_ik.sin_cos();
+        let a = (u.x * sp - u.y * cp) / thrust;
+        let phi_ref = a.clamp(-s_max, s_max).asin();
+        let b = (u.x * cp + u.y * sp) / (thrust * phi_ref.cos());
+        let theta_ref = b.clamp(-s_max, s_max).asin();
+        flags.set(SatFlags::TILT, a.abs() > s_max || b.abs() > s_max);
+        ThrustAim { thrust, phi_ref, theta_ref }
+    }
+
+    /// Decoupling (spec 5.6) and the stroke / yaw-torque limits.
+    fn decouple(
+        &self,
+        upsilon_bar: &Vector3<f32>,
+        state: &VehicleState,
+        thrust: f32,
+        flags: &mut SatFlags,
+    ) -> Command {
+        let cfg = &self.config;
+        let p = &cfg.params;
+        let l = state.servo.unwrap_or(self.l_applied);
+        let j = p.inertia(l.x, l.y);
+        let trig = model::Trig::new(&state.eta);
+        let eta_dot = &state.eta_dot;
+        let k = p.beta() * thrust;
+        let (l_x, l_y, m_psi) = match cfg.decoupling {
+            Decoupling::Paper => {
+                let upsilon = model::paper_generalised_torque(&trig, &j, eta_dot, upsilon_bar);
+                let tau = model::rotation(&trig).tr_mul(&upsilon); // R^T upsilon = tau_B
+                // Mc^T upsilon = P^T R^T upsilon; tau_1 = beta T1 l_y = -tau_B,y, tau_2 = tau_B,x.
+                (tau.x / k, -tau.y / k, tau.z)
+            }
+            Decoupling::Body => {
+                let w: Matrix3<f32> = model::euler_w(&trig);
+                let w_dot = model::euler_w_dot(&trig, eta_dot.x, eta_dot.y);
+                let omega = w * eta_dot;
+                let tau_b = j * (w * upsilon_bar + w_dot * eta_dot) + omega.cross(&(j * omega));
+                (tau_b.x / k, -tau_b.y / k, tau_b.z)
+            }
+        };
+        let lim = &cfg.limits;
+        let clamp = |v: f32, m: f32, bit: u8, flags: &mut SatFlags| {
+            let c = v.clamp(-m, m);
+            flags.set(bit, c != v);
+            c
+        };
+        let l_max = lim.l_max.abs();
+        Command {
+            thrust,
+            l_x: clamp(l_x, l_max, SatFlags::L_X, flags),
+            l_y: clamp(l_y, l_max, SatFlags::L_Y, flags),
+            m_psi: clamp(m_psi, lim.m_psi_max.abs(), SatFlags::YAW_TORQUE, flags),
+        }
+    }
+}
+
+/// Exact discretisation of `r'' = wf^2 (u - r) - 2 wf r'` over one period (spec 5.5).
+fn filter_matrix(wf: f32, ts: f32) -> Matrix2<f32> {
+    let decay = (-wf * ts).exp();
+    Matrix2::new(1.0 + wf * ts, ts, -wf * wf * ts, 1.0 - wf * ts) * decay
+}

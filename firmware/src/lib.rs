@@ -1,0 +1,22 @@
+//! Flight-control core of the swash mass helicopter (SMH).
+//!
+//! Hardware-independent and `no_std`: plain data in, plain data out, no heap, no clock of its
+//! own. The maths follows `shared/design/smh-model.md` (section numbers below refer to it).
+//!
+//! - [`model`]: parameters, `J(l)`, `I_dag = E^T J E` and its derivative, `Mc`; generic over the
+//!   float type so the f64 simulator integrates exactly the model the f32 controller inverts.
+//! - [`control`]: the per-tick cascaded PD+ / IDA-PBC controller with the robust PI loop.
+//! - [`trajectory`]: reference generators (hold, quintic rest-to-rest, scenario B's curve).
+#![no_std]
+#![forbid(unsafe_code)]
+
+pub mod control;
+pub mod model;
+pub mod trajectory;
+
+pub use control::{
+    Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags,
+    TickOutput, VehicleState, YawMode,
+};
+pub use model::Params;
+pub use trajectory::{ReferenceSample, Trajectory};

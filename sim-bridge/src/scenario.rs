@@ -1,0 +1,404 @@
+//! The paper's two scenarios (spec 6) run closed loop: plant at 1 kHz (RK4, f64), controller
+//! at 100 Hz (f32) with a zero-order hold, matched disturbance schedule, optional sensor noise.
+
+use crate::plant::{Actuation, Disturbance, PaperPlant, Plant, RigidPlant, TrueState};
+use nalgebra::Vector3;
+use rand::{rngs::StdRng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use smh_firmware::trajectory::{Helix, Quintic};
+use smh_firmware::{
+    Controller, ControllerConfig, Decoupling, Gains, Params, ReferenceSample, TickOutput,
+    Trajectory, YawMode,
+};
+
+/// Controller period [us]: 100 Hz.
+pub const CONTROL_PERIOD_US: u64 = 10_000;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScenarioKind {
+    /// Scenario A: quintic rest-to-rest from (0,0,0) to (5,5,5) m in 10 s.
+    RestToRest,
+    /// Scenario B: the paper's 3-D curve for 60 s, with a disturbance from 20 s.
+    Helix,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// IDA-PBC with the robust PI outer loop.
+    Robust,
+    /// Plain IDA-PBC (no outer loop).
+    IdaPbc,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantKind {
+    /// The paper's model (spec 3).
+    Paper,
+    /// Rigid-body Newton-Euler with 20 ms servo lag (spec 8).
+    Rigid,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DecouplingKind {
+    Paper,
+    Body,
+}
+
+impl From<DecouplingKind> for Decoupling {
+    fn from(d: DecouplingKind) -> Self {
+        match d {
+            DecouplingKind::Paper => Decoupling::Paper,
+            DecouplingKind::Body => Decoupling::Body,
+        }
+    }
+}
+
+impl PlantKind {
+    /// The decoupling that matches the plant (spec 8).
+    pub fn matching_decoupling(self) -> DecouplingKind {
+        match self {
+            PlantKind::Paper => DecouplingKind::Paper,
+            PlantKind::Rigid => DecouplingKind::Body,
+        }
+    }
+}
+
+/// A step disturbance: `value` in all six channels from `start` seconds on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DisturbanceStep {
+    pub value: f64,
+    pub start_s: f64,
+}
+
+/// Standard deviations of additive Gaussian sensor noise (zero disables a channel).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SensorNoise {
+    pub pos_m: f64,
+    pub vel_m_s: f64,
+    pub angle_rad: f64,
+    pub rate_rad_s: f64,
+    pub seed: u64,
+}
+
+/// Everything that defines one closed-loop run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunSpec {
+    pub scenario: ScenarioKind,
+    pub controller: ControllerKind,
+    pub plant: PlantKind,
+    pub decoupling: DecouplingKind,
+    pub disturbance: Option<DisturbanceStep>,
+    pub duration_s: f64,
+    /// Plant integration step [s]; must divide the 10 ms controller period.
+    pub plant_dt_s: f64,
+    pub noise: SensorNoise,
+}
+
+impl RunSpec {
+    /// The paper's settings for a scenario: robust controller, paper plant, its disturbance
+    /// (none for A, 0.8 from 20 s for B) and duration (10 s for A, 60 s for B).
+    pub fn paper(scenario: ScenarioKind) -> Self {
+        let (disturbance, duration_s) = match scenario {
+            ScenarioKind::RestToRest => (None, 10.0),
+            ScenarioKind::Helix => (Some(DisturbanceStep { value: 0.8, start_s: 20.0 }), 60.0),
+        };
+        RunSpec {
+            scenario,
+            controller: ControllerKind::Robust,
+            plant: PlantKind::Paper,
+            decoupling: DecouplingKind::Paper,
+            disturbance,
+            duration_s,
+            plant_dt_s: 0.001,
+            noise: SensorNoise::default(),
+        }
+    }
+
+    pub fn controller_config(&self) -> ControllerConfig {
+        let (gains, yaw) = match self.scenario {
+            ScenarioKind::RestToRest => (Gains::SCENARIO_A, YawMode::Heading),
+            ScenarioKind::Helix => (Gains::SCENARIO_B, YawMode::Given),
+        };
+        let mut c = ControllerConfig::paper(gains, yaw);
+        c.robust = self.controller == ControllerKind::Robust;
+        c.decoupling = self.decoupling.into();
+        c
+    }
+
+    pub fn trajectory(&self) -> Trajectory {
+        match self.scenario {
+            ScenarioKind::RestToRest => Trajectory::Quintic(Quintic::scenario_a()),
+            ScenarioKind::Helix => Trajectory::Helix(Helix::scenario_b(Vector3::zeros())),
+        }
+    }
+
+    /// Initial state: at rest at the origin; scenario B starts with `psi = pi/3`.
+    pub fn initial_state(&self) -> TrueState {
+        let psi = match self.scenario {
+            ScenarioKind::RestToRest => 0.0,
+            ScenarioKind::Helix => core::f64::consts::FRAC_PI_3,
+        };
+        TrueState::at_rest(Vector3::zeros(), Vector3::new(0.0, 0.0, psi))
+    }
+
+    /// Checks the numbers a user can get wrong; the message names the argument.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 86_400.0) {
+            return Err(format!("--duration must be in (0, 86400] s, got {}", self.duration_s));
+        }
+        let period = CONTROL_PERIOD_US as f64 * 1e-6;
+        let n = period / self.plant_dt_s;
+        if !(self.plant_dt_s.is_finite() && self.plant_dt_s > 0.0 && (n - n.round()).abs() < 1e-9) {
+            return Err(format!(
+                "--plant-dt must divide the 0.01 s controller period (e.g. 0.001), got {}",
+                self.plant_dt_s
+            ));
+        }
+        if let Some(d) = self.disturbance {
+            if !d.value.is_finite() || !d.start_s.is_finite() || d.start_s < 0.0 {
+                return Err("--disturbance must be VALUE@TIME with finite numbers, TIME >= 0".into());
+            }
+        }
+        Ok(())
+    }
+
+    fn disturbance_at(&self, t: f64) -> Disturbance {
+        match self.disturbance {
+            Some(d) if t >= d.start_s => Disturbance::uniform(d.value),
+            _ => Disturbance::default(),
+        }
+    }
+}
+
+/// One controller tick as logged: time, true state, reference, controller output.
+#[derive(Clone, Copy, Debug)]
+pub struct TickRecord {
+    pub t_us: u64,
+    pub state: TrueState,
+    pub reference: ReferenceSample,
+    pub output: TickOutput,
+    /// The command as the plant applied it.
+    pub applied: Actuation,
+}
+
+/// Figures of one run (spec 6 metrics plus actuator envelopes).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RunSummary {
+    pub scenario: ScenarioKind,
+    pub controller: ControllerKind,
+    pub plant: PlantKind,
+    pub decoupling: DecouplingKind,
+    pub rmse: Rmse,
+    pub final_error_m: f64,
+    pub final_position: [f64; 3],
+    pub max_abs_lx: f64,
+    pub max_abs_ly: f64,
+    pub t1_min: f64,
+    pub t1_max: f64,
+    pub max_abs_mpsi: f64,
+    pub max_tilt_deg: f64,
+    pub saturated_ticks: u64,
+    pub input_fault_ticks: u64,
+    pub ticks: u64,
+    pub diverged: bool,
+    /// Why and when the run was stopped, if it diverged.
+    pub divergence: Option<String>,
+    pub sim_seconds: f64,
+    pub wall_seconds: f64,
+    pub real_time_factor: f64,
+}
+
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct Rmse {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// The envelope outside which a run counts as diverged.
+fn divergence(s: &TrueState) -> Option<&'static str> {
+    if !s.is_finite() {
+        Some("non-finite state")
+    } else if s.pos.amax() > 1_000.0 || s.vel.amax() > 200.0 {
+        Some("position or velocity left the envelope (1 km, 200 m/s)")
+    } else if s.eta.x.abs() > 1.4 || s.eta.y.abs() > 1.4 {
+        Some("roll or pitch beyond 80 deg")
+    } else if s.eta_dot.amax() > 100.0 {
+        Some("angular rate beyond 100 rad/s")
+    } else {
+        None
+    }
+}
+
+pub fn make_plant(spec: &RunSpec) -> Box<dyn Plant> {
+    let params = Params::<f64>::paper();
+    let init = spec.initial_state();
+    match spec.plant {
+        PlantKind::Paper => Box::new(PaperPlant::new(params, &init)),
+        PlantKind::Rigid => Box::new(RigidPlant::new(params, RigidPlant::SERVO_TAU, &init)),
+    }
+}
+
+/// Runs one scenario; `on_tick` sees every controller tick (for CSV and plots).
+pub fn run(spec: &RunSpec, mut on_tick: impl FnMut(&TickRecord)) -> RunSummary {
+    let wall = std::time::Instant::now();
+    let config = spec.controller_config();
+    let params = Params::<f64>::paper();
+    let thrust_max = config.limits.thrust_max as f64;
+    let mut controller = Controller::new(config);
+    let mut plant = make_plant(spec);
+    let trajectory = spec.trajectory();
+    let substeps = ((CONTROL_PERIOD_US as f64 * 1e-6) / spec.plant_dt_s).round() as u64;
+    let h = spec.plant_dt_s;
+    let n_ticks = (spec.duration_s * 1e6 / CONTROL_PERIOD_US as f64).round() as u64;
+    let mut noise = NoiseSource::new(&spec.noise);
+    let disturbance = |t: f64| spec.disturbance_at(t);
+
+    let mut acc = Metrics::new(spec.duration_s);
+    let mut diverged = None;
+    for k in 0..=n_ticks {
+        let t_us = k * CONTROL_PERIOD_US;
+        let t = t_us as f64 * 1e-6;
+        let state = plant.state();
+        if let Some(why) = divergence(&state) {
+            diverged = Some(format!("{why} at t = {t:.2} s"));
+            break;
+        }
+        let reference = trajectory.sample(t_us);
+        let mut measured = state.to_vehicle_state(plant.measures_servo());
+        noise.apply(&mut measured);
+        let output = controller.tick(&measured, &reference);
+        let applied = Actuation::from_command(&output.command, &params, thrust_max);
+        let record = TickRecord { t_us, state, reference, output, applied };
+        acc.add(&record);
+        on_tick(&record);
+        if k == n_ticks {
+            break;
+        }
+        for s in 0..substeps {
+            plant.step(&applied, t + s as f64 * h, h, &disturbance);
+        }
+    }
+    let wall_seconds = wall.elapsed().as_secs_f64();
+    acc.finish(spec, diverged, wall_seconds, plant.state())
+}
+
+/// Seeded additive Gaussian noise on the controller's measurement.
+struct NoiseSource {
+    rng: StdRng,
+    sd: SensorNoise,
+}
+
+impl NoiseSource {
+    fn new(sd: &SensorNoise) -> Self {
+        NoiseSource { rng: StdRng::seed_from_u64(sd.seed), sd: *sd }
+    }
+
+    fn apply(&mut self, m: &mut smh_firmware::VehicleState) {
+        let sd = self.sd;
+        let rng = &mut self.rng;
+        let mut add = |v: &mut Vector3<f32>, s: f64| {
+            if s > 0.0 {
+                let n = Normal::new(0.0, s).expect("finite positive sd");
+                for c in v.iter_mut() {
+                    *c += n.sample(rng) as f32;
+                }
+            }
+        };
+        add(&mut m.pos, sd.pos_m);
+        add(&mut m.vel, sd.vel_m_s);
+        add(&mut m.eta, sd.angle_rad);
+        add(&mut m.eta_dot, sd.rate_rad_s);
+    }
+}
+
+/// Running sums behind [`RunSummary`].
+struct Metrics {
+    duration_s: f64,
+    sq: Vector3<f64>,
+    n: u64,
+    final_err: f64,
+    lx: f64,
+    ly: f64,
+    t1_min: f64,
+    t1_max: f64,
+    mpsi: f64,
+    tilt: f64,
+    saturated: u64,
+    faults: u64,
+}
+
+impl Metrics {
+    fn new(duration_s: f64) -> Self {
+        Metrics {
+            duration_s,
+            sq: Vector3::zeros(),
+            n: 0,
+            final_err: 0.0,
+            lx: 0.0,
+            ly: 0.0,
+            t1_min: f64::INFINITY,
+            t1_max: f64::NEG_INFINITY,
+            mpsi: 0.0,
+            tilt: 0.0,
+            saturated: 0,
+            faults: 0,
+        }
+    }
+
+    fn add(&mut self, r: &TickRecord) {
+        let t = r.t_us as f64 * 1e-6;
+        let err = r.state.pos - r.reference.pos.map(|c| c as f64);
+        self.sq += err.component_mul(&err);
+        self.n += 1;
+        if t >= self.duration_s - 5.0 - 1e-9 {
+            self.final_err = self.final_err.max(err.norm());
+        }
+        let c = &r.output.command;
+        self.lx = self.lx.max((c.l_x as f64).abs());
+        self.ly = self.ly.max((c.l_y as f64).abs());
+        self.t1_min = self.t1_min.min(c.thrust as f64);
+        self.t1_max = self.t1_max.max(c.thrust as f64);
+        self.mpsi = self.mpsi.max((c.m_psi as f64).abs());
+        self.tilt = self.tilt.max(r.state.eta.x.abs().max(r.state.eta.y.abs()));
+        if r.output.flags.any_limit() {
+            self.saturated += 1;
+        }
+        if r.output.input_fault() {
+            self.faults += 1;
+        }
+    }
+
+    fn finish(self, spec: &RunSpec, divergence: Option<String>, wall: f64, last: TrueState) -> RunSummary {
+        let n = self.n.max(1) as f64;
+        let rmse = (self.sq / n).map(f64::sqrt);
+        let sim_seconds = self.n.saturating_sub(1) as f64 * CONTROL_PERIOD_US as f64 * 1e-6;
+        RunSummary {
+            scenario: spec.scenario,
+            controller: spec.controller,
+            plant: spec.plant,
+            decoupling: spec.decoupling,
+            rmse: Rmse { x: rmse.x, y: rmse.y, z: rmse.z },
+            final_error_m: self.final_err,
+            final_position: if last.is_finite() { last.pos.into() } else { [0.0; 3] },
+            max_abs_lx: self.lx,
+            max_abs_ly: self.ly,
+            t1_min: if self.n > 0 { self.t1_min } else { 0.0 },
+            t1_max: if self.n > 0 { self.t1_max } else { 0.0 },
+            max_abs_mpsi: self.mpsi,
+            max_tilt_deg: self.tilt.to_degrees(),
+            saturated_ticks: self.saturated,
+            input_fault_ticks: self.faults,
+            ticks: self.n,
+            diverged: divergence.is_some(),
+            divergence,
+            sim_seconds,
+            wall_seconds: wall,
+            real_time_factor: if wall > 0.0 { sim_seconds / wall } else { f64::INFINITY },
+        }
+    }
+}
