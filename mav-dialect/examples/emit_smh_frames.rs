@@ -6,8 +6,8 @@
 //! Run: `cargo run -q -p smh-dialect --example emit_smh_frames --features std`
 
 use smh_dialect::smh::{
-    MavMessage, SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA, SmhDecouplingMode, SmhLimitFlags,
-    SmhTrajectory,
+    MavMessage, SmhDecouplingMode, SmhLimitFlags, SmhTrajectory, SMH_ACTUATORS_DATA,
+    SMH_CONTROLLER_DATA,
 };
 use smh_dialect::{MAVLinkV2MessageRaw, MavHeader};
 
@@ -59,6 +59,10 @@ fn main() {
     ] {
         let mut raw = MAVLinkV2MessageRaw::new();
         raw.serialize_message(HEADER, &msg);
-        println!("{} {}", smh_dialect::Message::message_name(&msg), hex(raw.raw_bytes()));
+        println!(
+            "{} {}",
+            smh_dialect::Message::message_name(&msg),
+            hex(raw.raw_bytes())
+        );
     }
 }

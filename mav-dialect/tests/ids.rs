@@ -116,13 +116,17 @@ fn smh_own_ids() -> Ids {
         commands: BTreeMap::new(),
     };
     for tag in tags(&xml, "message") {
-        ids.messages
-            .insert(parse_num(attr(tag, "id").unwrap()), attr(tag, "name").unwrap().into());
+        ids.messages.insert(
+            parse_num(attr(tag, "id").unwrap()),
+            attr(tag, "name").unwrap().into(),
+        );
     }
     for body in enum_bodies(&xml, "MAV_CMD") {
         for tag in tags(body, "entry") {
-            ids.commands
-                .insert(parse_num(attr(tag, "value").unwrap()), attr(tag, "name").unwrap().into());
+            ids.commands.insert(
+                parse_num(attr(tag, "value").unwrap()),
+                attr(tag, "name").unwrap().into(),
+            );
         }
     }
     ids
@@ -142,8 +146,14 @@ fn smh_defines_the_expected_ids() {
 
 fn assert_no_collision(other: &Ids, what: &str) {
     let own = smh_own_ids();
-    assert!(other.messages.len() > 100, "scan of {what} found too few messages");
-    assert!(other.commands.len() > 100, "scan of {what} found too few commands");
+    assert!(
+        other.messages.len() > 100,
+        "scan of {what} found too few messages"
+    );
+    assert!(
+        other.commands.len() > 100,
+        "scan of {what} found too few commands"
+    );
     for (id, name) in &own.messages {
         assert!(
             !other.messages.contains_key(id),
@@ -151,7 +161,10 @@ fn assert_no_collision(other: &Ids, what: &str) {
             other.messages[id]
         );
         assert!(
-            !other.messages.values().any(|n| n.starts_with(&format!("{name} "))),
+            !other
+                .messages
+                .values()
+                .any(|n| n.starts_with(&format!("{name} "))),
             "message name {name} already used in {what}"
         );
     }

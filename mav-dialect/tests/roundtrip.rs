@@ -3,12 +3,12 @@
 //! and the raw-frame path a no_std node uses (`MAVLinkV2MessageRaw` + `*_DATA::deser`).
 
 use smh_dialect::smh::{
-    COMMAND_LONG_DATA, MavCmd, MavMessage, SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA,
-    SmhDecouplingMode, SmhLimitFlags, SmhTrajectory,
+    MavCmd, MavMessage, SmhDecouplingMode, SmhLimitFlags, SmhTrajectory, COMMAND_LONG_DATA,
+    SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA,
 };
 use smh_dialect::{
-    MAVLinkV2MessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message, MessageData,
-    calculate_crc, error::ParserError, write_v2_msg,
+    calculate_crc, error::ParserError, write_v2_msg, MAVLinkV2MessageRaw, MavHeader, MavlinkReader,
+    MavlinkVersion, Message, MessageData,
 };
 
 const HEADER: MavHeader = MavHeader {
@@ -133,8 +133,12 @@ fn assert_command_eq(a: &COMMAND_LONG_DATA, b: &COMMAND_LONG_DATA) {
         (a.target_system, a.target_component, a.confirmation),
         (b.target_system, b.target_component, b.confirmation)
     );
-    let pa = [a.param1, a.param2, a.param3, a.param4, a.param5, a.param6, a.param7];
-    let pb = [b.param1, b.param2, b.param3, b.param4, b.param5, b.param6, b.param7];
+    let pa = [
+        a.param1, a.param2, a.param3, a.param4, a.param5, a.param6, a.param7,
+    ];
+    let pb = [
+        b.param1, b.param2, b.param3, b.param4, b.param5, b.param6, b.param7,
+    ];
     for (i, (x, y)) in pa.iter().zip(pb.iter()).enumerate() {
         assert!(
             x.to_bits() == y.to_bits(),
@@ -213,7 +217,9 @@ fn corrupted_frame_is_rejected() {
     let mut stream = bytes.clone();
     stream.extend_from_slice(raw.raw_bytes());
     let mut reader = MavlinkReader::new(&stream[..]);
-    let (_, msg) = reader.read_message::<MavMessage>(MavlinkVersion::V2).unwrap();
+    let (_, msg) = reader
+        .read_message::<MavMessage>(MavlinkVersion::V2)
+        .unwrap();
     assert_eq!(msg, MavMessage::SMH_ACTUATORS(actuators()));
 }
 
@@ -224,6 +230,9 @@ fn dialect_contains_common() {
         MavMessage::message_id_from_name("SET_POSITION_TARGET_LOCAL_NED"),
         Some(84)
     );
-    assert_eq!(MavMessage::message_id_from_name("SMH_CONTROLLER"), Some(52801));
+    assert_eq!(
+        MavMessage::message_id_from_name("SMH_CONTROLLER"),
+        Some(52801)
+    );
     assert!(MavMessage::default_message_from_id(52800).is_some());
 }
