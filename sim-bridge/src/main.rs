@@ -38,17 +38,17 @@ struct ScenarioArgs {
     decoupling: Option<DecouplingKind>,
     /// Matched disturbance VALUE@TIME (all six channels from TIME s on) or `none`
     /// [default: none for rest-to-rest, 0.8@20 for helix].
-    #[arg(long, value_parser = parse_disturbance)]
+    #[arg(long, value_parser = parse_disturbance, allow_negative_numbers = true)]
     disturbance: Option<Disturbance>,
     /// Simulated duration [s] [default: 10 for rest-to-rest, 60 for helix].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Plant integration step [s]; must divide the 0.01 s controller period.
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = 0.001, allow_negative_numbers = true)]
     plant_dt: f64,
     /// Gaussian sensor noise: standard deviation of position [m] (velocity gets the same
     /// per second, angles a tenth in rad, rates the same in rad/s); 0 = off.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     noise: f64,
     /// Seed of the sensor noise.
     #[arg(long, default_value_t = 1)]
@@ -168,13 +168,13 @@ fn run_scenario(args: ScenarioArgs) -> ExitCode {
     } else {
         print!("{}", report::text_summary(&summaries[0]));
     }
-    if summaries.iter().any(|s| s.diverged) {
-        for s in summaries.iter().filter(|s| s.diverged) {
+    if summaries.iter().any(|s| s.stats.diverged) {
+        for s in summaries.iter().filter(|s| s.stats.diverged) {
             eprintln!(
                 "diverged: {:?} controller, {:?} plant: {}",
                 s.controller,
                 s.plant,
-                s.divergence.as_deref().unwrap_or("")
+                s.stats.divergence.as_deref().unwrap_or("")
             );
         }
         return ExitCode::from(3);

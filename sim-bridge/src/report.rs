@@ -61,6 +61,7 @@ pub fn text_summary(s: &RunSummary) -> String {
         "scenario {:?}, controller {:?}, plant {:?}, decoupling {:?}",
         s.scenario, s.controller, s.plant, s.decoupling
     );
+    let s = &s.stats;
     if s.diverged {
         let _ = writeln!(o, "DIVERGED: {}", s.divergence.as_deref().unwrap_or("?"));
     }
@@ -102,10 +103,10 @@ pub fn table1(runs: &[RunSummary]) -> String {
             ControllerKind::IdaPbc => "IDA-PBC",
         };
         let p = paper(s.controller);
-        let ours = if s.diverged {
+        let ours = if s.stats.diverged {
             "   diverged               ".to_string()
         } else {
-            format!(" {:.4} {:.4} {:.4}", s.rmse.x, s.rmse.y, s.rmse.z)
+            format!(" {:.4} {:.4} {:.4}", s.stats.rmse.x, s.stats.rmse.y, s.stats.rmse.z)
         };
         let _ = writeln!(o, "{name:<15} | {ours:<25} | {:.4} {:.4} {:.4}", p[0], p[1], p[2]);
     }

@@ -165,13 +165,6 @@ impl RunSpec {
         }
         Ok(())
     }
-
-    fn disturbance_at(&self, t: f64) -> Disturbance {
-        match self.disturbance {
-            Some(d) if t >= d.start_s => Disturbance::uniform(d.value),
-            _ => Disturbance::default(),
-        }
-    }
 }
 
 /// One controller tick as logged: time, true state, reference, controller output.
@@ -185,13 +178,20 @@ pub struct TickRecord {
     pub applied: Actuation,
 }
 
-/// Figures of one run (spec 6 metrics plus actuator envelopes).
+/// Figures of one scenario run: what was flown, and how well.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RunSummary {
     pub scenario: ScenarioKind,
     pub controller: ControllerKind,
     pub plant: PlantKind,
     pub decoupling: DecouplingKind,
+    #[serde(flatten)]
+    pub stats: FlightStats,
+}
+
+/// Figures of one closed-loop flight (spec 6 metrics plus actuator envelopes).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FlightStats {
     pub rmse: Rmse,
     pub final_error_m: f64,
     pub final_position: [f64; 3],
@@ -234,41 +234,85 @@ fn divergence(s: &TrueState) -> Option<&'static str> {
     }
 }
 
-pub fn make_plant(spec: &RunSpec) -> Box<dyn Plant> {
+/// A closed-loop flight in general terms: any controller configuration, trajectory, start.
+#[derive(Clone, Copy, Debug)]
+pub struct Flight {
+    pub controller: ControllerConfig,
+    pub plant: PlantKind,
+    pub trajectory: Trajectory,
+    pub initial: TrueState,
+    pub disturbance: Option<DisturbanceStep>,
+    pub duration_s: f64,
+    /// Plant integration step [s]; must divide the 10 ms controller period.
+    pub plant_dt_s: f64,
+    pub noise: SensorNoise,
+}
+
+impl RunSpec {
+    pub fn flight(&self) -> Flight {
+        Flight {
+            controller: self.controller_config(),
+            plant: self.plant,
+            trajectory: self.trajectory(),
+            initial: self.initial_state(),
+            disturbance: self.disturbance,
+            duration_s: self.duration_s,
+            plant_dt_s: self.plant_dt_s,
+            noise: self.noise,
+        }
+    }
+}
+
+pub fn make_plant(kind: PlantKind, initial: &TrueState) -> Box<dyn Plant> {
     let params = Params::<f64>::paper();
-    let init = spec.initial_state();
-    match spec.plant {
-        PlantKind::Paper => Box::new(PaperPlant::new(params, &init)),
-        PlantKind::Rigid => Box::new(RigidPlant::new(params, RigidPlant::SERVO_TAU, &init)),
+    match kind {
+        PlantKind::Paper => Box::new(PaperPlant::new(params, initial)),
+        PlantKind::Rigid => Box::new(RigidPlant::new(params, RigidPlant::SERVO_TAU, initial)),
     }
 }
 
 /// Runs one scenario; `on_tick` sees every controller tick (for CSV and plots).
-pub fn run(spec: &RunSpec, mut on_tick: impl FnMut(&TickRecord)) -> RunSummary {
-    let wall = std::time::Instant::now();
-    let config = spec.controller_config();
-    let params = Params::<f64>::paper();
-    let thrust_max = config.limits.thrust_max as f64;
-    let mut controller = Controller::new(config);
-    let mut plant = make_plant(spec);
-    let trajectory = spec.trajectory();
-    let substeps = ((CONTROL_PERIOD_US as f64 * 1e-6) / spec.plant_dt_s).round() as u64;
-    let h = spec.plant_dt_s;
-    let n_ticks = (spec.duration_s * 1e6 / CONTROL_PERIOD_US as f64).round() as u64;
-    let mut noise = NoiseSource::new(&spec.noise);
-    let disturbance = |t: f64| spec.disturbance_at(t);
+pub fn run(spec: &RunSpec, on_tick: impl FnMut(&TickRecord)) -> RunSummary {
+    RunSummary {
+        scenario: spec.scenario,
+        controller: spec.controller,
+        plant: spec.plant,
+        decoupling: spec.decoupling,
+        stats: fly(&spec.flight(), on_tick),
+    }
+}
 
-    let mut acc = Metrics::new(spec.duration_s);
+/// Flies `flight` closed loop: at each 10 ms tick the controller reads the (optionally noisy)
+/// state, its command is held while the plant takes RK4 steps of `plant_dt_s`.
+pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats {
+    let wall = std::time::Instant::now();
+    let params = Params::<f64>::paper();
+    let thrust_max = flight.controller.limits.thrust_max as f64;
+    let mut controller = Controller::new(flight.controller);
+    let mut plant = make_plant(flight.plant, &flight.initial);
+    // The controller's own period sets the tick (100 Hz for every preset).
+    let period_us = ((flight.controller.ts as f64) * 1e6).round().max(1.0) as u64;
+    let substeps = ((period_us as f64 * 1e-6) / flight.plant_dt_s).round().max(1.0) as u64;
+    let h = period_us as f64 * 1e-6 / substeps as f64;
+    let n_ticks = (flight.duration_s * 1e6 / period_us as f64).round() as u64;
+    let mut noise = NoiseSource::new(&flight.noise);
+    let step = flight.disturbance;
+    let disturbance = move |t: f64| match step {
+        Some(d) if t >= d.start_s => Disturbance::uniform(d.value),
+        _ => Disturbance::default(),
+    };
+
+    let mut acc = Metrics::new(flight.duration_s, period_us);
     let mut diverged = None;
     for k in 0..=n_ticks {
-        let t_us = k * CONTROL_PERIOD_US;
+        let t_us = k * period_us;
         let t = t_us as f64 * 1e-6;
         let state = plant.state();
         if let Some(why) = divergence(&state) {
             diverged = Some(format!("{why} at t = {t:.2} s"));
             break;
         }
-        let reference = trajectory.sample(t_us);
+        let reference = flight.trajectory.sample(t_us);
         let mut measured = state.to_vehicle_state(plant.measures_servo());
         noise.apply(&mut measured);
         let output = controller.tick(&measured, &reference);
@@ -284,7 +328,7 @@ pub fn run(spec: &RunSpec, mut on_tick: impl FnMut(&TickRecord)) -> RunSummary {
         }
     }
     let wall_seconds = wall.elapsed().as_secs_f64();
-    acc.finish(spec, diverged, wall_seconds, plant.state())
+    acc.finish(diverged, wall_seconds, plant.state())
 }
 
 /// Seeded additive Gaussian noise on the controller's measurement.
@@ -319,6 +363,7 @@ impl NoiseSource {
 /// Running sums behind [`RunSummary`].
 struct Metrics {
     duration_s: f64,
+    period_us: u64,
     sq: Vector3<f64>,
     n: u64,
     final_err: f64,
@@ -333,9 +378,10 @@ struct Metrics {
 }
 
 impl Metrics {
-    fn new(duration_s: f64) -> Self {
+    fn new(duration_s: f64, period_us: u64) -> Self {
         Metrics {
             duration_s,
+            period_us,
             sq: Vector3::zeros(),
             n: 0,
             final_err: 0.0,
@@ -373,15 +419,11 @@ impl Metrics {
         }
     }
 
-    fn finish(self, spec: &RunSpec, divergence: Option<String>, wall: f64, last: TrueState) -> RunSummary {
+    fn finish(self, divergence: Option<String>, wall: f64, last: TrueState) -> FlightStats {
         let n = self.n.max(1) as f64;
         let rmse = (self.sq / n).map(f64::sqrt);
-        let sim_seconds = self.n.saturating_sub(1) as f64 * CONTROL_PERIOD_US as f64 * 1e-6;
-        RunSummary {
-            scenario: spec.scenario,
-            controller: spec.controller,
-            plant: spec.plant,
-            decoupling: spec.decoupling,
+        let sim_seconds = self.n.saturating_sub(1) as f64 * self.period_us as f64 * 1e-6;
+        FlightStats {
             rmse: Rmse { x: rmse.x, y: rmse.y, z: rmse.z },
             final_error_m: self.final_err,
             final_position: if last.is_finite() { last.pos.into() } else { [0.0; 3] },
