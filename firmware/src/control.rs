@@ -197,7 +197,12 @@ pub struct Command {
 impl Command {
     /// Hover thrust, masses centred, no yaw torque.
     pub fn safe(params: &Params<f32>) -> Self {
-        Command { thrust: params.hover_thrust(), l_x: 0.0, l_y: 0.0, m_psi: 0.0 }
+        Command {
+            thrust: params.hover_thrust(),
+            l_x: 0.0,
+            l_y: 0.0,
+            m_psi: 0.0,
+        }
     }
 
     pub fn is_finite(&self) -> bool {
@@ -267,7 +272,11 @@ struct RefFilter {
 
 impl RefFilter {
     fn new(u0: f32) -> Self {
-        RefFilter { r: u0, r_dot: 0.0, u_prev: u0 }
+        RefFilter {
+            r: u0,
+            r_dot: 0.0,
+            u_prev: u0,
+        }
     }
 
     /// Advances one period with the previous tick's input held, then latches `u`.
@@ -377,7 +386,11 @@ impl Controller {
         let mut next = self.clone();
         let out = next.tick_inner(state, reference);
         let finite = out.command.is_finite()
-            && out.zeta.iter().chain(out.error.iter()).all(|v| v.is_finite())
+            && out
+                .zeta
+                .iter()
+                .chain(out.error.iter())
+                .all(|v| v.is_finite())
             && out.attitude_ref.iter().all(|v| v.is_finite());
         if finite {
             *self = next;
@@ -398,7 +411,12 @@ impl Controller {
             && l.thrust_max.is_finite()
             && l.tilt_max > 0.0
             && l.tilt_max < PI / 2.0
-            && c.gains.kp.iter().chain(&c.gains.kd).chain(&c.gains.ki).all(|g| g.is_finite())
+            && c.gains
+                .kp
+                .iter()
+                .chain(&c.gains.kd)
+                .chain(&c.gains.ki)
+                .all(|g| g.is_finite())
     }
 
     fn tick_inner(&mut self, state: &VehicleState, reference: &ReferenceSample) -> TickOutput {
@@ -429,7 +447,8 @@ impl Controller {
         let mut u_t = Vector3::zeros();
         for i in 0..3 {
             let gv = if i == 2 { p.gravity } else { 0.0 };
-            u_t[i] = p.mass_total * (gv + reference.acc[i] - g.kp[i] * e_pos[i] - g.kd[i] * e_vel[i])
+            u_t[i] = p.mass_total
+                * (gv + reference.acc[i] - g.kp[i] * e_pos[i] - g.kd[i] * e_vel[i])
                 + u_o(i, e_pos[i], self.zeta[i]);
         }
 
@@ -550,7 +569,11 @@ impl Controller {
         let b = (u.x * cp + u.y * sp) / (thrust * phi_ref.cos());
         let theta_ref = b.clamp(-s_max, s_max).asin();
         flags.set(SatFlags::TILT, a.abs() > s_max || b.abs() > s_max);
-        ThrustAim { thrust, phi_ref, theta_ref }
+        ThrustAim {
+            thrust,
+            phi_ref,
+            theta_ref,
+        }
     }
 
     /// Decoupling (spec 5.6) and the stroke / yaw-torque limits.
@@ -572,7 +595,7 @@ impl Controller {
             Decoupling::Paper => {
                 let upsilon = model::paper_generalised_torque(&trig, &j, eta_dot, upsilon_bar);
                 let tau = model::rotation(&trig).tr_mul(&upsilon); // R^T upsilon = tau_B
-                // Mc^T upsilon = P^T R^T upsilon; tau_1 = beta T1 l_y = -tau_B,y, tau_2 = tau_B,x.
+                                                                   // Mc^T upsilon = P^T R^T upsilon; tau_1 = beta T1 l_y = -tau_B,y, tau_2 = tau_B,x.
                 (tau.x / k, -tau.y / k, tau.z)
             }
             Decoupling::Body => {

@@ -15,8 +15,8 @@ pub mod model;
 pub mod trajectory;
 
 pub use control::{
-    Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags,
-    TickOutput, VehicleState, YawMode,
+    Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags, TickOutput,
+    VehicleState, YawMode,
 };
 pub use model::Params;
 pub use trajectory::{ReferenceSample, Trajectory};

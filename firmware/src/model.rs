@@ -57,7 +57,17 @@ impl<T: RealField + Copy> Params<T> {
         let ixx = self.i0() + kj * l_y * l_y;
         let iyy = self.i0() + kj * l_x * l_x;
         let ixy = self.mass_swash * self.beta() * l_x * l_y;
-        Matrix3::new(ixx, ixy, T::zero(), ixy, iyy, T::zero(), T::zero(), T::zero(), ixx + iyy)
+        Matrix3::new(
+            ixx,
+            ixy,
+            T::zero(),
+            ixy,
+            iyy,
+            T::zero(),
+            T::zero(),
+            T::zero(),
+            ixx + iyy,
+        )
     }
 }
 
@@ -77,7 +87,14 @@ impl<T: RealField + Copy> Trig<T> {
         let (s_phi, c_phi) = eta.x.sin_cos();
         let (s_theta, c_theta) = eta.y.sin_cos();
         let (s_psi, c_psi) = eta.z.sin_cos();
-        Trig { s_phi, c_phi, s_theta, c_theta, s_psi, c_psi }
+        Trig {
+            s_phi,
+            c_phi,
+            s_theta,
+            c_theta,
+            s_psi,
+            c_psi,
+        }
     }
 }
 
@@ -234,8 +251,14 @@ pub fn translational_accel<T: RealField + Copy>(
     thrust: T,
     d_t: &Vector3<T>,
 ) -> Vector3<T> {
-    let (sf, cf, st, ct, sp, cp) =
-        (trig.s_phi, trig.c_phi, trig.s_theta, trig.c_theta, trig.s_psi, trig.c_psi);
+    let (sf, cf, st, ct, sp, cp) = (
+        trig.s_phi,
+        trig.c_phi,
+        trig.s_theta,
+        trig.c_theta,
+        trig.s_psi,
+        trig.c_psi,
+    );
     let r_e3 = Vector3::new(cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf);
     (r_e3 * thrust + d_t) / params.mass_total - Vector3::new(T::zero(), T::zero(), params.gravity)
 }

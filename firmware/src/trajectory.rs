@@ -66,7 +66,13 @@ pub struct Quintic {
 impl Quintic {
     /// Rest-to-rest move; yaw stays at `yaw`.
     pub fn new(start: Vector3<f32>, end: Vector3<f32>, duration_us: u64, yaw: f32) -> Self {
-        Quintic { start, end, yaw_start: yaw, yaw_end: yaw, duration_us: duration_us.max(1) }
+        Quintic {
+            start,
+            end,
+            yaw_start: yaw,
+            yaw_end: yaw,
+            duration_us: duration_us.max(1),
+        }
     }
 
     /// Scenario A: (0,0,0) to (5,5,5) m in 10 s, yaw pointing along the displacement (45 deg).
@@ -140,7 +146,8 @@ impl Helix {
 
     pub fn sample(&self, elapsed_us: u64) -> ReferenceSample {
         let t_us = elapsed_us.min(self.duration_us);
-        let moving = elapsed_us < self.duration_us;
+        // On the curve up to and including the end time, then holding its end point.
+        let moving = elapsed_us <= self.duration_us;
         // Phase from the integer clock reduced modulo the period: exact for any run length.
         let phase = |period_us: u64| {
             let p = period_us.max(1);
@@ -162,7 +169,14 @@ impl Helix {
         } else {
             (Vector3::zeros(), Vector3::zeros())
         };
-        ReferenceSample { pos, vel, acc, yaw: self.yaw, yaw_rate: 0.0, yaw_acc: 0.0 }
+        ReferenceSample {
+            pos,
+            vel,
+            acc,
+            yaw: self.yaw,
+            yaw_rate: 0.0,
+            yaw_acc: 0.0,
+        }
     }
 }
 

@@ -39,7 +39,11 @@ fn hover_gives_weight_thrust_centred_masses_and_no_yaw_torque_in_every_mode() {
         let s = hover_state();
         for _ in 0..50 {
             let out = c.tick(&s, &hold_at(&s));
-            assert!((out.command.thrust - 11.772).abs() < 1e-4, "{cfg:?}: {:?}", out.command);
+            assert!(
+                (out.command.thrust - 11.772).abs() < 1e-4,
+                "{cfg:?}: {:?}",
+                out.command
+            );
             assert!(out.command.l_x.abs() < 1e-7 && out.command.l_y.abs() < 1e-7);
             assert!(out.command.m_psi.abs() < 1e-7);
             assert_eq!(out.flags, SatFlags::default());
@@ -71,7 +75,15 @@ fn non_finite_state_or_reference_gives_the_safe_command_and_leaves_the_state_unt
             let out = poked.tick(&sb, &r);
             assert!(out.input_fault());
             let hover = smh_firmware::Params::<f32>::paper().hover_thrust();
-            assert_eq!((out.command.thrust, out.command.l_x, out.command.l_y, out.command.m_psi), (hover, 0.0, 0.0, 0.0));
+            assert_eq!(
+                (
+                    out.command.thrust,
+                    out.command.l_x,
+                    out.command.l_y,
+                    out.command.m_psi
+                ),
+                (hover, 0.0, 0.0, 0.0)
+            );
             let mut rb = r;
             match (k + i) % 3 {
                 0 => rb.pos.y = *bad,
@@ -89,7 +101,15 @@ fn non_finite_state_or_reference_gives_the_safe_command_and_leaves_the_state_unt
 #[test]
 fn a_state_near_the_euler_singularity_never_yields_a_non_finite_command() {
     let mut c = Controller::new(ControllerConfig::paper(Gains::SCENARIO_A, YawMode::Heading));
-    for theta in [1.5707963f32, -1.5707964, 1.5707, core::f32::consts::FRAC_PI_2] {
+    use core::f32::consts::FRAC_PI_2;
+    // Exactly at the singularity, one ulp either side, and 1e-4 rad short of it.
+    for theta in [
+        FRAC_PI_2,
+        -FRAC_PI_2,
+        f32::from_bits(FRAC_PI_2.to_bits() + 1),
+        f32::from_bits(FRAC_PI_2.to_bits() - 1),
+        FRAC_PI_2 - 1e-4,
+    ] {
         let mut s = VehicleState::at_rest(Vector3::zeros(), 0.0);
         s.eta.y = theta;
         s.eta_dot = Vector3::new(3.0, -2.0, 1.0);
@@ -111,7 +131,10 @@ fn large_errors_saturate_tilt_thrust_and_stroke_within_the_limits() {
     let out = c.tick(&s, &r);
     assert!(out.flags.has(SatFlags::TILT) && out.flags.has(SatFlags::THRUST));
     assert_eq!(out.command.thrust, lim.thrust_max);
-    assert!(out.attitude_ref.x.abs() <= lim.tilt_max + 1e-6 && out.attitude_ref.y.abs() <= lim.tilt_max + 1e-6);
+    assert!(
+        out.attitude_ref.x.abs() <= lim.tilt_max + 1e-6
+            && out.attitude_ref.y.abs() <= lim.tilt_max + 1e-6
+    );
     // Falling fast from far above: thrust floor.
     let mut s2 = VehicleState::at_rest(Vector3::new(0.0, 0.0, 500.0), 0.0);
     s2.vel.z = 30.0;
@@ -123,7 +146,11 @@ fn large_errors_saturate_tilt_thrust_and_stroke_within_the_limits() {
     s3.eta = Vector3::new(0.6, -0.5, 2.0);
     s3.eta_dot = Vector3::new(60.0, -50.0, 30.0);
     let out = Controller::new(cfg).tick(&s3, &ReferenceSample::hold(Vector3::zeros(), 0.0));
-    assert!(out.flags.has(SatFlags::L_X) && out.flags.has(SatFlags::L_Y) && out.flags.has(SatFlags::YAW_TORQUE));
+    assert!(
+        out.flags.has(SatFlags::L_X)
+            && out.flags.has(SatFlags::L_Y)
+            && out.flags.has(SatFlags::YAW_TORQUE)
+    );
     assert_eq!(out.command.l_x.abs(), lim.l_max);
     assert_eq!(out.command.l_y.abs(), lim.l_max);
     assert_eq!(out.command.m_psi.abs(), 0.05);
@@ -173,7 +200,11 @@ fn plain_controller_never_integrates() {
     let mut c = Controller::new(cfg);
     let s = VehicleState::at_rest(Vector3::new(0.2, -0.3, 0.1), 0.5);
     for _ in 0..100 {
-        assert_eq!(c.tick(&s, &ReferenceSample::hold(Vector3::zeros(), 0.0)).zeta, [0.0; 6]);
+        assert_eq!(
+            c.tick(&s, &ReferenceSample::hold(Vector3::zeros(), 0.0))
+                .zeta,
+            [0.0; 6]
+        );
     }
 }
 
@@ -191,7 +222,10 @@ fn attitude_reference_filter_is_strictly_causal() {
     }
     let mut b = a.clone();
     let oa = a.tick(&s, &r0);
-    let ob = b.tick(&s, &ReferenceSample::hold(Vector3::new(-0.3, 0.4, 0.0), 0.0));
+    let ob = b.tick(
+        &s,
+        &ReferenceSample::hold(Vector3::new(-0.3, 0.4, 0.0), 0.0),
+    );
     assert_ne!(oa.attitude_ref.x, ob.attitude_ref.x);
     assert_eq!(oa.error[3], ob.error[3]);
     assert_eq!(oa.error[4], ob.error[4]);
@@ -220,9 +254,15 @@ fn error_yaw_points_at_the_target_and_holds_within_5_cm() {
     let cfg = ControllerConfig::paper(Gains::SCENARIO_A, YawMode::Error);
     let mut c = Controller::new(cfg);
     let s = VehicleState::at_rest(Vector3::zeros(), 0.0);
-    let out = c.tick(&s, &ReferenceSample::hold(Vector3::new(-1.0, 1.0, 0.0), 0.0));
+    let out = c.tick(
+        &s,
+        &ReferenceSample::hold(Vector3::new(-1.0, 1.0, 0.0), 0.0),
+    );
     assert!((out.attitude_ref.z - 3.0 * core::f32::consts::FRAC_PI_4).abs() < 1e-6);
-    let out = c.tick(&s, &ReferenceSample::hold(Vector3::new(0.01, -0.02, 0.0), 0.0));
+    let out = c.tick(
+        &s,
+        &ReferenceSample::hold(Vector3::new(0.01, -0.02, 0.0), 0.0),
+    );
     assert!((out.attitude_ref.z - 3.0 * core::f32::consts::FRAC_PI_4).abs() < 1e-6);
 }
 
@@ -238,10 +278,17 @@ fn yaw_reference_is_unwrapped_across_pi_and_the_error_wrapped() {
         let out = c.tick(&s, &ReferenceSample::hold(Vector3::zeros(), yaw));
         let psi_ref = out.attitude_ref.z;
         if let Some(p) = prev {
-            assert!((psi_ref - p - 0.005f32).abs() < 1e-4, "jump from {p} to {psi_ref}");
+            assert!(
+                (psi_ref - p - 0.005f32).abs() < 1e-4,
+                "jump from {p} to {psi_ref}"
+            );
         }
         prev = Some(psi_ref);
-        assert!(out.error[5].abs() < 1e-5, "yaw error must be wrapped: {}", out.error[5]);
+        assert!(
+            out.error[5].abs() < 1e-5,
+            "yaw error must be wrapped: {}",
+            out.error[5]
+        );
     }
     assert!(prev.unwrap() > core::f32::consts::PI);
 }
@@ -249,8 +296,19 @@ fn yaw_reference_is_unwrapped_across_pi_and_the_error_wrapped() {
 #[test]
 fn wrap_pi_maps_into_the_half_open_interval() {
     use core::f32::consts::PI;
-    for (a, w) in [(0.0, 0.0), (PI, PI), (-PI, PI), (3.0 * PI, PI), (2.0 * PI + 0.5, 0.5), (-0.5, -0.5)] {
-        assert!((wrap_pi(a) - w).abs() < 1e-5, "wrap({a}) = {} want {w}", wrap_pi(a));
+    for (a, w) in [
+        (0.0, 0.0),
+        (PI, PI),
+        (-PI, PI),
+        (3.0 * PI, PI),
+        (2.0 * PI + 0.5, 0.5),
+        (-0.5, -0.5),
+    ] {
+        assert!(
+            (wrap_pi(a) - w).abs() < 1e-5,
+            "wrap({a}) = {} want {w}",
+            wrap_pi(a)
+        );
     }
 }
 

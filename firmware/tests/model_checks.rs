@@ -41,7 +41,11 @@ fn absolute_inertia_is_et_j_e_with_the_printed_elements_and_determinant() {
     let i12 = ixy * phi.cos() + ixx * phi.sin() * theta.tan();
     let i13 = ixx * phi.cos() * theta.tan() - ixy * phi.sin();
     assert!(close(i_dag.m12, i12, 1e-12) && close(i_dag.m13, i13, 1e-12));
-    assert!(close(i_dag.determinant(), j.determinant() / (0.2f64.cos().powi(2)), 1e-10));
+    assert!(close(
+        i_dag.determinant(),
+        j.determinant() / (0.2f64.cos().powi(2)),
+        1e-10
+    ));
 }
 
 #[test]
@@ -62,9 +66,16 @@ fn torque_input_matrix_is_a_rotation() {
 
 #[test]
 fn w_is_the_inverse_of_e() {
-    for eta in [Vector3::new(0.3f64, -0.7, 2.0), Vector3::new(-1.2, 1.3, -0.4)] {
+    for eta in [
+        Vector3::new(0.3f64, -0.7, 2.0),
+        Vector3::new(-1.2, 1.3, -0.4),
+    ] {
         let a = Trig::new(&eta);
-        assert_mat_close(&(model::euler_e(&a) * model::euler_w(&a)), &Matrix3::identity(), 1e-12);
+        assert_mat_close(
+            &(model::euler_e(&a) * model::euler_w(&a)),
+            &Matrix3::identity(),
+            1e-12,
+        );
     }
 }
 
@@ -105,18 +116,41 @@ fn fast_forms_equal_the_matrix_definitions() {
     let zero = Vector3::zeros();
     let acc = model::paper_euler_accel(&p, &a, &eta_dot, t1, lx, ly, m, &zero).unwrap();
     let direct = i_dag.lu().solve(&(torque - i_dag_dot * eta_dot)).unwrap();
-    assert!((acc - direct).amax() < 1e-9 * direct.amax(), "{acc} vs {direct}");
+    assert!(
+        (acc - direct).amax() < 1e-9 * direct.amax(),
+        "{acc} vs {direct}"
+    );
 }
 
 #[test]
 fn paper_plant_is_singular_only_at_theta_half_pi() {
     let p = Params::<f64>::paper();
     let a = Trig::new(&Vector3::new(1.5f64, 0.1, 3.1));
-    assert!(model::paper_euler_accel(&p, &a, &Vector3::zeros(), 5.0, 0.0, 0.0, 0.0, &Vector3::zeros()).is_some());
+    assert!(model::paper_euler_accel(
+        &p,
+        &a,
+        &Vector3::zeros(),
+        5.0,
+        0.0,
+        0.0,
+        0.0,
+        &Vector3::zeros()
+    )
+    .is_some());
     let mut s = Trig::new(&Vector3::new(0.0f64, 0.0, 0.0));
     s.c_theta = 0.0;
     s.s_theta = 1.0;
-    assert!(model::paper_euler_accel(&p, &s, &Vector3::zeros(), 5.0, 0.0, 0.0, 0.0, &Vector3::zeros()).is_none());
+    assert!(model::paper_euler_accel(
+        &p,
+        &s,
+        &Vector3::zeros(),
+        5.0,
+        0.0,
+        0.0,
+        0.0,
+        &Vector3::zeros()
+    )
+    .is_none());
 }
 
 /// f32 carries about 7 digits: `Ixx` (2e-3) next to `Ixy` (1e-7) and the division by `beta T1`
@@ -124,8 +158,22 @@ fn paper_plant_is_singular_only_at_theta_half_pi() {
 #[test]
 fn f32_decoupling_keeps_precision_against_f64() {
     let cases = [
-        (Vector3::new(0.05, -0.08, 1.0), Vector3::new(0.3, -0.2, 0.1), Vector3::new(2.0, -1.5, 0.3), 0.004, -0.009, 12.0),
-        (Vector3::new(-0.2, 0.25, -2.5), Vector3::new(-0.6, 0.4, -0.3), Vector3::new(-6.0, 4.0, -0.8), 0.013, 0.011, 2.0),
+        (
+            Vector3::new(0.05, -0.08, 1.0),
+            Vector3::new(0.3, -0.2, 0.1),
+            Vector3::new(2.0, -1.5, 0.3),
+            0.004,
+            -0.009,
+            12.0,
+        ),
+        (
+            Vector3::new(-0.2, 0.25, -2.5),
+            Vector3::new(-0.6, 0.4, -0.3),
+            Vector3::new(-6.0, 4.0, -0.8),
+            0.013,
+            0.011,
+            2.0,
+        ),
     ];
     for (eta, eta_dot, accel, lx, ly, t1) in cases {
         let body = |eta: Vector3<f64>, eta_dot: Vector3<f64>, accel: Vector3<f64>| {
@@ -138,7 +186,12 @@ fn f32_decoupling_keeps_precision_against_f64() {
             let p = Params::<f32>::paper();
             let c = |v: Vector3<f64>| v.map(|x| x as f32);
             let a = Trig::new(&c(eta));
-            let u = model::paper_generalised_torque(&a, &p.inertia(lx as f32, ly as f32), &c(eta_dot), &c(accel));
+            let u = model::paper_generalised_torque(
+                &a,
+                &p.inertia(lx as f32, ly as f32),
+                &c(eta_dot),
+                &c(accel),
+            );
             model::rotation(&a).tr_mul(&u) / (p.beta() * t1 as f32)
         };
         let reference = body(eta, eta_dot, accel);

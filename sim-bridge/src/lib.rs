@@ -1,4 +1,4 @@
 //! SMH simulator library: plants, closed-loop scenario runner, logs and plots.
 pub mod plant;
-pub mod scenario;
 pub mod report;
+pub mod scenario;

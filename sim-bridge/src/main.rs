@@ -10,7 +10,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "sim-bridge", version, about = "Swash mass helicopter simulator")]
+#[command(
+    name = "sim-bridge",
+    version,
+    about = "Swash mass helicopter simulator"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -80,10 +84,18 @@ fn parse_disturbance(s: &str) -> Result<Disturbance, String> {
     let (v, t) = s
         .split_once('@')
         .ok_or_else(|| format!("expected VALUE@TIME (e.g. 0.8@20) or none, got `{s}`"))?;
-    let value: f64 = v.trim().parse().map_err(|_| format!("VALUE `{v}` is not a number"))?;
-    let start_s: f64 = t.trim().parse().map_err(|_| format!("TIME `{t}` is not a number"))?;
+    let value: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("VALUE `{v}` is not a number"))?;
+    let start_s: f64 = t
+        .trim()
+        .parse()
+        .map_err(|_| format!("TIME `{t}` is not a number"))?;
     if !value.is_finite() || !start_s.is_finite() || start_s < 0.0 {
-        return Err(format!("VALUE and TIME must be finite and TIME >= 0, got `{s}`"));
+        return Err(format!(
+            "VALUE and TIME must be finite and TIME >= 0, got `{s}`"
+        ));
     }
     Ok(Disturbance::Step(DisturbanceStep { value, start_s }))
 }
@@ -119,7 +131,10 @@ fn usage_error(msg: &str) -> ExitCode {
 
 fn run_scenario(args: ScenarioArgs) -> ExitCode {
     if !(args.noise.is_finite() && args.noise >= 0.0) {
-        return usage_error(&format!("--noise must be a finite number >= 0, got {}", args.noise));
+        return usage_error(&format!(
+            "--noise must be a finite number >= 0, got {}",
+            args.noise
+        ));
     }
     let controllers: &[ControllerKind] = if args.compare {
         &[ControllerKind::Robust, ControllerKind::IdaPbc]

@@ -15,7 +15,10 @@ pub struct Disturbance {
 impl Disturbance {
     /// The same value in all six channels (the paper's scenario B uses 0.8).
     pub fn uniform(value: f64) -> Self {
-        Disturbance { force: Vector3::repeat(value), euler_accel: Vector3::repeat(value) }
+        Disturbance {
+            force: Vector3::repeat(value),
+            euler_accel: Vector3::repeat(value),
+        }
     }
 }
 
@@ -63,7 +66,12 @@ impl TrueState {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.pos.iter().chain(&self.vel).chain(&self.eta).chain(&self.eta_dot).all(|v| v.is_finite())
+        self.pos
+            .iter()
+            .chain(&self.vel)
+            .chain(&self.eta)
+            .chain(&self.eta_dot)
+            .all(|v| v.is_finite())
     }
 
     /// What the controller sees (f32), with or without a servo-position measurement.
@@ -126,12 +134,21 @@ pub struct PaperPlant {
 
 impl PaperPlant {
     pub fn new(params: Params<f64>, initial: &TrueState) -> Self {
-        let mut p = PaperPlant { params, x: SVector::zeros(), servo: Vector2::zeros() };
+        let mut p = PaperPlant {
+            params,
+            x: SVector::zeros(),
+            servo: Vector2::zeros(),
+        };
         p.set_state(initial);
         p
     }
 
-    fn derivative(&self, x: &SVector<f64, 12>, input: &Actuation, d: &Disturbance) -> SVector<f64, 12> {
+    fn derivative(
+        &self,
+        x: &SVector<f64, 12>,
+        input: &Actuation,
+        d: &Disturbance,
+    ) -> SVector<f64, 12> {
         let trig = model::Trig::new(&v3(x, 6));
         let eta_dot = v3(x, 9);
         let acc = model::translational_accel(&self.params, &trig, input.thrust, &d.force);
@@ -166,9 +183,17 @@ impl Plant for PaperPlant {
         }
     }
 
-    fn step(&mut self, input: &Actuation, t: f64, h: f64, disturbance: &dyn Fn(f64) -> Disturbance) {
+    fn step(
+        &mut self,
+        input: &Actuation,
+        t: f64,
+        h: f64,
+        disturbance: &dyn Fn(f64) -> Disturbance,
+    ) {
         self.servo = Vector2::new(input.l_x, input.l_y);
-        self.x = rk4(&self.x, t, h, |ts, x| self.derivative(x, input, &disturbance(ts)));
+        self.x = rk4(&self.x, t, h, |ts, x| {
+            self.derivative(x, input, &disturbance(ts))
+        });
     }
 
     fn measures_servo(&self) -> bool {
@@ -199,7 +224,11 @@ impl RigidPlant {
     pub const SERVO_TAU: f64 = 0.02;
 
     pub fn new(params: Params<f64>, servo_tau: f64, initial: &TrueState) -> Self {
-        let mut p = RigidPlant { params, servo_tau, x: SVector::zeros() };
+        let mut p = RigidPlant {
+            params,
+            servo_tau,
+            x: SVector::zeros(),
+        };
         p.set_state(initial);
         p
     }
@@ -229,7 +258,12 @@ impl RigidPlant {
         }
     }
 
-    fn derivative(&self, x: &SVector<f64, 14>, input: &Actuation, d: &Disturbance) -> SVector<f64, 14> {
+    fn derivative(
+        &self,
+        x: &SVector<f64, 14>,
+        input: &Actuation,
+        d: &Disturbance,
+    ) -> SVector<f64, 14> {
         let p = &self.params;
         let eta = v3(x, 6);
         let omega = v3(x, 9);
@@ -238,11 +272,15 @@ impl RigidPlant {
         let (j, j_dot) = self.inertia(&l, &l_dot);
         let trig = model::Trig::new(&eta);
         let acc = model::translational_accel(p, &trig, input.thrust, &d.force);
-        let tau_t = Vector3::new(p.beta() * input.thrust * l.x, -p.beta() * input.thrust * l.y, 0.0);
+        let tau_t = Vector3::new(
+            p.beta() * input.thrust * l.x,
+            -p.beta() * input.thrust * l.y,
+            0.0,
+        );
         let w = model::euler_w(&trig);
-        let rhs = tau_t + Vector3::new(0.0, 0.0, input.m_psi) - omega.cross(&(j * omega))
-            - j_dot * omega
-            + j * (w * d.euler_accel);
+        let rhs =
+            tau_t + Vector3::new(0.0, 0.0, input.m_psi) - omega.cross(&(j * omega)) - j_dot * omega
+                + j * (w * d.euler_accel);
         let omega_dot = model::solve_inertia(&j, &rhs).unwrap_or(Vector3::repeat(f64::NAN));
         let eta_dot = model::euler_e(&trig) * omega;
         let mut dx = SVector::<f64, 14>::zeros();
@@ -269,12 +307,20 @@ impl Plant for RigidPlant {
         }
     }
 
-    fn step(&mut self, input: &Actuation, t: f64, h: f64, disturbance: &dyn Fn(f64) -> Disturbance) {
+    fn step(
+        &mut self,
+        input: &Actuation,
+        t: f64,
+        h: f64,
+        disturbance: &dyn Fn(f64) -> Disturbance,
+    ) {
         if self.servo_tau <= 0.0 {
             self.x[12] = input.l_x;
             self.x[13] = input.l_y;
         }
-        self.x = rk4(&self.x, t, h, |ts, x| self.derivative(x, input, &disturbance(ts)));
+        self.x = rk4(&self.x, t, h, |ts, x| {
+            self.derivative(x, input, &disturbance(ts))
+        });
     }
 
     fn measures_servo(&self) -> bool {
@@ -285,7 +331,11 @@ impl Plant for RigidPlant {
         put3(&mut self.x, 0, &s.pos);
         put3(&mut self.x, 3, &s.vel);
         put3(&mut self.x, 6, &s.eta);
-        put3(&mut self.x, 9, &(model::euler_w(&model::Trig::new(&s.eta)) * s.eta_dot));
+        put3(
+            &mut self.x,
+            9,
+            &(model::euler_w(&model::Trig::new(&s.eta)) * s.eta_dot),
+        );
         self.x[12] = s.servo.x;
         self.x[13] = s.servo.y;
     }

@@ -13,10 +13,44 @@ pub struct RunLog {
 
 /// Columns of the CSV: time, true state, reference, controller signals, command (paper frame).
 pub const CSV_HEADER: &[&str] = &[
-    "t_s", "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "phi_dot", "theta_dot",
-    "psi_dot", "servo_lx", "servo_ly", "x_ref", "y_ref", "z_ref", "vx_ref", "vy_ref", "vz_ref",
-    "ax_ref", "ay_ref", "az_ref", "phi_ref", "theta_ref", "psi_ref", "t1", "lx", "ly", "m_psi",
-    "flags", "zeta1", "zeta2", "zeta3", "zeta4", "zeta5", "zeta6",
+    "t_s",
+    "x",
+    "y",
+    "z",
+    "vx",
+    "vy",
+    "vz",
+    "phi",
+    "theta",
+    "psi",
+    "phi_dot",
+    "theta_dot",
+    "psi_dot",
+    "servo_lx",
+    "servo_ly",
+    "x_ref",
+    "y_ref",
+    "z_ref",
+    "vx_ref",
+    "vy_ref",
+    "vz_ref",
+    "ax_ref",
+    "ay_ref",
+    "az_ref",
+    "phi_ref",
+    "theta_ref",
+    "psi_ref",
+    "t1",
+    "lx",
+    "ly",
+    "m_psi",
+    "flags",
+    "zeta1",
+    "zeta2",
+    "zeta3",
+    "zeta4",
+    "zeta5",
+    "zeta6",
 ];
 
 impl RunLog {
@@ -34,10 +68,23 @@ impl RunLog {
             let c = &o.command;
             let mut row: Vec<String> = Vec::with_capacity(CSV_HEADER.len());
             row.push(format!("{:.3}", r.t_us as f64 * 1e-6));
-            for v in s.pos.iter().chain(&s.vel).chain(&s.eta).chain(&s.eta_dot).chain(&s.servo) {
+            for v in s
+                .pos
+                .iter()
+                .chain(&s.vel)
+                .chain(&s.eta)
+                .chain(&s.eta_dot)
+                .chain(&s.servo)
+            {
                 row.push(format!("{v:.7e}"));
             }
-            for v in rf.pos.iter().chain(&rf.vel).chain(&rf.acc).chain(&o.attitude_ref) {
+            for v in rf
+                .pos
+                .iter()
+                .chain(&rf.vel)
+                .chain(&rf.acc)
+                .chain(&o.attitude_ref)
+            {
                 row.push(format!("{v:.7e}"));
             }
             for v in [c.thrust, c.l_x, c.l_y, c.m_psi] {
@@ -65,14 +112,26 @@ pub fn text_summary(s: &RunSummary) -> String {
     if s.diverged {
         let _ = writeln!(o, "DIVERGED: {}", s.divergence.as_deref().unwrap_or("?"));
     }
-    let _ = writeln!(o, "RMSE [m]      x {:.4}  y {:.4}  z {:.4}", s.rmse.x, s.rmse.y, s.rmse.z);
-    let _ = writeln!(o, "final error   {:.4} m (max over the last 5 s)", s.final_error_m);
+    let _ = writeln!(
+        o,
+        "RMSE [m]      x {:.4}  y {:.4}  z {:.4}",
+        s.rmse.x, s.rmse.y, s.rmse.z
+    );
+    let _ = writeln!(
+        o,
+        "final error   {:.4} m (max over the last 5 s)",
+        s.final_error_m
+    );
     let _ = writeln!(
         o,
         "inputs        T1 in [{:.3}, {:.3}] N, |l_x| <= {:.3e} m, |l_y| <= {:.3e} m, |M_psi| <= {:.3e} N m",
         s.t1_min, s.t1_max, s.max_abs_lx, s.max_abs_ly, s.max_abs_mpsi
     );
-    let _ = writeln!(o, "max tilt      {:.2} deg; saturated ticks {}", s.max_tilt_deg, s.saturated_ticks);
+    let _ = writeln!(
+        o,
+        "max tilt      {:.2} deg; saturated ticks {}",
+        s.max_tilt_deg, s.saturated_ticks
+    );
     let _ = writeln!(
         o,
         "time          {:.2} s simulated in {:.4} s wall ({:.0}x real time)",
@@ -95,8 +154,14 @@ pub fn table1(runs: &[RunSummary]) -> String {
             first.scenario, first.plant, first.decoupling
         );
     }
-    let _ = writeln!(o, "RMSE [m]        |   ours x    y      z     | paper x    y      z");
-    let _ = writeln!(o, "----------------+---------------------------+---------------------");
+    let _ = writeln!(
+        o,
+        "RMSE [m]        |   ours x    y      z     | paper x    y      z"
+    );
+    let _ = writeln!(
+        o,
+        "----------------+---------------------------+---------------------"
+    );
     for s in runs {
         let name = match s.controller {
             ControllerKind::Robust => "Robust IDA-PBC",
@@ -106,11 +171,21 @@ pub fn table1(runs: &[RunSummary]) -> String {
         let ours = if s.stats.diverged {
             "   diverged               ".to_string()
         } else {
-            format!(" {:.4} {:.4} {:.4}", s.stats.rmse.x, s.stats.rmse.y, s.stats.rmse.z)
+            format!(
+                " {:.4} {:.4} {:.4}",
+                s.stats.rmse.x, s.stats.rmse.y, s.stats.rmse.z
+            )
         };
-        let _ = writeln!(o, "{name:<15} | {ours:<25} | {:.4} {:.4} {:.4}", p[0], p[1], p[2]);
+        let _ = writeln!(
+            o,
+            "{name:<15} | {ours:<25} | {:.4} {:.4} {:.4}",
+            p[0], p[1], p[2]
+        );
     }
-    if runs.first().is_some_and(|s| s.scenario != crate::scenario::ScenarioKind::Helix) {
+    if runs
+        .first()
+        .is_some_and(|s| s.scenario != crate::scenario::ScenarioKind::Helix)
+    {
         let _ = writeln!(o, "(the paper's numbers are for scenario B, the helix)");
     }
     o
@@ -134,15 +209,44 @@ pub fn plot_run(log: &RunLog, summary: &RunSummary, path: &Path) -> PlotResult {
     let series = |f: &dyn Fn(&TickRecord) -> f64| -> Vec<f64> { log.ticks.iter().map(f).collect() };
 
     let state_panels: [(&str, Vec<f64>, Vec<f64>); 6] = [
-        ("x [m]", series(&|r| r.state.pos.x), series(&|r| r.reference.pos.x as f64)),
-        ("y [m]", series(&|r| r.state.pos.y), series(&|r| r.reference.pos.y as f64)),
-        ("z [m]", series(&|r| r.state.pos.z), series(&|r| r.reference.pos.z as f64)),
-        ("phi [deg]", series(&|r| r.state.eta.x.to_degrees()), series(&|r| (r.output.attitude_ref.x as f64).to_degrees())),
-        ("theta [deg]", series(&|r| r.state.eta.y.to_degrees()), series(&|r| (r.output.attitude_ref.y as f64).to_degrees())),
-        ("psi [deg]", series(&|r| r.state.eta.z.to_degrees()), series(&|r| (r.output.attitude_ref.z as f64).to_degrees())),
+        (
+            "x [m]",
+            series(&|r| r.state.pos.x),
+            series(&|r| r.reference.pos.x as f64),
+        ),
+        (
+            "y [m]",
+            series(&|r| r.state.pos.y),
+            series(&|r| r.reference.pos.y as f64),
+        ),
+        (
+            "z [m]",
+            series(&|r| r.state.pos.z),
+            series(&|r| r.reference.pos.z as f64),
+        ),
+        (
+            "phi [deg]",
+            series(&|r| r.state.eta.x.to_degrees()),
+            series(&|r| (r.output.attitude_ref.x as f64).to_degrees()),
+        ),
+        (
+            "theta [deg]",
+            series(&|r| r.state.eta.y.to_degrees()),
+            series(&|r| (r.output.attitude_ref.y as f64).to_degrees()),
+        ),
+        (
+            "psi [deg]",
+            series(&|r| r.state.eta.z.to_degrees()),
+            series(&|r| (r.output.attitude_ref.z as f64).to_degrees()),
+        ),
     ];
     for (i, (name, actual, reference)) in state_panels.iter().enumerate() {
-        time_panel(&panels[i], name, &t, &[("actual", actual, &BLUE), ("reference", reference, &RED)])?;
+        time_panel(
+            &panels[i],
+            name,
+            &t,
+            &[("actual", actual, &BLUE), ("reference", reference, &RED)],
+        )?;
     }
     let input_panels: [(&str, Vec<f64>); 4] = [
         ("T1 [N]", series(&|r| r.output.command.thrust as f64)),
@@ -153,16 +257,30 @@ pub fn plot_run(log: &RunLog, summary: &RunSummary, path: &Path) -> PlotResult {
     for (i, (name, v)) in input_panels.iter().enumerate() {
         time_panel(&panels[6 + i], name, &t, &[("command", v, &BLACK)])?;
     }
-    let path_xy: Vec<(f64, f64)> = log.ticks.iter().map(|r| (r.state.pos.x, r.state.pos.y)).collect();
-    let ref_xy: Vec<(f64, f64)> =
-        log.ticks.iter().map(|r| (r.reference.pos.x as f64, r.reference.pos.y as f64)).collect();
-    xy_panel(&panels[10], "top view: y [m] against x [m]", &path_xy, &ref_xy)?;
+    let path_xy: Vec<(f64, f64)> = log
+        .ticks
+        .iter()
+        .map(|r| (r.state.pos.x, r.state.pos.y))
+        .collect();
+    let ref_xy: Vec<(f64, f64)> = log
+        .ticks
+        .iter()
+        .map(|r| (r.reference.pos.x as f64, r.reference.pos.y as f64))
+        .collect();
+    xy_panel(
+        &panels[10],
+        "top view: y [m] against x [m]",
+        &path_xy,
+        &ref_xy,
+    )?;
     root.present()?;
     Ok(())
 }
 
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
     if !lo.is_finite() || !hi.is_finite() {
         return (-1.0, 1.0);
     }
@@ -187,16 +305,27 @@ where
         .x_label_area_size(28)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..t1, y0..y1)?;
-    chart.configure_mesh().x_desc("t [s]").light_line_style(WHITE).draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .light_line_style(WHITE)
+        .draw()?;
     for (label, v, color) in lines {
         let color = **color;
         chart
-            .draw_series(LineSeries::new(t.iter().copied().zip(v.iter().copied()), color))?
+            .draw_series(LineSeries::new(
+                t.iter().copied().zip(v.iter().copied()),
+                color,
+            ))?
             .label(*label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
     }
     if lines.len() > 1 {
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
     Ok(())
 }
@@ -227,6 +356,10 @@ where
         .draw_series(LineSeries::new(reference.iter().copied(), RED))?
         .label("reference")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }

@@ -104,7 +104,13 @@ impl RunSpec {
     pub fn paper(scenario: ScenarioKind) -> Self {
         let (disturbance, duration_s) = match scenario {
             ScenarioKind::RestToRest => (None, 10.0),
-            ScenarioKind::Helix => (Some(DisturbanceStep { value: 0.8, start_s: 20.0 }), 60.0),
+            ScenarioKind::Helix => (
+                Some(DisturbanceStep {
+                    value: 0.8,
+                    start_s: 20.0,
+                }),
+                60.0,
+            ),
         };
         RunSpec {
             scenario,
@@ -148,7 +154,10 @@ impl RunSpec {
     /// Checks the numbers a user can get wrong; the message names the argument.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 86_400.0) {
-            return Err(format!("--duration must be in (0, 86400] s, got {}", self.duration_s));
+            return Err(format!(
+                "--duration must be in (0, 86400] s, got {}",
+                self.duration_s
+            ));
         }
         let period = CONTROL_PERIOD_US as f64 * 1e-6;
         let n = period / self.plant_dt_s;
@@ -160,7 +169,9 @@ impl RunSpec {
         }
         if let Some(d) = self.disturbance {
             if !d.value.is_finite() || !d.start_s.is_finite() || d.start_s < 0.0 {
-                return Err("--disturbance must be VALUE@TIME with finite numbers, TIME >= 0".into());
+                return Err(
+                    "--disturbance must be VALUE@TIME with finite numbers, TIME >= 0".into(),
+                );
             }
         }
         Ok(())
@@ -292,7 +303,9 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
     let mut plant = make_plant(flight.plant, &flight.initial);
     // The controller's own period sets the tick (100 Hz for every preset).
     let period_us = ((flight.controller.ts as f64) * 1e6).round().max(1.0) as u64;
-    let substeps = ((period_us as f64 * 1e-6) / flight.plant_dt_s).round().max(1.0) as u64;
+    let substeps = ((period_us as f64 * 1e-6) / flight.plant_dt_s)
+        .round()
+        .max(1.0) as u64;
     let h = period_us as f64 * 1e-6 / substeps as f64;
     let n_ticks = (flight.duration_s * 1e6 / period_us as f64).round() as u64;
     let mut noise = NoiseSource::new(&flight.noise);
@@ -317,7 +330,13 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
         noise.apply(&mut measured);
         let output = controller.tick(&measured, &reference);
         let applied = Actuation::from_command(&output.command, &params, thrust_max);
-        let record = TickRecord { t_us, state, reference, output, applied };
+        let record = TickRecord {
+            t_us,
+            state,
+            reference,
+            output,
+            applied,
+        };
         acc.add(&record);
         on_tick(&record);
         if k == n_ticks {
@@ -339,7 +358,10 @@ struct NoiseSource {
 
 impl NoiseSource {
     fn new(sd: &SensorNoise) -> Self {
-        NoiseSource { rng: StdRng::seed_from_u64(sd.seed), sd: *sd }
+        NoiseSource {
+            rng: StdRng::seed_from_u64(sd.seed),
+            sd: *sd,
+        }
     }
 
     fn apply(&mut self, m: &mut smh_firmware::VehicleState) {
@@ -424,9 +446,17 @@ impl Metrics {
         let rmse = (self.sq / n).map(f64::sqrt);
         let sim_seconds = self.n.saturating_sub(1) as f64 * self.period_us as f64 * 1e-6;
         FlightStats {
-            rmse: Rmse { x: rmse.x, y: rmse.y, z: rmse.z },
+            rmse: Rmse {
+                x: rmse.x,
+                y: rmse.y,
+                z: rmse.z,
+            },
             final_error_m: self.final_err,
-            final_position: if last.is_finite() { last.pos.into() } else { [0.0; 3] },
+            final_position: if last.is_finite() {
+                last.pos.into()
+            } else {
+                [0.0; 3]
+            },
             max_abs_lx: self.lx,
             max_abs_ly: self.ly,
             t1_min: if self.n > 0 { self.t1_min } else { 0.0 },
@@ -440,7 +470,11 @@ impl Metrics {
             divergence,
             sim_seconds,
             wall_seconds: wall,
-            real_time_factor: if wall > 0.0 { sim_seconds / wall } else { f64::INFINITY },
+            real_time_factor: if wall > 0.0 {
+                sim_seconds / wall
+            } else {
+                f64::INFINITY
+            },
         }
     }
 }

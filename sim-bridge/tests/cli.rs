@@ -3,25 +3,48 @@
 use std::process::{Command, Output};
 
 fn sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sim-bridge")).args(args).output().expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
+        .args(args)
+        .output()
+        .expect("runs")
 }
 
 fn json_of(out: &Output) -> serde_json::Value {
     let text = String::from_utf8(out.stdout.clone()).unwrap();
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
     let first = lines.next().expect("one line of JSON");
-    assert!(lines.next().is_none(), "more than one line on stdout: {text}");
+    assert!(
+        lines.next().is_none(),
+        "more than one line on stdout: {text}"
+    );
     serde_json::from_str(first).expect("valid JSON")
 }
 
 #[test]
 fn json_has_the_promised_fields_and_nothing_else_on_stdout() {
     let out = sim(&["scenario", "rest-to-rest", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v = json_of(&out);
     for key in [
-        "scenario", "controller", "plant", "decoupling", "rmse", "final_error_m", "max_abs_lx", "max_abs_ly",
-        "t1_min", "t1_max", "max_abs_mpsi", "saturated_ticks", "diverged", "sim_seconds", "wall_seconds",
+        "scenario",
+        "controller",
+        "plant",
+        "decoupling",
+        "rmse",
+        "final_error_m",
+        "max_abs_lx",
+        "max_abs_ly",
+        "t1_min",
+        "t1_max",
+        "max_abs_mpsi",
+        "saturated_ticks",
+        "diverged",
+        "sim_seconds",
+        "wall_seconds",
     ] {
         assert!(v.get(key).is_some(), "missing {key} in {v}");
     }
@@ -38,7 +61,15 @@ fn json_has_the_promised_fields_and_nothing_else_on_stdout() {
 
 #[test]
 fn rigid_plant_defaults_to_body_decoupling() {
-    let v = json_of(&sim(&["scenario", "rest-to-rest", "--plant", "rigid", "--duration", "2", "--json"]));
+    let v = json_of(&sim(&[
+        "scenario",
+        "rest-to-rest",
+        "--plant",
+        "rigid",
+        "--duration",
+        "2",
+        "--json",
+    ]));
     assert_eq!(v["decoupling"], "body");
 }
 
@@ -48,18 +79,32 @@ fn compare_prints_table_1_with_the_papers_numbers() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("Robust IDA-PBC") && text.contains("IDA-PBC"));
-    assert!(text.contains("0.2022 0.1410 0.0604") && text.contains("1.3338 0.2719 0.0950"), "{text}");
+    assert!(
+        text.contains("0.2022 0.1410 0.0604") && text.contains("1.3338 0.2719 0.0950"),
+        "{text}"
+    );
 }
 
 #[test]
 fn divergence_is_reported_plainly_with_a_non_zero_exit() {
-    let out = sim(&["scenario", "rest-to-rest", "--plant", "rigid", "--decoupling", "paper", "--json"]);
+    let out = sim(&[
+        "scenario",
+        "rest-to-rest",
+        "--plant",
+        "rigid",
+        "--decoupling",
+        "paper",
+        "--json",
+    ]);
     assert_eq!(out.status.code(), Some(3));
     let v = json_of(&out);
     assert_eq!(v["diverged"], true);
     assert!(v["divergence"].as_str().unwrap().contains("at t ="));
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(!text.contains("NaN") && !text.contains("null,\"rmse\""), "{text}");
+    assert!(
+        !text.contains("NaN") && !text.contains("null,\"rmse\""),
+        "{text}"
+    );
     for axis in ["x", "y", "z"] {
         assert!(v["rmse"][axis].as_f64().unwrap().is_finite());
     }
@@ -72,8 +117,21 @@ fn csv_and_plot_are_written() {
     std::fs::create_dir_all(&dir).unwrap();
     let csv = dir.join("run.csv");
     let svg = dir.join("run.svg");
-    let out = sim(&["scenario", "helix", "--duration", "3", "--csv", csv.to_str().unwrap(), "--plot", svg.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = sim(&[
+        "scenario",
+        "helix",
+        "--duration",
+        "3",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--plot",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let header = lines.next().unwrap();
@@ -83,7 +141,11 @@ fn csv_and_plot_are_written() {
     assert_eq!(rows.len(), 301, "one row per controller tick, 0..=3 s");
     assert!(rows.iter().all(|r| r.split(',').count() == columns));
     let svg_text = std::fs::read_to_string(&svg).unwrap();
-    assert!(svg_text.starts_with("<svg") && svg_text.contains("T1 [N]") && svg_text.contains("top view"));
+    assert!(
+        svg_text.starts_with("<svg")
+            && svg_text.contains("T1 [N]")
+            && svg_text.contains("top view")
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -91,11 +153,23 @@ fn csv_and_plot_are_written() {
 fn bad_arguments_name_the_argument_and_exit_2() {
     let cases: &[(&[&str], &str)] = &[
         (&["scenario", "loop"], "loop"),
-        (&["scenario", "helix", "--controller", "pid"], "--controller"),
+        (
+            &["scenario", "helix", "--controller", "pid"],
+            "--controller",
+        ),
         (&["scenario", "helix", "--plant", "real"], "--plant"),
-        (&["scenario", "helix", "--disturbance", "0.8"], "--disturbance"),
-        (&["scenario", "helix", "--disturbance", "x@20"], "--disturbance"),
-        (&["scenario", "helix", "--disturbance", "nan@20"], "--disturbance"),
+        (
+            &["scenario", "helix", "--disturbance", "0.8"],
+            "--disturbance",
+        ),
+        (
+            &["scenario", "helix", "--disturbance", "x@20"],
+            "--disturbance",
+        ),
+        (
+            &["scenario", "helix", "--disturbance", "nan@20"],
+            "--disturbance",
+        ),
         (&["scenario", "helix", "--duration", "-1"], "--duration"),
         (&["scenario", "helix", "--duration", "inf"], "--duration"),
         (&["scenario", "helix", "--plant-dt", "0.003"], "--plant-dt"),
@@ -107,7 +181,10 @@ fn bad_arguments_name_the_argument_and_exit_2() {
         let out = sim(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(name), "{args:?}: stderr does not name {name}: {err}");
+        assert!(
+            err.contains(name),
+            "{args:?}: stderr does not name {name}: {err}"
+        );
         assert!(out.stdout.is_empty(), "{args:?} printed on stdout");
     }
 }

@@ -4,12 +4,16 @@
 use nalgebra::Vector3;
 use sim_bridge::plant::TrueState;
 use sim_bridge::scenario::{
-    self, ControllerKind, DecouplingKind, DisturbanceStep, Flight, FlightStats, PlantKind,
-    RunSpec, ScenarioKind, SensorNoise, TickRecord,
+    self, ControllerKind, DecouplingKind, DisturbanceStep, Flight, FlightStats, PlantKind, RunSpec,
+    ScenarioKind, SensorNoise, TickRecord,
 };
 use smh_firmware::{ControllerConfig, Decoupling, Gains, ReferenceSample, Trajectory, YawMode};
 
-fn run(scenario: ScenarioKind, controller: ControllerKind, plant: PlantKind) -> (FlightStats, Vec<TickRecord>) {
+fn run(
+    scenario: ScenarioKind,
+    controller: ControllerKind,
+    plant: PlantKind,
+) -> (FlightStats, Vec<TickRecord>) {
     let mut spec = RunSpec::paper(scenario);
     spec.controller = controller;
     spec.plant = plant;
@@ -21,15 +25,38 @@ fn run(scenario: ScenarioKind, controller: ControllerKind, plant: PlantKind) -> 
 
 #[test]
 fn helix_reproduces_table_1_robust_beats_the_paper_and_plain_shows_the_disturbance() {
-    let (robust, _) = run(ScenarioKind::Helix, ControllerKind::Robust, PlantKind::Paper);
-    let (plain, _) = run(ScenarioKind::Helix, ControllerKind::IdaPbc, PlantKind::Paper);
+    let (robust, _) = run(
+        ScenarioKind::Helix,
+        ControllerKind::Robust,
+        PlantKind::Paper,
+    );
+    let (plain, _) = run(
+        ScenarioKind::Helix,
+        ControllerKind::IdaPbc,
+        PlantKind::Paper,
+    );
     assert!(!robust.diverged && !plain.diverged);
     let r = robust.rmse;
-    assert!(r.x <= 0.2022 && r.y <= 0.1410 && r.z <= 0.0604, "robust RMSE {r:?}");
-    assert!((1.0..=1.7).contains(&plain.rmse.x), "plain x RMSE {}", plain.rmse.x);
-    assert!(plain.rmse.x > plain.rmse.y && plain.rmse.y > plain.rmse.z, "plain ordering {:?}", plain.rmse);
+    assert!(
+        r.x <= 0.2022 && r.y <= 0.1410 && r.z <= 0.0604,
+        "robust RMSE {r:?}"
+    );
+    assert!(
+        (1.0..=1.7).contains(&plain.rmse.x),
+        "plain x RMSE {}",
+        plain.rmse.x
+    );
+    assert!(
+        plain.rmse.x > plain.rmse.y && plain.rmse.y > plain.rmse.z,
+        "plain ordering {:?}",
+        plain.rmse
+    );
     assert!(r.x <= plain.rmse.x / 5.0);
-    assert!(robust.final_error_m < 0.02, "robust final error {}", robust.final_error_m);
+    assert!(
+        robust.final_error_m < 0.02,
+        "robust final error {}",
+        robust.final_error_m
+    );
 }
 
 #[test]
@@ -44,7 +71,10 @@ fn rest_to_rest_tracks_within_5_cm_and_settles_within_1_cm_of_the_goal() {
     });
     let e = s.stats.rmse;
     assert!(e.x <= 0.05 && e.y <= 0.05 && e.z <= 0.05, "RMSE {e:?}");
-    assert!(worst_after_15 < 0.01, "{worst_after_15} m from (5,5,5) after 15 s");
+    assert!(
+        worst_after_15 < 0.01,
+        "{worst_after_15} m from (5,5,5) after 15 s"
+    );
 }
 
 #[test]
@@ -61,8 +91,14 @@ fn limits_hold_on_every_tick_of_every_run() {
                     let mut ticks = 0;
                     scenario::run(&spec, |r| {
                         let c = &r.output.command;
-                        assert!(c.l_x.abs() <= lim.l_max && c.l_y.abs() <= lim.l_max, "{spec:?} {c:?}");
-                        assert!((lim.thrust_min..=lim.thrust_max).contains(&c.thrust), "{spec:?} {c:?}");
+                        assert!(
+                            c.l_x.abs() <= lim.l_max && c.l_y.abs() <= lim.l_max,
+                            "{spec:?} {c:?}"
+                        );
+                        assert!(
+                            (lim.thrust_min..=lim.thrust_max).contains(&c.thrust),
+                            "{spec:?} {c:?}"
+                        );
                         assert!(c.is_finite());
                         ticks += 1;
                     });
@@ -79,8 +115,15 @@ fn rigid_plant_with_body_decoupling_tracks_within_20_percent_of_the_paper_plant(
         let (paper, _) = run(scenario, ControllerKind::Robust, PlantKind::Paper);
         let (rigid, _) = run(scenario, ControllerKind::Robust, PlantKind::Rigid);
         assert!(!rigid.diverged);
-        for (a, b) in [(paper.rmse.x, rigid.rmse.x), (paper.rmse.y, rigid.rmse.y), (paper.rmse.z, rigid.rmse.z)] {
-            assert!((b - a).abs() <= 0.2 * a, "{scenario:?}: paper {a} rigid {b}");
+        for (a, b) in [
+            (paper.rmse.x, rigid.rmse.x),
+            (paper.rmse.y, rigid.rmse.y),
+            (paper.rmse.z, rigid.rmse.z),
+        ] {
+            assert!(
+                (b - a).abs() <= 0.2 * a,
+                "{scenario:?}: paper {a} rigid {b}"
+            );
         }
     }
 }
@@ -89,19 +132,31 @@ fn rigid_plant_with_body_decoupling_tracks_within_20_percent_of_the_paper_plant(
 /// scenario A's 45 deg heading is past the robust loop's ~42 deg stability limit.
 #[test]
 fn paper_decoupling_on_the_rigid_plant_diverges_in_a_and_survives_b() {
-    for (scenario, diverges) in [(ScenarioKind::RestToRest, true), (ScenarioKind::Helix, false)] {
+    for (scenario, diverges) in [
+        (ScenarioKind::RestToRest, true),
+        (ScenarioKind::Helix, false),
+    ] {
         let mut spec = RunSpec::paper(scenario);
         spec.plant = PlantKind::Rigid;
         spec.decoupling = DecouplingKind::Paper;
         let s = scenario::run(&spec, |_| {});
-        assert_eq!(s.stats.diverged, diverges, "{scenario:?}: {:?}", s.stats.divergence);
+        assert_eq!(
+            s.stats.diverged, diverges,
+            "{scenario:?}: {:?}",
+            s.stats.divergence
+        );
         if diverges {
             assert!(s.stats.divergence.as_deref().unwrap().contains("at t ="));
         }
     }
 }
 
-fn hold_flight(cfg: ControllerConfig, plant: PlantKind, initial: TrueState, duration_s: f64) -> Flight {
+fn hold_flight(
+    cfg: ControllerConfig,
+    plant: PlantKind,
+    initial: TrueState,
+    duration_s: f64,
+) -> Flight {
     Flight {
         controller: cfg,
         plant,
@@ -129,9 +184,16 @@ fn hover_is_an_equilibrium_of_both_plants() {
     for plant in [PlantKind::Paper, PlantKind::Rigid] {
         let initial = TrueState::at_rest(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros());
         let mut worst = 0.0f64;
-        let f = hold_flight(config_for(plant, Gains::SCENARIO_B, true), plant, initial, 10.0);
+        let f = hold_flight(
+            config_for(plant, Gains::SCENARIO_B, true),
+            plant,
+            initial,
+            10.0,
+        );
         scenario::fly(&f, |r| {
-            worst = worst.max((r.state.pos - Vector3::new(0.0, 0.0, 1.0)).amax()).max(r.state.eta.amax());
+            worst = worst
+                .max((r.state.pos - Vector3::new(0.0, 0.0, 1.0)).amax())
+                .max(r.state.eta.amax());
             assert!((r.output.command.thrust - 11.772).abs() < 1e-4);
             assert!(r.output.command.l_x.abs() < 1e-6 && r.output.command.l_y.abs() < 1e-6);
         });
@@ -143,11 +205,24 @@ fn hover_is_an_equilibrium_of_both_plants() {
 /// `e'' + kd e' + kp (1 + kI/g^2) e + (kd kI / g) zeta = 0`, `zeta' = kp e / g` (robust), or
 /// `e'' + kd e' + kp e = 0` (plain), from `e(0) = e0`, `e'(0) = 0`, `zeta(0) = 0`.
 #[allow(clippy::too_many_arguments)]
-fn channel_response(kp: f64, kd: f64, ki: f64, g: f64, robust: bool, e0: f64, t_end: f64, dt: f64) -> Vec<f64> {
+fn channel_response(
+    kp: f64,
+    kd: f64,
+    ki: f64,
+    g: f64,
+    robust: bool,
+    e0: f64,
+    t_end: f64,
+    dt: f64,
+) -> Vec<f64> {
     let f = |x: [f64; 3]| -> [f64; 3] {
         let [e, de, z] = x;
         if robust {
-            [de, -kd * de - kp * (1.0 + ki / (g * g)) * e - (kd * ki / g) * z, kp * e / g]
+            [
+                de,
+                -kd * de - kp * (1.0 + ki / (g * g)) * e - (kd * ki / g) * z,
+                kp * e / g,
+            ]
         } else {
             [de, -kd * de - kp * e, 0.0]
         }
@@ -159,7 +234,9 @@ fn channel_response(kp: f64, kd: f64, ki: f64, g: f64, robust: bool, e0: f64, t_
     let n = (t_end / dt).round() as usize;
     for _ in 0..n {
         for _ in 0..per_tick {
-            let add = |a: [f64; 3], b: [f64; 3], s: f64| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]];
+            let add = |a: [f64; 3], b: [f64; 3], s: f64| {
+                [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]
+            };
             let k1 = f(x);
             let k2 = f(add(x, k1, h / 2.0));
             let k3 = f(add(x, k2, h / 2.0));
@@ -174,7 +251,10 @@ fn channel_response(kp: f64, kd: f64, ki: f64, g: f64, robust: bool, e0: f64, t_
 }
 
 fn max_dev(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 /// An unsaturated offset in one channel decays as the spec's characteristic polynomial says.
@@ -192,15 +272,29 @@ fn each_channel_decays_as_its_characteristic_polynomial() {
     let gains = Gains::SCENARIO_B;
     let m_t = 1.2;
     // (channel, initial offset, tolerance as a fraction of the offset)
-    let cases = [(0usize, 0.05, 0.15), (1, 0.05, 0.15), (2, 0.05, 0.03), (3, 0.02, 0.03), (4, 0.02, 0.03), (5, 0.1, 0.03)];
+    let cases = [
+        (0usize, 0.05, 0.15),
+        (1, 0.05, 0.15),
+        (2, 0.05, 0.03),
+        (3, 0.02, 0.03),
+        (4, 0.02, 0.03),
+        (5, 0.1, 0.03),
+    ];
     for plant in [PlantKind::Paper, PlantKind::Rigid] {
         for robust in [false, true] {
             for (ch, e0, tol) in cases {
                 // The rigid plant's 20 ms servo lag sits inside the roll and pitch loops.
-                let tol = if plant == PlantKind::Rigid && (ch == 3 || ch == 4) { 0.10 } else { tol };
+                let tol = if plant == PlantKind::Rigid && (ch == 3 || ch == 4) {
+                    0.10
+                } else {
+                    tol
+                };
                 let mut q = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
                 q[ch] += e0;
-                let initial = TrueState::at_rest(Vector3::new(q[0], q[1], q[2]), Vector3::new(q[3], q[4], q[5]));
+                let initial = TrueState::at_rest(
+                    Vector3::new(q[0], q[1], q[2]),
+                    Vector3::new(q[3], q[4], q[5]),
+                );
                 let mut cfg = config_for(plant, gains, robust);
                 cfg.ts = 0.001;
                 let mut f = hold_flight(cfg, plant, initial, 8.0);
@@ -209,12 +303,29 @@ fn each_channel_decays_as_its_characteristic_polynomial() {
                 let stats = scenario::fly(&f, |r| errors.push(r.output.error[ch] as f64));
                 assert_eq!(stats.saturated_ticks, 0);
                 let g = if ch < 3 { 1.0 / m_t } else { 1.0 };
-                let (kp, kd, ki) = (gains.kp[ch] as f64, gains.kd[ch] as f64, gains.ki[ch] as f64);
-                let right = max_dev(&errors, &channel_response(kp, kd, ki, g, robust, e0, 8.0, 0.001));
-                let wrong = max_dev(&errors, &channel_response(1.25 * kp, 0.8 * kd, ki, g, robust, e0, 8.0, 0.001));
+                let (kp, kd, ki) = (
+                    gains.kp[ch] as f64,
+                    gains.kd[ch] as f64,
+                    gains.ki[ch] as f64,
+                );
+                let right = max_dev(
+                    &errors,
+                    &channel_response(kp, kd, ki, g, robust, e0, 8.0, 0.001),
+                );
+                let wrong = max_dev(
+                    &errors,
+                    &channel_response(1.25 * kp, 0.8 * kd, ki, g, robust, e0, 8.0, 0.001),
+                );
                 let what = format!("{plant:?} robust={robust} channel {ch}");
-                assert!(right <= tol * e0, "{what}: deviates {:.1} % from the polynomial", 100.0 * right / e0);
-                assert!(wrong >= 2.0 * right, "{what}: a wrong polynomial fits about as well");
+                assert!(
+                    right <= tol * e0,
+                    "{what}: deviates {:.1} % from the polynomial",
+                    100.0 * right / e0
+                );
+                assert!(
+                    wrong >= 2.0 * right,
+                    "{what}: a wrong polynomial fits about as well"
+                );
             }
         }
     }
@@ -231,16 +342,28 @@ fn robust_loop_rejects_a_constant_matched_disturbance_on_both_plants() {
     let m2 = 1.2f64 * 1.2;
     let zeta_inf: Vec<f64> = (0..6)
         .map(|i| {
-            let kp_big = if i < 3 { m2 * gains.kd[i] as f64 } else { gains.kd[i] as f64 };
+            let kp_big = if i < 3 {
+                m2 * gains.kd[i] as f64
+            } else {
+                gains.kd[i] as f64
+            };
             0.8 / (kp_big * gains.ki[i] as f64)
         })
         .collect();
     for plant in [PlantKind::Paper, PlantKind::Rigid] {
         for robust in [true, false] {
             let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
-            let mut f = hold_flight(config_for(plant, gains, robust), plant, start, if robust { 80.0 } else { 40.0 });
+            let mut f = hold_flight(
+                config_for(plant, gains, robust),
+                plant,
+                start,
+                if robust { 80.0 } else { 40.0 },
+            );
             f.trajectory = Trajectory::Hold(ReferenceSample::hold(Vector3::zeros(), 0.0));
-            f.disturbance = Some(DisturbanceStep { value: 0.8, start_s: 2.0 });
+            f.disturbance = Some(DisturbanceStep {
+                value: 0.8,
+                start_s: 2.0,
+            });
             let mut last = None;
             let (mut at_40, mut env_30_40, mut env_70_80) = (Vector3::zeros(), 0.0f64, 0.0f64);
             scenario::fly(&f, |r| {
@@ -259,10 +382,16 @@ fn robust_loop_rejects_a_constant_matched_disturbance_on_both_plants() {
             let last = last.unwrap();
             if robust {
                 assert!(at_40.amax() < 0.01, "{plant:?}: error {at_40:?} at 40 s");
-                assert!(env_70_80 < 0.5 * env_30_40, "{plant:?}: error envelope {env_30_40} -> {env_70_80}");
-                for i in 0..6 {
-                    let z = last.output.zeta[i] as f64;
-                    assert!((z - zeta_inf[i]).abs() <= 0.02 * zeta_inf[i], "{plant:?}: zeta[{i}] = {z}, want {}", zeta_inf[i]);
+                assert!(
+                    env_70_80 < 0.5 * env_30_40,
+                    "{plant:?}: error envelope {env_30_40} -> {env_70_80}"
+                );
+                for (i, (z, want)) in last.output.zeta.iter().zip(&zeta_inf).enumerate() {
+                    let z = *z as f64;
+                    assert!(
+                        (z - want).abs() <= 0.02 * want,
+                        "{plant:?}: zeta[{i}] = {z}, want {want}"
+                    );
                 }
             } else {
                 let p = last.state.pos;
@@ -270,7 +399,11 @@ fn robust_loop_rejects_a_constant_matched_disturbance_on_both_plants() {
                 // The spec says "y near 0.2 m"; the sign is negative: the 0.42 rad yaw offset
                 // and the roll offset turn the thrust (linear analysis gives -0.26 m).
                 assert!((p.y + 0.2).abs() < 0.1, "{plant:?}: plain y {}", p.y);
-                assert!((p.z - 0.8 / 1.2 / 5.0).abs() < 0.002, "{plant:?}: plain z {}", p.z);
+                assert!(
+                    (p.z - 0.8 / 1.2 / 5.0).abs() < 0.002,
+                    "{plant:?}: plain z {}",
+                    p.z
+                );
             }
         }
     }

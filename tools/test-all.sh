@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Runs every test of the project: the Rust workspace (unit, closed-loop, CLI, dialect) and the
+# Python tests (pymavlink against the generated dialect), in a virtual environment it makes
+# itself (.venv, git-ignored) from tests/python/requirements.txt.
+#
+# Usage: tools/test-all.sh            (from anywhere; needs cargo and python3)
+set -euo pipefail
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$repo"
+
+echo "== cargo test (workspace)"
+cargo test --workspace --all-targets
+
+echo "== python tests"
+venv="$repo/.venv"
+if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+fi
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+"$venv/bin/python" -m pytest -q tests/python
