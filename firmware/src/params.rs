@@ -1,0 +1,269 @@
+//! The parameter table behind the MAVLink parameter protocol: every tunable of the vehicle as
+//! a named value with a type, a range and a getter/setter on [`Settings`].
+//!
+//! PX4 conventions: at most 16-character names, REAL32 as float, integers as INT32 whose bits
+//! are copied bytewise into the float field of PARAM_VALUE / PARAM_SET.
+
+use crate::control::{ControllerConfig, Decoupling, Gains, YawMode};
+
+/// MAV_PARAM_TYPE values used on the wire.
+pub const MAV_PARAM_TYPE_INT32: u8 = 6;
+pub const MAV_PARAM_TYPE_REAL32: u8 = 9;
+
+/// Telemetry stream rates [Hz]; 0 switches a stream off.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TelemetryRates {
+    pub attitude_hz: f32,
+    pub local_position_hz: f32,
+    pub global_position_hz: f32,
+    pub position_target_hz: f32,
+    pub sys_status_hz: f32,
+    pub extended_sys_state_hz: f32,
+    pub home_position_hz: f32,
+    pub smh_actuators_hz: f32,
+    pub smh_controller_hz: f32,
+}
+
+impl Default for TelemetryRates {
+    fn default() -> Self {
+        TelemetryRates {
+            attitude_hz: 50.0,
+            local_position_hz: 50.0,
+            global_position_hz: 10.0,
+            position_target_hz: 10.0,
+            sys_status_hz: 1.0,
+            extended_sys_state_hz: 2.0,
+            home_position_hz: 0.5,
+            smh_actuators_hz: 10.0,
+            smh_controller_hz: 10.0,
+        }
+    }
+}
+
+/// Everything the parameter protocol can read and write.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    pub controller: ControllerConfig,
+    pub telemetry: TelemetryRates,
+}
+
+impl Default for Settings {
+    /// The paper's scenario B gains (the stiffer attitude loop of the two presets) with the
+    /// yaw given by the setpoint, as a multicopter user expects.
+    fn default() -> Self {
+        Settings {
+            controller: ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given),
+            telemetry: TelemetryRates::default(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamKind {
+    Real,
+    Int,
+}
+
+impl ParamKind {
+    pub fn mav_type(self) -> u8 {
+        match self {
+            ParamKind::Real => MAV_PARAM_TYPE_REAL32,
+            ParamKind::Int => MAV_PARAM_TYPE_INT32,
+        }
+    }
+}
+
+/// One parameter: name, type, inclusive range, and how to reach it in [`Settings`].
+pub struct ParamDef {
+    pub name: &'static str,
+    pub kind: ParamKind,
+    pub min: f32,
+    pub max: f32,
+    pub get: fn(&Settings) -> f32,
+    pub set: fn(&mut Settings, f32),
+}
+
+/// Why a PARAM_SET was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ParamError {
+    UnknownName,
+    WrongType,
+    NotFinite,
+    OutOfRange,
+    /// The value is in range but the resulting configuration is inconsistent (e.g. the
+    /// thrust floor above the ceiling).
+    Inconsistent,
+}
+
+macro_rules! gain {
+    ($name:literal, $field:ident, $i:literal, $max:literal) => {
+        ParamDef {
+            name: $name,
+            kind: ParamKind::Real,
+            min: 1e-3,
+            max: $max,
+            get: |s| s.controller.gains.$field[$i],
+            set: |s, v| s.controller.gains.$field[$i] = v,
+        }
+    };
+}
+
+macro_rules! real {
+    ($name:literal, $min:expr, $max:expr, $($path:ident).+) => {
+        ParamDef {
+            name: $name,
+            kind: ParamKind::Real,
+            min: $min,
+            max: $max,
+            get: |s| s.$($path).+,
+            set: |s, v| s.$($path).+ = v,
+        }
+    };
+}
+
+/// The table, in the order PARAM_REQUEST_LIST reports it.
+pub const PARAMS: &[ParamDef] = &[
+    gain!("SMH_KP_X", kp, 0, 100.0),
+    gain!("SMH_KP_Y", kp, 1, 100.0),
+    gain!("SMH_KP_Z", kp, 2, 100.0),
+    gain!("SMH_KP_ROLL", kp, 3, 1000.0),
+    gain!("SMH_KP_PITCH", kp, 4, 1000.0),
+    gain!("SMH_KP_YAW", kp, 5, 1000.0),
+    gain!("SMH_KD_X", kd, 0, 100.0),
+    gain!("SMH_KD_Y", kd, 1, 100.0),
+    gain!("SMH_KD_Z", kd, 2, 100.0),
+    gain!("SMH_KD_ROLL", kd, 3, 1000.0),
+    gain!("SMH_KD_PITCH", kd, 4, 1000.0),
+    gain!("SMH_KD_YAW", kd, 5, 1000.0),
+    gain!("SMH_KI_X", ki, 0, 100.0),
+    gain!("SMH_KI_Y", ki, 1, 100.0),
+    gain!("SMH_KI_Z", ki, 2, 100.0),
+    gain!("SMH_KI_ROLL", ki, 3, 100.0),
+    gain!("SMH_KI_PITCH", ki, 4, 100.0),
+    gain!("SMH_KI_YAW", ki, 5, 100.0),
+    ParamDef {
+        name: "SMH_ROBUST",
+        kind: ParamKind::Int,
+        min: 0.0,
+        max: 1.0,
+        get: |s| s.controller.robust as u8 as f32,
+        set: |s, v| s.controller.robust = v != 0.0,
+    },
+    ParamDef {
+        name: "SMH_DECOUPLING",
+        kind: ParamKind::Int,
+        min: 0.0,
+        max: 1.0,
+        get: |s| match s.controller.decoupling {
+            Decoupling::Paper => 0.0,
+            Decoupling::Body => 1.0,
+        },
+        set: |s, v| {
+            s.controller.decoupling = if v == 0.0 {
+                Decoupling::Paper
+            } else {
+                Decoupling::Body
+            }
+        },
+    },
+    ParamDef {
+        name: "SMH_YAW_MODE",
+        kind: ParamKind::Int,
+        min: 0.0,
+        max: 2.0,
+        get: |s| match s.controller.yaw_mode {
+            YawMode::Given => 0.0,
+            YawMode::Heading => 1.0,
+            YawMode::Error => 2.0,
+        },
+        set: |s, v| {
+            s.controller.yaw_mode = match v as i32 {
+                0 => YawMode::Given,
+                1 => YawMode::Heading,
+                _ => YawMode::Error,
+            }
+        },
+    },
+    real!("SMH_L_MAX", 1e-3, 0.2, controller.limits.l_max),
+    real!("SMH_THR_MIN", 0.1, 30.0, controller.limits.thrust_min),
+    real!("SMH_THR_MAX", 1.0, 30.0, controller.limits.thrust_max),
+    ParamDef {
+        name: "SMH_TILT_MAX",
+        kind: ParamKind::Real,
+        min: 1.0,
+        max: 60.0,
+        get: |s| s.controller.limits.tilt_max.to_degrees(),
+        set: |s, v| s.controller.limits.tilt_max = v.to_radians(),
+    },
+    real!("SMH_REF_BW", 5.0, 30.0, controller.filter_bandwidth),
+    real!("SMH_RATE_ATT", 0.0, 100.0, telemetry.attitude_hz),
+    real!("SMH_RATE_LPOS", 0.0, 100.0, telemetry.local_position_hz),
+    real!("SMH_RATE_GPOS", 0.0, 100.0, telemetry.global_position_hz),
+    real!("SMH_RATE_PTGT", 0.0, 100.0, telemetry.position_target_hz),
+    real!("SMH_RATE_SYS", 0.0, 100.0, telemetry.sys_status_hz),
+    real!("SMH_RATE_XSYS", 0.0, 100.0, telemetry.extended_sys_state_hz),
+    real!("SMH_RATE_HOME", 0.0, 100.0, telemetry.home_position_hz),
+    real!("SMH_RATE_ACT", 0.0, 100.0, telemetry.smh_actuators_hz),
+    real!("SMH_RATE_CTRL", 0.0, 100.0, telemetry.smh_controller_hz),
+];
+
+/// Index of a parameter by name; `name` may be NUL-padded as in PARAM_* messages.
+pub fn find(name: &[u8]) -> Option<usize> {
+    let end = name.iter().position(|&b| b == 0).unwrap_or(name.len());
+    let name = &name[..end];
+    PARAMS.iter().position(|p| p.name.as_bytes() == name)
+}
+
+/// The PARAM_VALUE float field for a value: REAL32 as is, INT32 bit-copied (PX4 bytewise).
+pub fn to_wire(def: &ParamDef, value: f32) -> f32 {
+    match def.kind {
+        ParamKind::Real => value,
+        ParamKind::Int => f32::from_bits(value as i32 as u32),
+    }
+}
+
+/// The value a PARAM_SET float field carries, for the parameter's own type.
+pub fn from_wire(def: &ParamDef, wire: f32) -> f32 {
+    match def.kind {
+        ParamKind::Real => wire,
+        ParamKind::Int => wire.to_bits() as i32 as f32,
+    }
+}
+
+impl Settings {
+    /// Current value of parameter `index`, if it exists.
+    pub fn get(&self, index: usize) -> Option<f32> {
+        PARAMS.get(index).map(|d| (d.get)(self))
+    }
+
+    /// Validates and applies a PARAM_SET. On success returns the new value as stored (read
+    /// back through the getter); on failure nothing changes.
+    pub fn set(&mut self, index: usize, wire: f32, wire_type: u8) -> Result<f32, ParamError> {
+        let def = PARAMS.get(index).ok_or(ParamError::UnknownName)?;
+        if wire_type != def.kind.mav_type() {
+            return Err(ParamError::WrongType);
+        }
+        let value = from_wire(def, wire);
+        if !value.is_finite() {
+            return Err(ParamError::NotFinite);
+        }
+        if value < def.min
+            || value > def.max
+            || (def.kind == ParamKind::Int && value.fract() != 0.0)
+        {
+            return Err(ParamError::OutOfRange);
+        }
+        let mut next = *self;
+        (def.set)(&mut next, value);
+        if !next.is_consistent() {
+            return Err(ParamError::Inconsistent);
+        }
+        *self = next;
+        Ok((def.get)(self))
+    }
+
+    fn is_consistent(&self) -> bool {
+        let l = &self.controller.limits;
+        l.thrust_min < l.thrust_max && self.controller.gains.is_valid()
+    }
+}
