@@ -11,6 +11,7 @@
 #![forbid(unsafe_code)]
 
 pub mod control;
+pub mod flight;
 pub mod frames;
 pub mod model;
 pub mod trajectory;

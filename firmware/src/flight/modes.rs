@@ -1,0 +1,919 @@
+//! The flight-mode state machine: arming, modes, landed detection, failsafes, auto-disarm.
+//! See the module documentation of [`super`] for the behaviour.
+
+use super::params::{FlightParams, OffboardLossAction};
+use super::shaper::{Goal, Shaper};
+use crate::control::{wrap_pi, VehicleState};
+use crate::trajectory::{Helix, Quintic, ReferenceSample, Trajectory};
+use heapless::Vec;
+#[allow(unused_imports)]
+use nalgebra::{ComplexField, RealField, Vector3};
+
+/// Largest offboard acceleration setpoint [m/s^2] (about 5 g).
+pub const MAX_SETPOINT_ACC: f32 = 50.0;
+/// Largest offboard yaw-rate setpoint [rad/s].
+pub const MAX_SETPOINT_YAW_RATE: f32 = 20.0;
+/// Largest peak acceleration of a rest-to-rest trajectory [m/s^2].
+pub const MAX_TRAJECTORY_ACC: f32 = 20.0;
+/// Longest rest-to-rest trajectory [us] (one hour).
+pub const MAX_TRAJECTORY_US: u64 = 3_600_000_000;
+/// A built-in trajectory starts only below this speed (reference and measured) [m/s].
+pub const TRAJECTORY_START_SPEED: f32 = 0.3;
+/// Arming (without force) is refused above this measured speed [m/s].
+pub const ARM_MAX_SPEED: f32 = 1.0;
+/// Tolerances at which a shaper-driven leg (takeoff, RTL climb and return) counts as done.
+const LEG_POS_TOL: f32 = 0.05;
+const LEG_VEL_TOL: f32 = 0.05;
+
+/// Flight modes (PX4 names in the docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FlightMode {
+    /// AUTO.LOITER: brake smoothly and hold the position where the reference stops. Boot mode.
+    Hold,
+    /// AUTO.TAKEOFF: climb to home + `MIS_TAKEOFF_ALT`, then Hold.
+    Takeoff,
+    /// AUTO.LAND: descend at `MPC_LAND_SPEED` where it is, detect the ground, auto-disarm.
+    Land,
+    /// OFFBOARD: follow [`OffboardSetpoint`]s.
+    Offboard,
+    /// AUTO.RTL: climb, return over home, land.
+    Rtl,
+    /// A built-in trajectory (entered only through [`FlightManager::fly_trajectory`]).
+    Trajectory,
+    /// POSCTL: accepted for clients that ask for it; with no stick input it behaves exactly
+    /// as Hold.
+    Posctl,
+}
+
+/// Like MAVLink's `MAV_LANDED_STATE` in EXTENDED_SYS_STATE.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LandedState {
+    OnGround,
+    Takeoff,
+    InAir,
+    Landing,
+}
+
+/// A built-in trajectory to fly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BuiltIn {
+    /// The paper's scenario B curve, [`Helix::scenario_b`], from the current hover position,
+    /// yaw kept.
+    Helix,
+    /// A [`Quintic`] rest-to-rest move from the current hover position to `target` (paper
+    /// frame) in `duration_us`; yaw turns (the shortest way) to `yaw`, or is kept if `None`.
+    RestToRest {
+        target: Vector3<f32>,
+        duration_us: u64,
+        yaw: Option<f32>,
+    },
+}
+
+/// Which built-in trajectory is flown (for progress reports).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BuiltInKind {
+    Helix,
+    RestToRest,
+}
+
+impl BuiltIn {
+    pub fn kind(&self) -> BuiltInKind {
+        match self {
+            BuiltIn::Helix => BuiltInKind::Helix,
+            BuiltIn::RestToRest { .. } => BuiltInKind::RestToRest,
+        }
+    }
+}
+
+/// Why the vehicle disarmed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DisarmReason {
+    /// A disarm command.
+    Command,
+    /// A forced disarm command (in the air).
+    Forced,
+    /// `COM_DISARM_LAND` after landing.
+    AutoLand,
+    /// `COM_DISARM_PRFLT` after arming without taking off.
+    AutoPreflight,
+}
+
+/// Something the node may report (STATUSTEXT).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FlightEvent {
+    ModeChanged(FlightMode),
+    Armed,
+    Disarmed(DisarmReason),
+    /// Offboard setpoints stopped for `COM_OF_LOSS_T`; the failsafe action follows (its
+    /// `ModeChanged` comes right after).
+    OffboardLost,
+    /// Left the ground (measured height above home + the land band).
+    LiftOff,
+    Landed,
+    TakeoffComplete,
+    TrajectoryComplete,
+}
+
+/// Why a command was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refusal {
+    /// The command needs the vehicle armed.
+    NotArmed,
+    /// Not allowed in the air (arm, disarm without force).
+    InAir,
+    /// Not allowed on the ground (RTL, built-in trajectories).
+    OnGround,
+    /// The vehicle state has a NaN/Inf.
+    NonFiniteState,
+    /// The vehicle moves too fast (arming, trajectory start).
+    Moving,
+    /// A failsafe is in force; command a mode first.
+    Failsafe,
+    /// Offboard needs a valid setpoint received within `COM_OF_LOSS_T`.
+    NoOffboardSignal,
+    /// A setpoint with a NaN/Inf or beyond `max_distance_m` / `max_speed_m_s` / the
+    /// acceleration and yaw-rate bounds.
+    InvalidSetpoint,
+    /// A setpoint combination that is not supported (nothing, or acceleration only).
+    UnsupportedSetpoint,
+    /// A trajectory that is non-finite, too far, too fast or of zero/absurd duration.
+    InvalidTrajectory,
+    /// Trajectory mode is entered with `fly_trajectory`, not `set_mode`.
+    UseFlyTrajectory,
+    /// Arming is not allowed in this mode (Land, RTL).
+    ModeNotArmable,
+    /// Parameters failed [`FlightParams::validate`].
+    InvalidParams,
+}
+
+impl Refusal {
+    /// True when retrying later may succeed (COMMAND_ACK TEMPORARILY_REJECTED rather than
+    /// DENIED).
+    pub fn is_temporary(&self) -> bool {
+        matches!(
+            self,
+            Refusal::NotArmed
+                | Refusal::InAir
+                | Refusal::OnGround
+                | Refusal::Moving
+                | Refusal::Failsafe
+                | Refusal::NoOffboardSignal
+                | Refusal::NonFiniteState
+        )
+    }
+
+    /// Short text for a STATUSTEXT (ASCII, under 50 characters).
+    pub fn text(&self) -> &'static str {
+        match self {
+            Refusal::NotArmed => "Denied: not armed",
+            Refusal::InAir => "Denied: vehicle in the air",
+            Refusal::OnGround => "Denied: vehicle on the ground",
+            Refusal::NonFiniteState => "Denied: vehicle state invalid",
+            Refusal::Moving => "Denied: vehicle moving",
+            Refusal::Failsafe => "Denied: failsafe active",
+            Refusal::NoOffboardSignal => "Denied: no offboard setpoint",
+            Refusal::InvalidSetpoint => "Setpoint rejected: invalid",
+            Refusal::UnsupportedSetpoint => "Setpoint rejected: unsupported",
+            Refusal::InvalidTrajectory => "Denied: invalid trajectory",
+            Refusal::UseFlyTrajectory => "Denied: use a trajectory command",
+            Refusal::ModeNotArmable => "Denied: cannot arm in this mode",
+            Refusal::InvalidParams => "Denied: invalid parameters",
+        }
+    }
+}
+
+/// One offboard setpoint (paper frame, z up, yaw CCW from North). `None` = ignored field
+/// (type_mask bit set). Which combinations do what: see [`super`].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct OffboardSetpoint {
+    pub pos: Option<Vector3<f32>>,
+    pub vel: Option<Vector3<f32>>,
+    pub acc: Option<Vector3<f32>>,
+    pub yaw: Option<f32>,
+    pub yaw_rate: Option<f32>,
+}
+
+/// What [`FlightManager::update`] produces each tick.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlightOutput {
+    /// The reference for the controller (always finite).
+    pub reference: ReferenceSample,
+    /// False when disarmed: the node then outputs the idle command, not the controller's.
+    pub motors_on: bool,
+    pub mode: FlightMode,
+    pub landed: LandedState,
+    pub armed: bool,
+    pub failsafe: bool,
+    /// While a built-in trajectory is flown: which, and the fraction flown in `[0, 1]`.
+    pub trajectory_progress: Option<(BuiltInKind, f32)>,
+    /// Events since the previous tick (oldest first; more than 4 carry over to next ticks).
+    pub events: Vec<FlightEvent, 4>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RtlPhase {
+    Climb,
+    Return,
+    Descend,
+}
+
+/// An offboard setpoint fed to the tracker as is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Direct {
+    pos: Vector3<f32>,
+    vel: Vector3<f32>,
+    acc: Vector3<f32>,
+    /// `(yaw, yaw_rate)` if the setpoint carries a yaw.
+    yaw: Option<(f32, f32)>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Flying {
+    traj: Trajectory,
+    kind: BuiltInKind,
+    start_us: u64,
+}
+
+/// The flight-mode manager. Plain data in, plain data out; the caller owns the clock.
+#[derive(Clone, Debug)]
+pub struct FlightManager {
+    params: FlightParams,
+    shaper: Shaper,
+    reference: ReferenceSample,
+    mode: FlightMode,
+    rtl_phase: RtlPhase,
+    rtl_alt: f32,
+    flying: Option<Flying>,
+    direct: Option<Direct>,
+    armed: bool,
+    failsafe: bool,
+    on_ground: bool,
+    /// Left the ground since arming.
+    flown: bool,
+    armed_at_us: u64,
+    /// When the ground was reached (or Land was commanded on the ground), for COM_DISARM_LAND.
+    landed_at_us: Option<u64>,
+    /// Since when the land detector's conditions hold.
+    ground_since_us: Option<u64>,
+    home: Vector3<f32>,
+    home_yaw: f32,
+    last_setpoint: Option<(OffboardSetpoint, u64)>,
+    rejected: u32,
+    pending: Vec<FlightEvent, 16>,
+}
+
+fn finite3(v: &Vector3<f32>) -> bool {
+    v.iter().all(|c| c.is_finite())
+}
+
+fn state_finite(s: &VehicleState) -> bool {
+    finite3(&s.pos) && finite3(&s.vel) && finite3(&s.eta) && finite3(&s.eta_dot)
+}
+
+impl FlightManager {
+    /// A disarmed manager on the ground in Hold, with home at `home` (heading `home_yaw`).
+    /// Refused if the parameters do not validate or the home is not finite.
+    pub fn new(params: FlightParams, home: Vector3<f32>, home_yaw: f32) -> Result<Self, Refusal> {
+        if !params.validate() {
+            return Err(Refusal::InvalidParams);
+        }
+        if !(finite3(&home) && home_yaw.is_finite()) {
+            return Err(Refusal::NonFiniteState);
+        }
+        let reference = ReferenceSample::hold(home, wrap_pi(home_yaw));
+        let shaper = Shaper::new(params.shaper, params.dt_s, &reference)
+            .map_err(|_| Refusal::InvalidParams)?;
+        Ok(FlightManager {
+            params,
+            shaper,
+            reference,
+            mode: FlightMode::Hold,
+            rtl_phase: RtlPhase::Climb,
+            rtl_alt: home.z,
+            flying: None,
+            direct: None,
+            armed: false,
+            failsafe: false,
+            on_ground: true,
+            flown: false,
+            armed_at_us: 0,
+            landed_at_us: None,
+            ground_since_us: None,
+            home,
+            home_yaw: wrap_pi(home_yaw),
+            last_setpoint: None,
+            rejected: 0,
+            pending: Vec::new(),
+        })
+    }
+
+    pub fn params(&self) -> &FlightParams {
+        &self.params
+    }
+
+    /// Replaces the parameters (refused whole if they do not validate); the reference is kept.
+    pub fn set_params(&mut self, params: FlightParams) -> Result<(), Refusal> {
+        if !params.validate() {
+            return Err(Refusal::InvalidParams);
+        }
+        let mut shaper = Shaper::new(params.shaper, params.dt_s, &self.reference)
+            .map_err(|_| Refusal::InvalidParams)?;
+        // Keep the goals: the state is the current reference already.
+        let g = self.shaper.goals();
+        let _ = shaper.set_goals(g[0], g[1], g[2]);
+        let _ = shaper.set_yaw_goal(g[3]);
+        self.shaper = shaper;
+        self.params = params;
+        Ok(())
+    }
+
+    pub fn mode(&self) -> FlightMode {
+        self.mode
+    }
+
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    pub fn failsafe(&self) -> bool {
+        self.failsafe
+    }
+
+    pub fn home(&self) -> Vector3<f32> {
+        self.home
+    }
+
+    pub fn home_yaw(&self) -> f32 {
+        self.home_yaw
+    }
+
+    /// The last reference produced (or the boot hold).
+    pub fn reference(&self) -> &ReferenceSample {
+        &self.reference
+    }
+
+    /// Number of offboard setpoints rejected so far (saturating).
+    pub fn rejected_setpoints(&self) -> u32 {
+        self.rejected
+    }
+
+    /// Sets home (refused if not finite). Arming also sets home to the position at arming,
+    /// as PX4 does.
+    pub fn set_home(&mut self, pos: Vector3<f32>, yaw: f32) -> Result<(), Refusal> {
+        if !(finite3(&pos) && yaw.is_finite()) {
+            return Err(Refusal::NonFiniteState);
+        }
+        self.home = pos;
+        self.home_yaw = wrap_pi(yaw);
+        Ok(())
+    }
+
+    pub fn landed_state(&self) -> LandedState {
+        if self.on_ground {
+            if self.armed && self.mode == FlightMode::Takeoff {
+                LandedState::Takeoff
+            } else {
+                LandedState::OnGround
+            }
+        } else {
+            match self.mode {
+                FlightMode::Takeoff => LandedState::Takeoff,
+                FlightMode::Land => LandedState::Landing,
+                FlightMode::Rtl if self.rtl_phase == RtlPhase::Descend => LandedState::Landing,
+                _ => LandedState::InAir,
+            }
+        }
+    }
+
+    fn push(&mut self, e: FlightEvent) {
+        if self.pending.is_full() {
+            self.pending.remove(0);
+        }
+        let _ = self.pending.push(e);
+    }
+
+    /// Switches the recorded mode (event on change) and restarts the shaper from the last
+    /// reference: every mode starts bumpless.
+    fn enter(&mut self, mode: FlightMode) {
+        if mode != self.mode {
+            self.push(FlightEvent::ModeChanged(mode));
+        }
+        self.mode = mode;
+        self.flying = None;
+        self.direct = None;
+        let _ = self.shaper.reset(&self.reference);
+    }
+
+    fn offboard_fresh(&self, now_us: u64) -> bool {
+        self.last_setpoint
+            .is_some_and(|(_, t)| now_us.saturating_sub(t) <= self.params.offboard_loss_timeout_us)
+    }
+
+    // ----- commands -------------------------------------------------------------------------
+
+    /// Arms. Without `force`: the state must be finite and at rest (below
+    /// [`ARM_MAX_SPEED`]), the vehicle on the ground, no failsafe in force, mode not Land/RTL.
+    /// With `force` only finiteness is checked. Arming when armed is Ok and changes nothing.
+    /// Sets home to the position (and yaw) at arming.
+    pub fn arm(&mut self, now_us: u64, state: &VehicleState, force: bool) -> Result<(), Refusal> {
+        if self.armed {
+            return Ok(());
+        }
+        if !state_finite(state) {
+            return Err(Refusal::NonFiniteState);
+        }
+        if !force {
+            if !self.on_ground {
+                return Err(Refusal::InAir);
+            }
+            if self.failsafe {
+                return Err(Refusal::Failsafe);
+            }
+            if matches!(self.mode, FlightMode::Land | FlightMode::Rtl) {
+                return Err(Refusal::ModeNotArmable);
+            }
+            if !(state.vel.norm() < ARM_MAX_SPEED) {
+                return Err(Refusal::Moving);
+            }
+        }
+        self.home = state.pos;
+        self.home_yaw = wrap_pi(state.eta.z);
+        self.reference = ReferenceSample::hold(state.pos, self.home_yaw);
+        let _ = self.shaper.reset(&self.reference);
+        self.armed = true;
+        self.on_ground = true;
+        self.flown = false;
+        self.armed_at_us = now_us;
+        self.landed_at_us = None;
+        self.ground_since_us = None;
+        self.push(FlightEvent::Armed);
+        match self.mode {
+            FlightMode::Offboard => {
+                if let Some((sp, _)) = self.last_setpoint {
+                    self.apply_offboard(&sp);
+                }
+            }
+            FlightMode::Land | FlightMode::Rtl | FlightMode::Takeoff | FlightMode::Trajectory => {
+                self.enter(FlightMode::Hold)
+            }
+            FlightMode::Hold | FlightMode::Posctl => {}
+        }
+        Ok(())
+    }
+
+    /// Disarms. Refused in the air unless `force`. Disarming when disarmed is Ok.
+    pub fn disarm(&mut self, _now_us: u64, force: bool) -> Result<(), Refusal> {
+        if !self.armed {
+            return Ok(());
+        }
+        if !self.on_ground && !force {
+            return Err(Refusal::InAir);
+        }
+        let reason = if self.on_ground {
+            DisarmReason::Command
+        } else {
+            DisarmReason::Forced
+        };
+        self.do_disarm(reason);
+        Ok(())
+    }
+
+    fn do_disarm(&mut self, reason: DisarmReason) {
+        self.armed = false;
+        self.on_ground = true;
+        self.landed_at_us = None;
+        self.ground_since_us = None;
+        self.push(FlightEvent::Disarmed(reason));
+        if matches!(
+            self.mode,
+            FlightMode::Takeoff | FlightMode::Land | FlightMode::Rtl | FlightMode::Trajectory
+        ) {
+            self.enter(FlightMode::Hold);
+        }
+    }
+
+    /// Commands a mode (see [`FlightMode`]). Setting the current mode again is Ok and changes
+    /// nothing. Clears the failsafe flag when accepted.
+    pub fn set_mode(&mut self, now_us: u64, mode: FlightMode) -> Result<(), Refusal> {
+        if mode == self.mode {
+            self.failsafe = false;
+            return Ok(());
+        }
+        match mode {
+            FlightMode::Hold | FlightMode::Posctl => {
+                self.enter(mode);
+                self.failsafe = false;
+                Ok(())
+            }
+            FlightMode::Takeoff => self.takeoff(now_us),
+            FlightMode::Land => self.land(now_us),
+            FlightMode::Rtl => self.rtl(),
+            FlightMode::Trajectory => Err(Refusal::UseFlyTrajectory),
+            FlightMode::Offboard => {
+                if !self.offboard_fresh(now_us) {
+                    return Err(Refusal::NoOffboardSignal);
+                }
+                self.enter(FlightMode::Offboard);
+                self.failsafe = false;
+                if let Some((sp, _)) = self.last_setpoint {
+                    if self.armed {
+                        self.apply_offboard(&sp);
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Takeoff: climb (holding xy) to home z + `MIS_TAKEOFF_ALT`, then Hold. Armed required.
+    pub fn takeoff(&mut self, now_us: u64) -> Result<(), Refusal> {
+        let _ = now_us;
+        if !self.armed {
+            return Err(Refusal::NotArmed);
+        }
+        if self.mode == FlightMode::Takeoff {
+            self.failsafe = false;
+            return Ok(());
+        }
+        self.enter(FlightMode::Takeoff);
+        self.failsafe = false;
+        let z = self.home.z + self.params.takeoff_alt_m;
+        let _ = self
+            .shaper
+            .set_goals(Goal::Velocity(0.0), Goal::Velocity(0.0), Goal::Position(z));
+        Ok(())
+    }
+
+    /// Land where it is (xy brakes and holds). Accepted disarmed too (then only the mode).
+    pub fn land(&mut self, now_us: u64) -> Result<(), Refusal> {
+        if self.mode != FlightMode::Land {
+            self.enter(FlightMode::Land);
+            self.start_descent(now_us);
+        }
+        self.failsafe = false;
+        Ok(())
+    }
+
+    fn start_descent(&mut self, now_us: u64) {
+        let vz = if self.on_ground {
+            if self.armed && self.landed_at_us.is_none() {
+                self.landed_at_us = Some(now_us);
+            }
+            0.0
+        } else {
+            -self.params.land_speed_m_s
+        };
+        let _ = self
+            .shaper
+            .set_goals(Goal::Velocity(0.0), Goal::Velocity(0.0), Goal::Velocity(vz));
+    }
+
+    fn rtl(&mut self) -> Result<(), Refusal> {
+        if !self.armed {
+            return Err(Refusal::NotArmed);
+        }
+        if self.on_ground {
+            return Err(Refusal::OnGround);
+        }
+        self.enter(FlightMode::Rtl);
+        self.failsafe = false;
+        self.rtl_phase = RtlPhase::Climb;
+        self.rtl_alt = self
+            .reference
+            .pos
+            .z
+            .max(self.home.z + self.params.rtl_return_alt_m);
+        let _ = self.shaper.set_goals(
+            Goal::Velocity(0.0),
+            Goal::Velocity(0.0),
+            Goal::Position(self.rtl_alt),
+        );
+        Ok(())
+    }
+
+    /// Flies a built-in trajectory from the current hover (reference position and yaw). In the
+    /// air only, armed, state finite, nearly at rest (reference and measured speed below
+    /// [`TRAJECTORY_START_SPEED`]). Any mode change or land aborts it (bumpless: the
+    /// reference brakes from where it was); completion switches to Hold.
+    pub fn fly_trajectory(
+        &mut self,
+        now_us: u64,
+        state: &VehicleState,
+        kind: BuiltIn,
+    ) -> Result<(), Refusal> {
+        if !self.armed {
+            return Err(Refusal::NotArmed);
+        }
+        if !state_finite(state) {
+            return Err(Refusal::NonFiniteState);
+        }
+        if self.on_ground {
+            return Err(Refusal::OnGround);
+        }
+        if !(state.vel.norm() < TRAJECTORY_START_SPEED
+            && self.reference.vel.norm() < TRAJECTORY_START_SPEED)
+        {
+            return Err(Refusal::Moving);
+        }
+        let origin = self.reference.pos;
+        let yaw = self.reference.yaw;
+        let traj = match kind {
+            BuiltIn::Helix => {
+                let mut h = Helix::scenario_b(origin);
+                h.yaw = yaw;
+                Trajectory::Helix(h)
+            }
+            BuiltIn::RestToRest {
+                target,
+                duration_us,
+                yaw: yaw_end,
+            } => {
+                let d = (target - origin).norm();
+                let t = duration_us as f32 * 1e-6;
+                let ok = finite3(&target)
+                    && yaw_end.is_none_or(|y| y.is_finite())
+                    && duration_us > 0
+                    && duration_us <= MAX_TRAJECTORY_US
+                    && d.is_finite()
+                    && 1.875 * d <= self.params.max_speed_m_s * t
+                    && 5.7735 * d <= MAX_TRAJECTORY_ACC * t * t;
+                if !ok {
+                    return Err(Refusal::InvalidTrajectory);
+                }
+                let mut q = Quintic::new(origin, target, duration_us, yaw);
+                q.yaw_end = yaw + wrap_pi(yaw_end.unwrap_or(yaw) - yaw);
+                Trajectory::Quintic(q)
+            }
+        };
+        let end = traj.sample(traj.duration_us()).pos;
+        if !((end - self.home).norm() <= self.params.max_distance_m) {
+            return Err(Refusal::InvalidTrajectory);
+        }
+        self.enter(FlightMode::Trajectory);
+        self.failsafe = false;
+        self.flying = Some(Flying {
+            traj,
+            kind: kind.kind(),
+            start_us: now_us,
+        });
+        Ok(())
+    }
+
+    /// An offboard setpoint. Validated whole: every given field finite, position within
+    /// `max_distance_m` of home, `|vel| <= max_speed_m_s`, `|acc| <= MAX_SETPOINT_ACC`,
+    /// `|yaw_rate| <= MAX_SETPOINT_YAW_RATE`, and a supported combination. A rejected setpoint
+    /// is counted and is not proof of life. An accepted one is stored (proof of life for
+    /// entering Offboard) and, in Offboard while armed, applied at once.
+    pub fn offboard_setpoint(&mut self, now_us: u64, sp: OffboardSetpoint) -> Result<(), Refusal> {
+        if let Err(e) = self.check_setpoint(&sp) {
+            self.rejected = self.rejected.saturating_add(1);
+            return Err(e);
+        }
+        self.last_setpoint = Some((sp, now_us));
+        if self.mode == FlightMode::Offboard && self.armed {
+            self.apply_offboard(&sp);
+        }
+        Ok(())
+    }
+
+    fn check_setpoint(&self, sp: &OffboardSetpoint) -> Result<(), Refusal> {
+        let p = &self.params;
+        let pos_ok = sp
+            .pos
+            .is_none_or(|v| finite3(&v) && (v - self.home).norm() <= p.max_distance_m);
+        let vel_ok = sp
+            .vel
+            .is_none_or(|v| finite3(&v) && v.norm() <= p.max_speed_m_s);
+        let acc_ok = sp
+            .acc
+            .is_none_or(|v| finite3(&v) && v.norm() <= MAX_SETPOINT_ACC);
+        let yaw_ok = sp.yaw.is_none_or(|y| y.is_finite());
+        let rate_ok = sp
+            .yaw_rate
+            .is_none_or(|r| r.is_finite() && r.abs() <= MAX_SETPOINT_YAW_RATE);
+        if !(pos_ok && vel_ok && acc_ok && yaw_ok && rate_ok) {
+            return Err(Refusal::InvalidSetpoint);
+        }
+        let any_motion = sp.pos.is_some() || sp.vel.is_some();
+        let any_yaw = sp.yaw.is_some() || sp.yaw_rate.is_some();
+        if !any_motion && (sp.acc.is_some() || !any_yaw) {
+            return Err(Refusal::UnsupportedSetpoint);
+        }
+        Ok(())
+    }
+
+    /// Points the reference at a (validated) setpoint. The shaper state is the current
+    /// reference, so the change is bumpless unless the setpoint is fed directly.
+    fn apply_offboard(&mut self, sp: &OffboardSetpoint) {
+        let z = Vector3::zeros();
+        self.direct = match (sp.pos, sp.vel) {
+            (Some(pos), Some(vel)) => Some(Direct {
+                pos,
+                vel,
+                acc: sp.acc.unwrap_or(z),
+                yaw: sp.yaw.map(|y| (y, sp.yaw_rate.unwrap_or(0.0))),
+            }),
+            _ => None,
+        };
+        let _ = match (sp.pos, sp.vel) {
+            (Some(_), Some(_)) => Ok(()),
+            (Some(p), None) => self.shaper.set_position_target(p),
+            (None, Some(v)) => self.shaper.set_velocity_target(v),
+            (None, None) => self.shaper.set_velocity_target(z),
+        };
+        let direct_yaw = self.direct.is_some_and(|d| d.yaw.is_some());
+        if !direct_yaw {
+            let _ = match (sp.yaw, sp.yaw_rate) {
+                (Some(y), _) => self.shaper.set_yaw_target(y),
+                (None, Some(r)) => self.shaper.set_yaw_rate_target(r),
+                (None, None) => self.shaper.set_yaw_rate_target(0.0),
+            };
+        }
+    }
+
+    // ----- the tick -------------------------------------------------------------------------
+
+    /// Advances everything by one controller tick.
+    pub fn update(&mut self, now_us: u64, state: &VehicleState) -> FlightOutput {
+        let finite = state_finite(state);
+        // Offboard loss (armed or not: PX4 leaves Offboard either way).
+        if self.mode == FlightMode::Offboard && !self.offboard_fresh(now_us) {
+            self.push(FlightEvent::OffboardLost);
+            match self.params.offboard_loss_action {
+                OffboardLossAction::Hold => self.enter(FlightMode::Hold),
+                OffboardLossAction::Land => {
+                    self.enter(FlightMode::Land);
+                    self.start_descent(now_us);
+                }
+            }
+            self.failsafe = true;
+        }
+        let mut progress = None;
+        if !self.armed {
+            let hold = if finite {
+                ReferenceSample::hold(state.pos, wrap_pi(state.eta.z))
+            } else {
+                ReferenceSample::hold(self.reference.pos, self.reference.yaw)
+            };
+            self.reference = hold;
+            let _ = self.shaper.reset(&hold);
+        } else {
+            progress = self.advance(now_us);
+            let mut r = self.shaper.sample();
+            r.yaw = wrap_pi(r.yaw);
+            if r.is_finite() {
+                self.reference = r;
+            } else {
+                self.reference = ReferenceSample::hold(self.reference.pos, self.reference.yaw);
+                let _ = self.shaper.reset(&self.reference);
+            }
+            if finite {
+                self.detect_ground(now_us, state);
+            }
+            self.auto_disarm(now_us);
+        }
+        let mut events = Vec::new();
+        while !events.is_full() && !self.pending.is_empty() {
+            let _ = events.push(self.pending.remove(0));
+        }
+        FlightOutput {
+            reference: self.reference,
+            motors_on: self.armed,
+            mode: self.mode,
+            landed: self.landed_state(),
+            armed: self.armed,
+            failsafe: self.failsafe,
+            trajectory_progress: progress,
+            events,
+        }
+    }
+
+    /// Steps the active mode; the shaper then holds the new reference.
+    fn advance(&mut self, now_us: u64) -> Option<(BuiltInKind, f32)> {
+        match self.mode {
+            FlightMode::Hold | FlightMode::Posctl | FlightMode::Land => {
+                self.shaper.step();
+            }
+            FlightMode::Takeoff => {
+                self.shaper.step();
+                if self.shaper.settled(LEG_POS_TOL, LEG_VEL_TOL) {
+                    self.push(FlightEvent::TakeoffComplete);
+                    self.reference = self.shaper.sample();
+                    self.enter(FlightMode::Hold);
+                }
+            }
+            FlightMode::Rtl => {
+                self.shaper.step();
+                if self.rtl_phase != RtlPhase::Descend
+                    && self.shaper.settled(LEG_POS_TOL, LEG_VEL_TOL)
+                {
+                    let _ = if self.rtl_phase == RtlPhase::Climb {
+                        self.rtl_phase = RtlPhase::Return;
+                        self.shaper.set_position_target(Vector3::new(
+                            self.home.x,
+                            self.home.y,
+                            self.rtl_alt,
+                        ))
+                    } else {
+                        self.rtl_phase = RtlPhase::Descend;
+                        self.shaper.set_velocity_target(Vector3::new(
+                            0.0,
+                            0.0,
+                            -self.params.land_speed_m_s,
+                        ))
+                    };
+                }
+            }
+            FlightMode::Offboard => {
+                self.shaper.step();
+                if let Some(d) = self.direct {
+                    let _ = self.shaper.reset_xyz(d.pos, d.vel, d.acc);
+                    if let Some((y, r)) = d.yaw {
+                        let _ = self.shaper.reset_yaw(y, r, 0.0);
+                    }
+                }
+            }
+            FlightMode::Trajectory => {
+                let Some(f) = self.flying else {
+                    // Not reachable (entered only with a trajectory); hold.
+                    self.enter(FlightMode::Hold);
+                    self.shaper.step();
+                    return None;
+                };
+                let elapsed = now_us.saturating_sub(f.start_us);
+                let duration = f.traj.duration_us();
+                let done = elapsed >= duration;
+                let s = f.traj.sample(elapsed.min(duration));
+                if self.shaper.reset(&s).is_err() {
+                    self.shaper.step();
+                }
+                if done {
+                    self.reference = self.shaper.sample();
+                    self.push(FlightEvent::TrajectoryComplete);
+                    self.enter(FlightMode::Hold);
+                    return Some((f.kind, 1.0));
+                }
+                return Some((f.kind, f.traj.progress(elapsed)));
+            }
+        }
+        None
+    }
+
+    /// Land detector (see [`super`]).
+    fn detect_ground(&mut self, now_us: u64, state: &VehicleState) {
+        let p = &self.params;
+        let tol = p.land_alt_tolerance_m;
+        if self.on_ground {
+            if state.pos.z > self.home.z + tol {
+                self.on_ground = false;
+                self.flown = true;
+                self.landed_at_us = None;
+                self.ground_since_us = None;
+                self.push(FlightEvent::LiftOff);
+            }
+            return;
+        }
+        let descending = self.mode == FlightMode::Land
+            || (self.mode == FlightMode::Rtl && self.rtl_phase == RtlPhase::Descend);
+        let near_home =
+            (state.pos.z - self.home.z).abs() < tol && self.reference.pos.z < self.home.z + tol;
+        let stalled = descending && self.reference.pos.z < state.pos.z - 2.0 * tol;
+        if state.vel.z.abs() < p.land_vz_max_m_s && (near_home || stalled) {
+            let since = *self.ground_since_us.get_or_insert(now_us);
+            if now_us.saturating_sub(since) >= p.land_detect_us {
+                self.on_ground = true;
+                self.landed_at_us = Some(now_us);
+                self.ground_since_us = None;
+                self.push(FlightEvent::Landed);
+                if descending {
+                    // Stop the descent smoothly (keeps pressing a little into the ground).
+                    let _ = self.shaper.set_goals(
+                        Goal::Velocity(0.0),
+                        Goal::Velocity(0.0),
+                        Goal::Velocity(0.0),
+                    );
+                }
+            }
+        } else {
+            self.ground_since_us = None;
+        }
+    }
+
+    fn auto_disarm(&mut self, now_us: u64) {
+        if !(self.armed && self.on_ground) {
+            return;
+        }
+        let p = &self.params;
+        if let Some(t) = self.landed_at_us {
+            if p.disarm_land_us > 0 && now_us.saturating_sub(t) >= p.disarm_land_us {
+                self.do_disarm(DisarmReason::AutoLand);
+            }
+        } else if !self.flown
+            && self.mode != FlightMode::Takeoff
+            && p.disarm_preflight_us > 0
+            && now_us.saturating_sub(self.armed_at_us) >= p.disarm_preflight_us
+        {
+            self.do_disarm(DisarmReason::AutoPreflight);
+        }
+    }
+}
