@@ -1,4 +1,6 @@
 //! SMH simulator library: plants, closed-loop scenario runner, logs and plots.
+pub mod ground;
 pub mod plant;
 pub mod report;
 pub mod scenario;
+pub mod sitl;
