@@ -1,6 +1,8 @@
 //! The C² setpoint shaper: limits, no overshoot, re-targeting continuity, yaw wrapping,
 //! velocity mode, refusal of non-finite input.
 
+#![allow(clippy::field_reassign_with_default)]
+
 use nalgebra::Vector3;
 use smh_firmware::control::wrap_pi;
 use smh_firmware::flight::{Goal, Shaper, ShaperLimits};
@@ -111,7 +113,7 @@ fn vertical_limits_are_asymmetric() {
     s.set_position_target(Vector3::zeros()).unwrap();
     let down = run(&mut s, 100.0);
     let vmin = down.iter().map(|r| r.vel.z).fold(0.0, f32::min);
-    assert!(vmin < -0.99 && vmin >= -1.0 - 1e-3, "descent {vmin}");
+    assert!((-1.0 - 1e-3..-0.99).contains(&vmin), "descent {vmin}");
 }
 
 #[test]

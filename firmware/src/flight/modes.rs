@@ -432,7 +432,8 @@ impl FlightManager {
             if matches!(self.mode, FlightMode::Land | FlightMode::Rtl) {
                 return Err(Refusal::ModeNotArmable);
             }
-            if !(state.vel.norm() < ARM_MAX_SPEED) {
+            let speed = state.vel.norm();
+            if speed.is_nan() || speed >= ARM_MAX_SPEED {
                 return Err(Refusal::Moving);
             }
         }
@@ -646,7 +647,8 @@ impl FlightManager {
             }
         };
         let end = traj.sample(traj.duration_us()).pos;
-        if !((end - self.home).norm() <= self.params.max_distance_m) {
+        let dist = (end - self.home).norm();
+        if dist.is_nan() || dist > self.params.max_distance_m {
             return Err(Refusal::InvalidTrajectory);
         }
         self.enter(FlightMode::Trajectory);

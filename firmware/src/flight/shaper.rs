@@ -284,7 +284,8 @@ impl Shaper {
         dt: f32,
         start: &ReferenceSample,
     ) -> Result<Self, ShaperError> {
-        if !limits.is_valid() || !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
+        let dt_ok = dt.is_finite() && dt > 0.0 && dt <= 1.0;
+        if !limits.is_valid() || !dt_ok {
             return Err(ShaperError::InvalidLimits);
         }
         let mut s = Shaper {
