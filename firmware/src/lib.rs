@@ -13,6 +13,7 @@
 pub mod control;
 pub mod flight;
 pub mod frames;
+pub mod link;
 pub mod model;
 pub mod trajectory;
 
