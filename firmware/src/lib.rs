@@ -15,6 +15,8 @@ pub mod flight;
 pub mod frames;
 pub mod link;
 pub mod model;
+pub mod node;
+pub mod params;
 pub mod trajectory;
 
 pub use control::{

@@ -5,6 +5,7 @@
 //! are copied bytewise into the float field of PARAM_VALUE / PARAM_SET.
 
 use crate::control::{ControllerConfig, Decoupling, Gains, YawMode};
+use crate::flight::{FlightParams, OffboardLossAction};
 
 /// MAV_PARAM_TYPE values used on the wire.
 pub const MAV_PARAM_TYPE_INT32: u8 = 6;
@@ -44,6 +45,7 @@ impl Default for TelemetryRates {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Settings {
     pub controller: ControllerConfig,
+    pub flight: FlightParams,
     pub telemetry: TelemetryRates,
 }
 
@@ -53,6 +55,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             controller: ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given),
+            flight: FlightParams::default(),
             telemetry: TelemetryRates::default(),
         }
     }
@@ -104,6 +107,20 @@ macro_rules! gain {
             max: $max,
             get: |s| s.controller.gains.$field[$i],
             set: |s, v| s.controller.gains.$field[$i] = v,
+        }
+    };
+}
+
+/// A duration parameter in seconds (PX4 style, REAL32) over an integer microsecond field.
+macro_rules! seconds {
+    ($name:literal, $min:expr, $max:expr, $($path:ident).+) => {
+        ParamDef {
+            name: $name,
+            kind: ParamKind::Real,
+            min: $min,
+            max: $max,
+            get: |s| s.$($path).+ as f32 * 1e-6,
+            set: |s, v| s.$($path).+ = (v as f64 * 1e6) as u64,
         }
     };
 }
@@ -196,6 +213,49 @@ pub const PARAMS: &[ParamDef] = &[
         set: |s, v| s.controller.limits.tilt_max = v.to_radians(),
     },
     real!("SMH_REF_BW", 5.0, 30.0, controller.filter_bandwidth),
+    real!("MIS_TAKEOFF_ALT", 0.5, 100.0, flight.takeoff_alt_m),
+    real!("RTL_RETURN_ALT", 0.0, 150.0, flight.rtl_return_alt_m),
+    seconds!("COM_OF_LOSS_T", 0.1, 60.0, flight.offboard_loss_timeout_us),
+    ParamDef {
+        name: "COM_OBL_RC_ACT",
+        kind: ParamKind::Int,
+        // PX4 numbering: 4 = Land, 5 = Hold (the two actions this vehicle offers).
+        min: 4.0,
+        max: 5.0,
+        get: |s| match s.flight.offboard_loss_action {
+            OffboardLossAction::Land => 4.0,
+            OffboardLossAction::Hold => 5.0,
+        },
+        set: |s, v| {
+            s.flight.offboard_loss_action = if v == 4.0 {
+                OffboardLossAction::Land
+            } else {
+                OffboardLossAction::Hold
+            }
+        },
+    },
+    seconds!("COM_DISARM_LAND", 0.0, 600.0, flight.disarm_land_us),
+    seconds!("COM_DISARM_PRFLT", 0.0, 600.0, flight.disarm_preflight_us),
+    real!("MPC_XY_VEL_MAX", 0.1, 20.0, flight.shaper.h_vel),
+    real!("MPC_ACC_HOR", 0.1, 20.0, flight.shaper.h_acc),
+    ParamDef {
+        // One jerk limit for the horizontal and vertical shaper axes, as in PX4's auto modes.
+        name: "MPC_JERK_AUTO",
+        kind: ParamKind::Real,
+        min: 0.5,
+        max: 100.0,
+        get: |s| s.flight.shaper.h_jerk,
+        set: |s, v| {
+            s.flight.shaper.h_jerk = v;
+            s.flight.shaper.v_jerk = v;
+        },
+    },
+    real!("MPC_Z_VEL_MAX_UP", 0.1, 10.0, flight.shaper.up_vel),
+    real!("MPC_Z_VEL_MAX_DN", 0.1, 10.0, flight.shaper.down_vel),
+    // Vertical acceleration limit, up and down alike (PX4 splits it into UP and DOWN).
+    real!("MPC_ACC_UP_MAX", 0.1, 20.0, flight.shaper.v_acc),
+    real!("MPC_YAWRAUTO_MAX", 0.05, 10.0, flight.shaper.yaw_rate),
+    real!("MPC_LAND_SPEED", 0.1, 5.0, flight.land_speed_m_s),
     real!("SMH_RATE_ATT", 0.0, 100.0, telemetry.attitude_hz),
     real!("SMH_RATE_LPOS", 0.0, 100.0, telemetry.local_position_hz),
     real!("SMH_RATE_GPOS", 0.0, 100.0, telemetry.global_position_hz),
@@ -206,6 +266,11 @@ pub const PARAMS: &[ParamDef] = &[
     real!("SMH_RATE_ACT", 0.0, 100.0, telemetry.smh_actuators_hz),
     real!("SMH_RATE_CTRL", 0.0, 100.0, telemetry.smh_controller_hz),
 ];
+
+/// A finite value without a fractional part (no_std has no `f32::fract`).
+pub(crate) fn is_whole(v: f32) -> bool {
+    v.is_finite() && v.abs() < 9.0e15 && v == (v as i64) as f32
+}
 
 /// Index of a parameter by name; `name` may be NUL-padded as in PARAM_* messages.
 pub fn find(name: &[u8]) -> Option<usize> {
@@ -247,10 +312,7 @@ impl Settings {
         if !value.is_finite() {
             return Err(ParamError::NotFinite);
         }
-        if value < def.min
-            || value > def.max
-            || (def.kind == ParamKind::Int && value.fract() != 0.0)
-        {
+        if value < def.min || value > def.max || (def.kind == ParamKind::Int && !is_whole(value)) {
             return Err(ParamError::OutOfRange);
         }
         let mut next = *self;
@@ -264,6 +326,6 @@ impl Settings {
 
     fn is_consistent(&self) -> bool {
         let l = &self.controller.limits;
-        l.thrust_min < l.thrust_max && self.controller.gains.is_valid()
+        l.thrust_min < l.thrust_max && self.controller.gains.is_valid() && self.flight.validate()
     }
 }

@@ -1,0 +1,302 @@
+//! COMMAND_LONG / COMMAND_INT: every command addressed to us is acked exactly once per
+//! reception, within the call that received it. Handling is idempotent (a retry of an
+//! accepted command is accepted again).
+
+use super::telemetry::{Override, Stream};
+use super::{Node, FORCE_MAGIC};
+use crate::flight::{BuiltIn, FlightMode, Refusal};
+use crate::frames;
+use crate::link::{Frame, Priority, MAX_FRAME_LEN};
+use crate::params::is_whole;
+use nalgebra::Vector3;
+use smh_dialect::smh::{
+    MavSeverity, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA, HOME_POSITION_DATA,
+    MESSAGE_INTERVAL_DATA,
+};
+use smh_dialect::MessageData;
+
+/// MAV_RESULT values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum CmdResult {
+    Accepted = 0,
+    TemporarilyRejected = 1,
+    Denied = 2,
+    Unsupported = 3,
+}
+
+/// MAV_CMD ids the node handles.
+pub mod cmd {
+    pub const NAV_RETURN_TO_LAUNCH: u16 = 20;
+    pub const NAV_LAND: u16 = 21;
+    pub const NAV_TAKEOFF: u16 = 22;
+    pub const DO_SET_MODE: u16 = 176;
+    pub const GET_HOME_POSITION: u16 = 410;
+    pub const COMPONENT_ARM_DISARM: u16 = 400;
+    pub const GET_MESSAGE_INTERVAL: u16 = 510;
+    pub const SET_MESSAGE_INTERVAL: u16 = 511;
+    pub const REQUEST_MESSAGE: u16 = 512;
+    pub const REQUEST_AUTOPILOT_CAPABILITIES: u16 = 520;
+    pub const SMH_FLY_TRAJECTORY: u16 = smh_dialect::MAV_CMD_SMH_FLY_TRAJECTORY_ID;
+}
+
+/// A command's parameters as read from the raw payload (so that ids and frames the dialect's
+/// enums do not know still reach us). COMMAND_INT's x, y arrive as integers and z as a float.
+struct Params([f32; 7]);
+
+fn f32_at(p: &[u8], i: usize) -> f32 {
+    f32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
+}
+
+fn i32_at(p: &[u8], i: usize) -> i32 {
+    i32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
+}
+
+/// A required parameter: finite, or the command is DENIED.
+fn required(v: f32) -> Result<f32, CmdResult> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(CmdResult::Denied)
+    }
+}
+
+/// An optional parameter: NaN means "not set" (MAVSDK sends NaN for unused params); an
+/// infinity is refused.
+fn optional(v: f32) -> Result<Option<f32>, CmdResult> {
+    if v.is_nan() {
+        Ok(None)
+    } else if v.is_finite() {
+        Ok(Some(v))
+    } else {
+        Err(CmdResult::Denied)
+    }
+}
+
+impl Node {
+    pub(super) fn handle_command_frame(&mut self, f: &Frame) {
+        let p = &f.payload;
+        let target_system = p[30];
+        let target_component = p[31];
+        if !self.for_us(target_system, target_component) {
+            return;
+        }
+        let Some(id) = f.command_id() else {
+            return;
+        };
+        let params = if f.msg_id == COMMAND_INT_DATA::ID {
+            // x, y: local positions in 1e-4 m for local frames (we support LOCAL_NED only).
+            let frame = p[32];
+            let xy_scale = if frame == 1 { 1e-4 } else { f32::NAN };
+            Params([
+                f32_at(p, 0),
+                f32_at(p, 4),
+                f32_at(p, 8),
+                f32_at(p, 12),
+                i32_at(p, 16) as f32 * xy_scale,
+                i32_at(p, 20) as f32 * xy_scale,
+                f32_at(p, 24),
+            ])
+        } else {
+            Params(core::array::from_fn(|i| f32_at(p, 4 * i)))
+        };
+        self.stats.commands = self.stats.commands.wrapping_add(1);
+        let result = match self.run_command(id, &params.0, f) {
+            Ok(()) => CmdResult::Accepted,
+            Err(r) => r,
+        };
+        self.send_ack(id, result, f.sysid, f.compid);
+        // What a client sees in the next HEARTBEAT must reflect an accepted command.
+        self.scheduler.expedite(Stream::Heartbeat, self.now_us);
+    }
+
+    fn send_ack(&mut self, command: u16, result: CmdResult, to_system: u8, to_component: u8) {
+        // command u16, result u8, progress u8, result_param2 i32, target_system, target_component
+        let mut payload = [0u8; 10];
+        payload[..2].copy_from_slice(&command.to_le_bytes());
+        payload[2] = result as u8;
+        payload[8] = to_system;
+        payload[9] = to_component;
+        let mut frame = [0u8; MAX_FRAME_LEN];
+        if let Some(n) = self.encoder.encode_payload(
+            COMMAND_ACK_DATA::ID,
+            COMMAND_ACK_DATA::EXTRA_CRC,
+            &payload,
+            &mut frame,
+        ) {
+            self.queue.push(Priority::Critical, &frame[..n]);
+        }
+    }
+
+    fn flight_result(&mut self, r: Result<(), Refusal>) -> Result<(), CmdResult> {
+        r.map_err(|e| {
+            self.status_text(MavSeverity::MAV_SEVERITY_WARNING, e.text());
+            // PX4 answers DENIED to refused arming, disarming and mode changes; only what a
+            // retry in a moment may fix is TEMPORARILY_REJECTED. MAVSDK maps both to "denied".
+            match e {
+                Refusal::NoOffboardSignal | Refusal::Moving => CmdResult::TemporarilyRejected,
+                _ => CmdResult::Denied,
+            }
+        })
+    }
+
+    fn run_command(&mut self, id: u16, p: &[f32; 7], f: &Frame) -> Result<(), CmdResult> {
+        let now = self.now_us;
+        let state = self.state;
+        match id {
+            cmd::COMPONENT_ARM_DISARM => {
+                let arm = required(p[0])?;
+                let force = p[1] == FORCE_MAGIC;
+                let r = if arm == 1.0 {
+                    self.flight.arm(now, &state, force)
+                } else if arm == 0.0 {
+                    self.flight.disarm(now, force)
+                } else {
+                    return Err(CmdResult::Denied);
+                };
+                self.flight_result(r)
+            }
+            cmd::DO_SET_MODE => self.do_set_mode(p[0], p[1], p[2]),
+            cmd::NAV_TAKEOFF => {
+                // PX4: climbs to MIS_TAKEOFF_ALT; a finite p7 (AMSL altitude) is not used here.
+                let r = self.flight.takeoff(now);
+                self.flight_result(r)
+            }
+            cmd::NAV_LAND => {
+                let r = self.flight.land(now);
+                self.flight_result(r)
+            }
+            cmd::NAV_RETURN_TO_LAUNCH => {
+                let r = self.flight.set_mode(now, FlightMode::Rtl);
+                self.flight_result(r)
+            }
+            cmd::SET_MESSAGE_INTERVAL => {
+                let msg_id = required(p[0])?;
+                let interval = required(p[1])?;
+                let stream = stream_of(msg_id).ok_or(CmdResult::Unsupported)?;
+                let o = if interval == -1.0 {
+                    Override::Off
+                } else if interval == 0.0 {
+                    Override::Default
+                } else if interval > 0.0 && interval < 100e6 {
+                    Override::Interval(interval as u64)
+                } else {
+                    return Err(CmdResult::Denied);
+                };
+                if self.scheduler.set(stream, o, now) {
+                    Ok(())
+                } else {
+                    Err(CmdResult::Denied)
+                }
+            }
+            cmd::GET_MESSAGE_INTERVAL => {
+                let msg_id = required(p[0])?;
+                let stream = stream_of(msg_id).ok_or(CmdResult::Unsupported)?;
+                let interval_us = match self.scheduler.interval_us(stream, &self.settings.telemetry)
+                {
+                    Some(i) => i.min(i32::MAX as u64) as i32,
+                    None => -1,
+                };
+                let m = MESSAGE_INTERVAL_DATA {
+                    interval_us,
+                    message_id: stream.msg_id() as u16,
+                };
+                self.push(&m);
+                Ok(())
+            }
+            cmd::REQUEST_MESSAGE => {
+                let msg_id = required(p[0])?;
+                self.send_requested(msg_id)
+            }
+            cmd::REQUEST_AUTOPILOT_CAPABILITIES => {
+                let m = self.autopilot_version();
+                self.push(&m);
+                Ok(())
+            }
+            cmd::GET_HOME_POSITION => {
+                let m = self.home_position();
+                self.push(&m);
+                Ok(())
+            }
+            cmd::SMH_FLY_TRAJECTORY => self.fly_trajectory(p),
+            _ => {
+                let _ = f;
+                Err(CmdResult::Unsupported)
+            }
+        }
+    }
+
+    /// DO_SET_MODE (and legacy SET_MODE): p1 = base mode flags (must hold
+    /// CUSTOM_MODE_ENABLED; the SAFETY_ARMED bit is ignored, it is no arm request),
+    /// p2 = PX4 main mode, p3 = sub mode.
+    pub(super) fn do_set_mode(&mut self, base: f32, main: f32, sub: f32) -> Result<(), CmdResult> {
+        let base = required(base)?;
+        let main = required(main)?;
+        let sub = optional(sub)?.unwrap_or(0.0);
+        if !(0.0..=255.0).contains(&base) || (base as u32) & 1 == 0 {
+            return Err(CmdResult::Denied);
+        }
+        let mode = match (main as u32, sub as u32) {
+            _ if !is_whole(main) || !is_whole(sub) => return Err(CmdResult::Denied),
+            (3, _) => FlightMode::Posctl,
+            (4, 3) => FlightMode::Hold,
+            (4, 2) => FlightMode::Takeoff,
+            (4, 6) => FlightMode::Land,
+            (4, 5) => FlightMode::Rtl,
+            (6, _) => FlightMode::Offboard,
+            // MISSION without a mission, MANUAL/ALTCTL/ACRO/STABILIZED without sticks.
+            _ => return Err(CmdResult::Denied),
+        };
+        let r = self.flight.set_mode(self.now_us, mode);
+        self.flight_result(r)
+    }
+
+    fn send_requested(&mut self, msg_id: f32) -> Result<(), CmdResult> {
+        if msg_id == AUTOPILOT_VERSION_DATA::ID as f32 {
+            let m = self.autopilot_version();
+            self.push(&m);
+        } else if msg_id == HOME_POSITION_DATA::ID as f32 {
+            let m = self.home_position();
+            self.push(&m);
+        } else if let Some(s) = stream_of(msg_id) {
+            self.send_stream(s, Priority::High);
+        } else {
+            return Err(CmdResult::Denied);
+        }
+        Ok(())
+    }
+
+    /// MAV_CMD_SMH_FLY_TRAJECTORY: p1 = 1 helix (scenario B's curve from the current hover),
+    /// 2 rest-to-rest to (p5, p6, p7) LOCAL_NED over p2 seconds (NaN/0: 10 s), p4 = yaw
+    /// (NED, NaN keeps the current one).
+    fn fly_trajectory(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        let kind = required(p[0])?;
+        let built_in = if kind == 1.0 {
+            BuiltIn::Helix
+        } else if kind == 2.0 {
+            let duration_s = optional(p[1])?.filter(|d| *d != 0.0).unwrap_or(10.0);
+            if !(0.5..=3600.0).contains(&duration_s) {
+                return Err(CmdResult::Denied);
+            }
+            let target_ned = Vector3::new(required(p[4])?, required(p[5])?, required(p[6])?);
+            let yaw = optional(p[3])?.map(frames::paper_yaw_from_ned);
+            BuiltIn::RestToRest {
+                target: frames::paper_from_ned(&target_ned),
+                duration_us: (duration_s * 1e6) as u64,
+                yaw,
+            }
+        } else {
+            return Err(CmdResult::Denied);
+        };
+        let (now, state) = (self.now_us, self.state);
+        let r = self.flight.fly_trajectory(now, &state, built_in);
+        self.flight_result(r)
+    }
+}
+
+fn stream_of(msg_id: f32) -> Option<Stream> {
+    if !(0.0..=16_777_215.0).contains(&msg_id) || !is_whole(msg_id) {
+        return None;
+    }
+    Stream::from_msg_id(msg_id as u32)
+}

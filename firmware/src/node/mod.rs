@@ -1,0 +1,794 @@
+//! The vehicle's MAVLink node: bytes in, bytes out, `now` given by the caller.
+//!
+//! It owns the flight-mode state machine ([`crate::flight`]), the controller and the
+//! parameters, and speaks the PX4 flavour of MAVLink that MAVSDK, pymavlink and MAVProxy
+//! expect (`shared/design/mavlink-wire.md`). It owns no socket and no clock: the SITL bridge
+//! feeds it UDP datagrams, the board feeds it UART bytes, and both call [`Node::tick`] at the
+//! controller rate with the state estimate and the time.
+//!
+//! Everything inside is in the paper's frame (z up); [`crate::frames`] converts at the edge.
+
+mod commands;
+mod setpoint;
+pub mod telemetry;
+
+use crate::control::{Command, Controller, SatFlags, TickOutput, VehicleState};
+use crate::flight::{FlightEvent, FlightManager, FlightMode, FlightOutput, LandedState};
+use crate::frames;
+use crate::link::{Encoder, Frame, Parser, ParserStats, Priority, TxQueue};
+use crate::params::{self, Settings, PARAMS};
+use crate::trajectory::ReferenceSample;
+use nalgebra::Vector3;
+use smh_dialect::smh::*;
+use smh_dialect::MessageData;
+use telemetry::{Scheduler, Stream};
+
+/// Links the node keeps separate parsers for (e.g. GCS UDP, API UDP, UART, spare).
+pub const MAX_LINKS: usize = 4;
+/// Our component id: MAV_COMP_ID_AUTOPILOT1 (MAVSDK looks for it).
+pub const COMP_ID: u8 = 1;
+/// PX4's magic for a forced arm/disarm.
+pub const FORCE_MAGIC: f32 = 21196.0;
+/// PARAM_VALUE messages sent per tick while answering PARAM_REQUEST_LIST.
+const PARAMS_PER_TICK: usize = 8;
+
+/// Where the local origin is on the globe, for GLOBAL_POSITION_INT and HOME_POSITION.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GeoOrigin {
+    /// Latitude [1e-7 deg].
+    pub lat_e7: i32,
+    /// Longitude [1e-7 deg].
+    pub lon_e7: i32,
+    /// Altitude of the local origin [mm AMSL].
+    pub alt_mm: i32,
+}
+
+impl Default for GeoOrigin {
+    /// PX4 SITL's default home (Zurich).
+    fn default() -> Self {
+        GeoOrigin {
+            lat_e7: 473_977_420,
+            lon_e7: 85_455_940,
+            alt_mm: 488_000,
+        }
+    }
+}
+
+/// Counters the node reports (SYS_STATUS, console, tests).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NodeStats {
+    pub frames_in: u32,
+    /// Frames addressed to another system or component (ignored).
+    pub frames_not_for_us: u32,
+    pub commands: u32,
+    pub setpoints_rejected: u32,
+    pub params_rejected: u32,
+    /// Frames the send queue dropped (lowest priority first).
+    pub tx_dropped: u32,
+}
+
+/// The actuator command the node wants applied until the next tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActuatorOutput {
+    pub command: Command,
+    /// False when disarmed: the caller cuts the rotor (the command is then idle).
+    pub motors_on: bool,
+    pub flags: SatFlags,
+}
+
+pub struct Node {
+    sysid: u8,
+    origin: GeoOrigin,
+    settings: Settings,
+    flight: FlightManager,
+    controller: Controller,
+    parsers: [Parser; MAX_LINKS],
+    encoder: Encoder,
+    queue: TxQueue,
+    scheduler: Scheduler,
+    stats: NodeStats,
+    now_us: u64,
+    /// Last state estimate and tick results, for telemetry.
+    state: VehicleState,
+    last_flight: Option<FlightOutput>,
+    last_tick: Option<TickOutput>,
+    last_output: ActuatorOutput,
+    /// Next parameter index to send for PARAM_REQUEST_LIST, if a listing is running.
+    param_cursor: Option<usize>,
+}
+
+impl Node {
+    /// A node with system id `sysid` (1..=254; 0 and 255 are replaced by 1), the default
+    /// settings, booting landed and disarmed in HOLD.
+    pub fn new(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
+        let sysid = if sysid == 0 || sysid == 255 { 1 } else { sysid };
+        Node {
+            sysid,
+            origin,
+            flight: FlightManager::new(settings.flight, Vector3::zeros(), 0.0).unwrap_or_else(
+                |_| {
+                    FlightManager::new(Default::default(), Vector3::zeros(), 0.0)
+                        .expect("defaults are valid")
+                },
+            ),
+            controller: Controller::new(settings.controller),
+            settings,
+            parsers: core::array::from_fn(|_| Parser::new()),
+            encoder: Encoder::new(sysid, COMP_ID),
+            queue: TxQueue::new(),
+            scheduler: Scheduler::default(),
+            stats: NodeStats::default(),
+            now_us: 0,
+            state: VehicleState::at_rest(Vector3::zeros(), 0.0),
+            last_flight: None,
+            last_tick: None,
+            last_output: ActuatorOutput {
+                command: Command {
+                    thrust: 0.0,
+                    l_x: 0.0,
+                    l_y: 0.0,
+                    m_psi: 0.0,
+                },
+                motors_on: false,
+                flags: SatFlags::default(),
+            },
+            param_cursor: None,
+        }
+    }
+
+    pub fn sysid(&self) -> u8 {
+        self.sysid
+    }
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+    pub fn stats(&self) -> NodeStats {
+        let mut s = self.stats;
+        s.tx_dropped = self.queue.stats().total_dropped();
+        s
+    }
+    /// Parser counters summed over the links.
+    pub fn link_stats(&self) -> ParserStats {
+        let mut t = ParserStats::default();
+        for p in &self.parsers {
+            let s = p.stats();
+            t.frames_ok = t.frames_ok.wrapping_add(s.frames_ok);
+            t.crc_errors = t.crc_errors.wrapping_add(s.crc_errors);
+            t.unknown_id = t.unknown_id.wrapping_add(s.unknown_id);
+            t.bad_flags = t.bad_flags.wrapping_add(s.bad_flags);
+            t.truncated = t.truncated.wrapping_add(s.truncated);
+            t.bytes_discarded = t.bytes_discarded.wrapping_add(s.bytes_discarded);
+        }
+        t
+    }
+    pub fn flight(&self) -> &FlightManager {
+        &self.flight
+    }
+    pub fn last_flight_output(&self) -> Option<&FlightOutput> {
+        self.last_flight.as_ref()
+    }
+    pub fn last_tick(&self) -> Option<&TickOutput> {
+        self.last_tick.as_ref()
+    }
+
+    /// Feeds bytes received on `link` (a UART stream; frames may be split across calls).
+    pub fn receive_stream(&mut self, link: usize, bytes: &[u8], now_us: u64) {
+        self.now_us = self.now_us.max(now_us);
+        let l = link.min(MAX_LINKS - 1);
+        let mut parser = core::mem::take(&mut self.parsers[l]);
+        parser.push_slice(bytes, |f| self.handle_frame(f));
+        self.parsers[l] = parser;
+    }
+
+    /// Feeds one datagram received on `link` (UDP: each datagram parsed on its own, a
+    /// partial frame at its end is dropped and counted).
+    pub fn receive_datagram(&mut self, link: usize, datagram: &[u8], now_us: u64) {
+        self.now_us = self.now_us.max(now_us);
+        let l = link.min(MAX_LINKS - 1);
+        let mut parser = core::mem::take(&mut self.parsers[l]);
+        parser.parse_datagram(datagram, |f| self.handle_frame(f));
+        self.parsers[l] = parser;
+    }
+
+    /// Moves queued frames into `buf` (one datagram / DMA buffer); returns the bytes written.
+    /// Give it at least 280 bytes.
+    pub fn transmit(&mut self, buf: &mut [u8]) -> usize {
+        self.queue.drain_into(buf)
+    }
+
+    /// Whether frames are waiting to be sent.
+    pub fn has_output(&self) -> bool {
+        !self.queue.is_empty()
+    }
+
+    /// One controller tick at `now_us` with the state estimate (paper frame): runs the flight
+    /// modes and the controller, schedules telemetry, and returns the actuator command to hold
+    /// until the next tick.
+    pub fn tick(&mut self, now_us: u64, state: &VehicleState) -> ActuatorOutput {
+        self.now_us = self.now_us.max(now_us);
+        let now = self.now_us;
+        self.state = *state;
+        let out = self.flight.update(now, state);
+        for e in out.events.iter() {
+            self.report_event(e);
+        }
+        let tick = self.controller.tick(state, &out.reference);
+        let output = if out.motors_on {
+            ActuatorOutput {
+                command: tick.command,
+                motors_on: true,
+                flags: tick.flags,
+            }
+        } else {
+            // Disarmed: rotor off, masses centred; the controller restarts fresh when armed.
+            self.controller.reset();
+            ActuatorOutput {
+                command: Command {
+                    thrust: 0.0,
+                    l_x: 0.0,
+                    l_y: 0.0,
+                    m_psi: 0.0,
+                },
+                motors_on: false,
+                flags: tick.flags,
+            }
+        };
+        self.last_flight = Some(out);
+        self.last_tick = Some(tick);
+        self.last_output = output;
+        self.send_param_batch();
+        let rates = self.settings.telemetry;
+        let mut due: heapless::Vec<Stream, 10> = heapless::Vec::new();
+        self.scheduler.due(now, &rates, |s| {
+            let _ = due.push(s);
+        });
+        for s in due {
+            self.send_stream(s, Priority::for_message(s.msg_id()));
+        }
+        output
+    }
+
+    fn time_boot_ms(&self) -> u32 {
+        (self.now_us / 1000) as u32
+    }
+
+    fn push<M: MessageData>(&mut self, msg: &M) {
+        let prio = Priority::for_message(M::ID);
+        self.queue.push_message(prio, &mut self.encoder, msg);
+    }
+
+    fn push_with<M: MessageData>(&mut self, prio: Priority, msg: &M) {
+        self.queue.push_message(prio, &mut self.encoder, msg);
+    }
+
+    /// STATUSTEXT with `text` cut to 50 bytes.
+    pub(crate) fn status_text(&mut self, severity: MavSeverity, text: &str) {
+        let mut buf = [0u8; 50];
+        let n = text.len().min(50);
+        buf[..n].copy_from_slice(&text.as_bytes()[..n]);
+        let msg = STATUSTEXT_DATA {
+            severity,
+            text: buf.into(),
+            id: 0,
+            chunk_seq: 0,
+        };
+        self.push(&msg);
+    }
+
+    fn report_event(&mut self, e: &FlightEvent) {
+        use MavSeverity::*;
+        let (sev, text): (MavSeverity, &str) = match e {
+            FlightEvent::ModeChanged(m) => (MAV_SEVERITY_INFO, mode_text(*m)),
+            FlightEvent::Armed => (MAV_SEVERITY_INFO, "Armed"),
+            FlightEvent::Disarmed(_) => (MAV_SEVERITY_INFO, "Disarmed"),
+            FlightEvent::OffboardLost => {
+                (MAV_SEVERITY_WARNING, "Failsafe: offboard setpoints lost")
+            }
+            FlightEvent::Landed => (MAV_SEVERITY_INFO, "Landing detected"),
+            FlightEvent::TakeoffComplete => (MAV_SEVERITY_INFO, "Takeoff complete"),
+            FlightEvent::TrajectoryComplete => (MAV_SEVERITY_INFO, "Trajectory complete"),
+            FlightEvent::LiftOff => (MAV_SEVERITY_INFO, "Lift-off"),
+        };
+        self.status_text(sev, text);
+        if matches!(
+            e,
+            FlightEvent::ModeChanged(_) | FlightEvent::Armed | FlightEvent::Disarmed(_)
+        ) {
+            self.scheduler.expedite(Stream::Heartbeat, self.now_us);
+        }
+    }
+
+    // SET_MODE and PING are deprecated in common.xml but clients still send them.
+    #[allow(deprecated)]
+    fn handle_frame(&mut self, f: &Frame) {
+        self.stats.frames_in = self.stats.frames_in.wrapping_add(1);
+        match f.msg_id {
+            COMMAND_LONG_DATA::ID | COMMAND_INT_DATA::ID => self.handle_command_frame(f),
+            SET_POSITION_TARGET_LOCAL_NED_DATA::ID => self.handle_setpoint_frame(f),
+            PARAM_REQUEST_LIST_DATA::ID => {
+                if let Some(m) = f.decode::<PARAM_REQUEST_LIST_DATA>() {
+                    if self.for_us(m.target_system, m.target_component) {
+                        self.param_cursor = Some(0);
+                    }
+                }
+            }
+            PARAM_REQUEST_READ_DATA::ID => {
+                if let Some(m) = f.decode::<PARAM_REQUEST_READ_DATA>() {
+                    if self.for_us(m.target_system, m.target_component) {
+                        let index = if m.param_index >= 0 {
+                            Some(m.param_index as usize).filter(|i| *i < PARAMS.len())
+                        } else {
+                            params::find(&m.param_id[..])
+                        };
+                        match index {
+                            Some(i) => self.send_param(i),
+                            None => self.send_param_error(&m.param_id[..], m.param_index, f),
+                        }
+                    }
+                }
+            }
+            PARAM_SET_DATA::ID => {
+                if let Some(m) = f.decode::<PARAM_SET_DATA>() {
+                    if self.for_us(m.target_system, m.target_component) {
+                        self.handle_param_set(&m, f);
+                    }
+                }
+            }
+            SET_MODE_DATA::ID => {
+                // Legacy mode change: like DO_SET_MODE, no ack.
+                if let Some(m) = f.decode::<SET_MODE_DATA>() {
+                    if m.target_system == self.sysid {
+                        let main = ((m.custom_mode >> 16) & 0xFF) as f32;
+                        let sub = ((m.custom_mode >> 24) & 0xFF) as f32;
+                        let _ = self.do_set_mode(m.base_mode.bits() as f32, main, sub);
+                    }
+                }
+            }
+            PING_DATA::ID => {
+                if let Some(m) = f.decode::<PING_DATA>() {
+                    if m.target_system == 0 {
+                        let reply = PING_DATA {
+                            time_usec: m.time_usec,
+                            seq: m.seq,
+                            target_system: f.sysid,
+                            target_component: f.compid,
+                        };
+                        self.push(&reply);
+                    }
+                }
+            }
+            MISSION_REQUEST_LIST_DATA::ID => {
+                if let Some(m) = f.decode::<MISSION_REQUEST_LIST_DATA>() {
+                    if self.for_us(m.target_system, m.target_component) {
+                        let reply = MISSION_COUNT_DATA {
+                            count: 0,
+                            target_system: f.sysid,
+                            target_component: f.compid,
+                            ..Default::default()
+                        };
+                        self.push(&reply);
+                    }
+                }
+            }
+            TIMESYNC_DATA::ID => {
+                if let Some(m) = f.decode::<TIMESYNC_DATA>() {
+                    if m.tc1 == 0 {
+                        let reply = TIMESYNC_DATA {
+                            tc1: (self.now_us as i64).saturating_mul(1000),
+                            ts1: m.ts1,
+                            ..Default::default()
+                        };
+                        self.push(&reply);
+                    }
+                }
+            }
+            // HEARTBEAT of clients, REQUEST_DATA_STREAM, MANUAL_CONTROL, FTP, ...: ignored, as PX4.
+            _ => {}
+        }
+    }
+
+    /// A message addressed to this vehicle (or broadcast) and to its autopilot (or all).
+    fn for_us(&mut self, target_system: u8, target_component: u8) -> bool {
+        let ok = (target_system == 0 || target_system == self.sysid)
+            && (target_component == 0 || target_component == COMP_ID);
+        if !ok {
+            self.stats.frames_not_for_us = self.stats.frames_not_for_us.wrapping_add(1);
+        }
+        ok
+    }
+
+    fn param_value_msg(&self, index: usize) -> Option<PARAM_VALUE_DATA> {
+        let def = PARAMS.get(index)?;
+        let value = self.settings.get(index)?;
+        let mut id = [0u8; 16];
+        id[..def.name.len()].copy_from_slice(def.name.as_bytes());
+        Some(PARAM_VALUE_DATA {
+            param_value: params::to_wire(def, value),
+            param_count: PARAMS.len() as u16,
+            param_index: index as u16,
+            param_id: id.into(),
+            param_type: param_type(def.kind),
+        })
+    }
+
+    fn send_param(&mut self, index: usize) {
+        if let Some(m) = self.param_value_msg(index) {
+            self.push(&m);
+        }
+    }
+
+    fn send_param_batch(&mut self) {
+        let Some(start) = self.param_cursor else {
+            return;
+        };
+        let end = (start + PARAMS_PER_TICK).min(PARAMS.len());
+        for i in start..end {
+            self.send_param(i);
+        }
+        self.param_cursor = if end >= PARAMS.len() { None } else { Some(end) };
+    }
+
+    fn send_param_error(&mut self, name: &[u8], index: i16, f: &Frame) {
+        let mut id = [0u8; 16];
+        let n = name.len().min(16);
+        id[..n].copy_from_slice(&name[..n]);
+        let msg = PARAM_ERROR_DATA {
+            param_index: index,
+            target_system: f.sysid,
+            target_component: f.compid,
+            param_id: id.into(),
+            error: MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+        };
+        self.push(&msg);
+    }
+
+    fn handle_param_set(&mut self, m: &PARAM_SET_DATA, f: &Frame) {
+        let Some(index) = params::find(&m.param_id[..]) else {
+            self.stats.params_rejected = self.stats.params_rejected.wrapping_add(1);
+            self.send_param_error(&m.param_id[..], -1, f);
+            return;
+        };
+        match self.settings.set(index, m.param_value, m.param_type as u8) {
+            Ok(_) => {
+                self.apply_settings();
+                // PX4 broadcasts the new value on every link: the queue goes to all of them.
+                self.send_param(index);
+            }
+            Err(e) => {
+                self.stats.params_rejected = self.stats.params_rejected.wrapping_add(1);
+                let error = match e {
+                    params::ParamError::UnknownName => {
+                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST
+                    }
+                    params::ParamError::WrongType => MavParamError::MAV_PARAM_ERROR_TYPE_MISMATCH,
+                    _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+                };
+                let mut id = [0u8; 16];
+                id.copy_from_slice(&m.param_id[..16]);
+                let msg = PARAM_ERROR_DATA {
+                    param_index: index as i16,
+                    target_system: f.sysid,
+                    target_component: f.compid,
+                    param_id: id.into(),
+                    error,
+                };
+                self.push(&msg);
+                // The unchanged value, so a client waiting for an echo sees the refusal.
+                self.send_param(index);
+                self.status_text(MavSeverity::MAV_SEVERITY_WARNING, "Parameter value refused");
+            }
+        }
+    }
+
+    /// Pushes changed settings into the controller and the flight manager. Takes effect at the
+    /// next tick; the controller keeps its integrator and filter states.
+    fn apply_settings(&mut self) {
+        self.controller.set_config(self.settings.controller);
+        // The table validated the flight parameters already (Settings::set).
+        let _ = self.flight.set_params(self.settings.flight);
+    }
+
+    fn send_stream(&mut self, s: Stream, prio: Priority) {
+        match s {
+            Stream::Heartbeat => {
+                let m = self.heartbeat();
+                self.push_with(prio, &m);
+            }
+            Stream::SysStatus => {
+                let m = self.sys_status();
+                self.push_with(prio, &m);
+            }
+            Stream::ExtendedSysState => {
+                let landed = match self.last_flight.as_ref().map(|f| f.landed) {
+                    Some(LandedState::InAir) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                    Some(LandedState::Takeoff) => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+                    Some(LandedState::Landing) => MavLandedState::MAV_LANDED_STATE_LANDING,
+                    _ => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                };
+                let m = EXTENDED_SYS_STATE_DATA {
+                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                    landed_state: landed,
+                };
+                self.push_with(prio, &m);
+            }
+            Stream::Attitude => {
+                let a = frames::ned_attitude_from_paper(&self.state.eta, &self.state.eta_dot);
+                let m = ATTITUDE_DATA {
+                    time_boot_ms: self.time_boot_ms(),
+                    roll: a.roll,
+                    pitch: a.pitch,
+                    yaw: a.yaw,
+                    rollspeed: a.rollspeed,
+                    pitchspeed: a.pitchspeed,
+                    yawspeed: a.yawspeed,
+                };
+                self.push_with(prio, &m);
+            }
+            Stream::LocalPosition => {
+                let p = frames::ned_from_paper(&self.state.pos);
+                let v = frames::ned_from_paper(&self.state.vel);
+                let m = LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: self.time_boot_ms(),
+                    x: p.x,
+                    y: p.y,
+                    z: p.z,
+                    vx: v.x,
+                    vy: v.y,
+                    vz: v.z,
+                };
+                self.push_with(prio, &m);
+            }
+            Stream::GlobalPosition => {
+                let m = self.global_position();
+                self.push_with(prio, &m);
+            }
+            Stream::PositionTarget => {
+                let Some(r) = self.last_flight.as_ref().map(|f| f.reference) else {
+                    return;
+                };
+                let m = position_target(&r, self.time_boot_ms());
+                self.push_with(prio, &m);
+            }
+            Stream::HomePosition => {
+                let m = self.home_position();
+                self.push_with(prio, &m);
+            }
+            Stream::SmhActuators => {
+                let m = self.smh_actuators();
+                self.push_with(prio, &m);
+            }
+            Stream::SmhController => {
+                let m = self.smh_controller();
+                self.push_with(prio, &m);
+            }
+        }
+    }
+
+    fn heartbeat(&self) -> HEARTBEAT_DATA {
+        let (mode, armed, failsafe) = match &self.last_flight {
+            Some(f) => (f.mode, f.armed, f.failsafe),
+            None => (self.flight.mode(), self.flight.armed(), false),
+        };
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if armed {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        let status = match (armed, failsafe) {
+            (true, true) => MavState::MAV_STATE_CRITICAL,
+            (true, false) => MavState::MAV_STATE_ACTIVE,
+            _ => MavState::MAV_STATE_STANDBY,
+        };
+        HEARTBEAT_DATA {
+            custom_mode: px4_custom_mode(mode),
+            mavtype: MavType::MAV_TYPE_HELICOPTER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: base,
+            system_status: status,
+            mavlink_version: 3,
+        }
+    }
+
+    fn sys_status(&self) -> SYS_STATUS_DATA {
+        // Simulated sensors, all healthy (mavlink-wire.md section 4).
+        let sensors = MavSysStatusSensor::from_bits_truncate(0x1220_002F);
+        let link = self.link_stats();
+        let drops = link.drops();
+        let total = link.frames_ok.saturating_add(drops).max(1);
+        SYS_STATUS_DATA {
+            onboard_control_sensors_present: sensors,
+            onboard_control_sensors_enabled: sensors,
+            onboard_control_sensors_health: sensors,
+            load: 100,
+            voltage_battery: 16_000,
+            current_battery: -1,
+            battery_remaining: 100,
+            // Percent * 100 of the frames received that were dropped.
+            drop_rate_comm: ((drops as u64 * 10_000) / total as u64).min(10_000) as u16,
+            errors_comm: drops.min(u16::MAX as u32) as u16,
+            ..Default::default()
+        }
+    }
+
+    fn global_position(&self) -> GLOBAL_POSITION_INT_DATA {
+        let ned = frames::ned_from_paper(&self.state.pos);
+        let vel = frames::ned_from_paper(&self.state.vel);
+        let (lat, lon) = self.geo_offset(ned.x, ned.y);
+        let yaw = frames::ned_yaw_from_paper(self.state.eta.z).to_degrees();
+        let hdg = if yaw < 0.0 { yaw + 360.0 } else { yaw };
+        let cm = |v: f32| (v * 100.0).clamp(-32_000.0, 32_000.0) as i16;
+        GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            lat,
+            lon,
+            alt: self.origin.alt_mm.saturating_add((-ned.z * 1000.0) as i32),
+            relative_alt: (-ned.z * 1000.0) as i32,
+            vx: cm(vel.x),
+            vy: cm(vel.y),
+            vz: cm(vel.z),
+            hdg: ((hdg * 100.0) as u16).min(35_999),
+        }
+    }
+
+    /// Latitude/longitude [1e-7 deg] of a local NED offset, on a spherical Earth (fine for the
+    /// few kilometres SITL flies).
+    fn geo_offset(&self, north_m: f32, east_m: f32) -> (i32, i32) {
+        use nalgebra::ComplexField;
+        const DEG_E7_PER_M: f32 = 1e7 * 180.0 / (core::f32::consts::PI * 6_371_000.0);
+        let lat0_rad = (self.origin.lat_e7 as f32 * 1e-7).to_radians();
+        let cos_lat = ComplexField::cos(lat0_rad).abs().max(1e-3);
+        let dlat = (north_m * DEG_E7_PER_M) as i32;
+        let dlon = (east_m * DEG_E7_PER_M / cos_lat) as i32;
+        (
+            self.origin.lat_e7.saturating_add(dlat),
+            self.origin.lon_e7.saturating_add(dlon),
+        )
+    }
+
+    fn home_position(&self) -> HOME_POSITION_DATA {
+        let home = frames::ned_from_paper(&self.flight.home());
+        let (lat, lon) = self.geo_offset(home.x, home.y);
+        HOME_POSITION_DATA {
+            latitude: lat,
+            longitude: lon,
+            altitude: self.origin.alt_mm.saturating_add((-home.z * 1000.0) as i32),
+            x: home.x,
+            y: home.y,
+            z: home.z,
+            q: [1.0, 0.0, 0.0, 0.0],
+            approach_x: f32::NAN,
+            approach_y: f32::NAN,
+            approach_z: f32::NAN,
+            time_usec: self.now_us,
+        }
+    }
+
+    fn autopilot_version(&self) -> AUTOPILOT_VERSION_DATA {
+        AUTOPILOT_VERSION_DATA {
+            capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+            uid: 0x534D_4800_0000_0000 | self.sysid as u64,
+            // 0.1.0, FIRMWARE_VERSION_TYPE_DEV (0) in the low byte.
+            flight_sw_version: 0x0001_0000,
+            ..Default::default()
+        }
+    }
+
+    fn smh_actuators(&self) -> SMH_ACTUATORS_DATA {
+        let o = &self.last_output;
+        let cmd = self.last_tick.map(|t| t.command).unwrap_or(o.command);
+        SMH_ACTUATORS_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            t1_cmd: cmd.thrust,
+            t1: o.command.thrust,
+            l_x_cmd: cmd.l_x,
+            l_x: self.state.servo.map(|s| s.x).unwrap_or(o.command.l_x),
+            l_y_cmd: cmd.l_y,
+            l_y: self.state.servo.map(|s| s.y).unwrap_or(o.command.l_y),
+            m_psi_cmd: cmd.m_psi,
+            m_psi: o.command.m_psi,
+            limits: SmhLimitFlags::from_bits_truncate(o.flags.0 as _),
+        }
+    }
+
+    fn smh_controller(&self) -> SMH_CONTROLLER_DATA {
+        let (zeta, error, att) = match &self.last_tick {
+            Some(t) => (t.zeta, t.error, t.attitude_ref),
+            None => ([0.0; 6], [0.0; 6], Vector3::zeros()),
+        };
+        let (traj_id, traj_progress) = match self
+            .last_flight
+            .as_ref()
+            .and_then(|f| f.trajectory_progress)
+        {
+            Some((kind, p)) => (trajectory_id(kind), p),
+            None => (SmhTrajectory::SMH_TRAJECTORY_NONE, 0.0),
+        };
+        SMH_CONTROLLER_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            zeta,
+            error,
+            phi_ref: att.x,
+            theta_ref: att.y,
+            psi_ref: att.z,
+            traj_progress,
+            robust: self.settings.controller.robust as u8,
+            decoupling: match self.settings.controller.decoupling {
+                crate::control::Decoupling::Paper => SmhDecouplingMode::SMH_DECOUPLING_MODE_PAPER,
+                crate::control::Decoupling::Body => SmhDecouplingMode::SMH_DECOUPLING_MODE_BODY,
+            },
+            traj_id,
+        }
+    }
+}
+
+fn param_type(kind: params::ParamKind) -> MavParamType {
+    match kind {
+        params::ParamKind::Real => MavParamType::MAV_PARAM_TYPE_REAL32,
+        params::ParamKind::Int => MavParamType::MAV_PARAM_TYPE_INT32,
+    }
+}
+
+/// PX4's custom_mode encoding: `main << 16 | sub << 24` (mavlink-wire.md section 1).
+pub fn px4_custom_mode(mode: FlightMode) -> u32 {
+    let (main, sub) = px4_mode_numbers(mode);
+    (main << 16) | (sub << 24)
+}
+
+/// `(main, sub)` of PX4's mode numbering.
+pub fn px4_mode_numbers(mode: FlightMode) -> (u32, u32) {
+    match mode {
+        FlightMode::Posctl => (3, 0),
+        FlightMode::Hold => (4, 3),
+        FlightMode::Takeoff => (4, 2),
+        FlightMode::Land => (4, 6),
+        FlightMode::Rtl => (4, 5),
+        FlightMode::Offboard => (6, 0),
+        // A built-in trajectory is an autonomous flight: AUTO.MISSION, the mode clients show
+        // for "flying a plan".
+        FlightMode::Trajectory => (4, 4),
+    }
+}
+
+fn mode_text(m: FlightMode) -> &'static str {
+    match m {
+        FlightMode::Hold => "Mode: HOLD",
+        FlightMode::Posctl => "Mode: POSCTL (holds position)",
+        FlightMode::Takeoff => "Mode: TAKEOFF",
+        FlightMode::Land => "Mode: LAND",
+        FlightMode::Rtl => "Mode: RTL",
+        FlightMode::Offboard => "Mode: OFFBOARD",
+        FlightMode::Trajectory => "Mode: TRAJECTORY",
+    }
+}
+
+fn trajectory_id(kind: crate::flight::BuiltInKind) -> SmhTrajectory {
+    match kind {
+        crate::flight::BuiltInKind::Helix => SmhTrajectory::SMH_TRAJECTORY_HELIX,
+        crate::flight::BuiltInKind::RestToRest => SmhTrajectory::SMH_TRAJECTORY_REST_TO_REST,
+    }
+}
+
+/// POSITION_TARGET_LOCAL_NED echoing the reference the controller tracks.
+fn position_target(r: &ReferenceSample, time_boot_ms: u32) -> POSITION_TARGET_LOCAL_NED_DATA {
+    let p = frames::ned_from_paper(&r.pos);
+    let v = frames::ned_from_paper(&r.vel);
+    let a = frames::ned_from_paper(&r.acc);
+    POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: p.x,
+        y: p.y,
+        z: p.z,
+        vx: v.x,
+        vy: v.y,
+        vz: v.z,
+        afx: a.x,
+        afy: a.y,
+        afz: a.z,
+        yaw: frames::ned_yaw_from_paper(r.yaw),
+        yaw_rate: -r.yaw_rate,
+        type_mask: PositionTargetTypemask::empty(),
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    }
+}
