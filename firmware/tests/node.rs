@@ -919,3 +919,35 @@ fn garbage_and_a_flood_never_stop_the_heartbeat_or_the_commands() {
         "the flood should have overflowed the queue"
     );
 }
+
+/// SITL at 100x real time: a client streaming 20 Hz on the wall clock sends a setpoint every
+/// 5 s of simulated time. With the link clock set, that is no loss; silence on both clocks is.
+#[test]
+fn offboard_watchdog_does_not_fire_falsely_when_the_simulation_runs_faster_than_the_link() {
+    let mut g = Gcs::new();
+    take_off(&mut g);
+    let mut wall_us = 0u64;
+    g.node.set_link_clock(wall_us);
+    g.setpoint_ned(0.0, 0.0, -2.5, 0.0);
+    assert_eq!(
+        g.set_mode(OFFBOARD.0, OFFBOARD.1),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    for _ in 0..20 {
+        // 5 s of simulated time per 50 ms of wall time.
+        for _ in 0..500 {
+            g.tick();
+            wall_us += 100;
+            g.node.set_link_clock(wall_us);
+        }
+        g.setpoint_ned(0.0, 0.0, -2.5, 0.0);
+    }
+    assert_eq!(g.custom_mode(), MODE_OFFBOARD, "no false failsafe at 100x");
+    // The client stops: once 1 s has passed on the wall clock too, the failsafe fires.
+    for _ in 0..12_000 {
+        g.tick();
+        wall_us += 100;
+        g.node.set_link_clock(wall_us);
+    }
+    assert_eq!(g.custom_mode(), MODE_HOLD);
+}

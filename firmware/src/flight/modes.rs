@@ -257,7 +257,11 @@ pub struct FlightManager {
     ground_since_us: Option<u64>,
     home: Vector3<f32>,
     home_yaw: f32,
-    last_setpoint: Option<(OffboardSetpoint, u64)>,
+    /// The last valid setpoint with its receive time on the flight clock and on the link clock.
+    last_setpoint: Option<(OffboardSetpoint, u64, Option<u64>)>,
+    /// The links' own clock [us], if the caller keeps one apart from the flight clock (SITL
+    /// faster than real time: the wall clock). See [`FlightManager::set_link_clock`].
+    link_now_us: Option<u64>,
     rejected: u32,
     pending: Vec<FlightEvent, 16>,
 }
@@ -302,6 +306,7 @@ impl FlightManager {
             home,
             home_yaw: wrap_pi(home_yaw),
             last_setpoint: None,
+            link_now_us: None,
             rejected: 0,
             pending: Vec::new(),
         })
@@ -404,9 +409,27 @@ impl FlightManager {
         let _ = self.shaper.reset(&self.reference);
     }
 
+    /// A valid setpoint arrived within `COM_OF_LOSS_T`. With a link clock the setpoint counts
+    /// as fresh while it is fresh on either clock: a client streaming on the wall clock into a
+    /// simulation running N times faster than real time must not trip the failsafe (PX4 had
+    /// that bug), and a client pacing itself on the vehicle's clock must not either.
     fn offboard_fresh(&self, now_us: u64) -> bool {
-        self.last_setpoint
-            .is_some_and(|(_, t)| now_us.saturating_sub(t) <= self.params.offboard_loss_timeout_us)
+        let limit = self.params.offboard_loss_timeout_us;
+        self.last_setpoint.is_some_and(|(_, t, link_t)| {
+            let on_flight_clock = now_us.saturating_sub(t) <= limit;
+            let on_link_clock = match (self.link_now_us, link_t) {
+                (Some(now), Some(t)) => now.saturating_sub(t) <= limit,
+                _ => false,
+            };
+            on_flight_clock || on_link_clock
+        })
+    }
+
+    /// Sets the link clock [us, monotonic]: the clock the clients' setpoint streams run on, when
+    /// it differs from the flight clock (SITL at `--speed N`: the wall clock). Without it the
+    /// offboard watchdog uses the flight clock alone, as on the vehicle.
+    pub fn set_link_clock(&mut self, link_now_us: u64) {
+        self.link_now_us = Some(link_now_us);
     }
 
     // ----- commands -------------------------------------------------------------------------
@@ -450,7 +473,7 @@ impl FlightManager {
         self.push(FlightEvent::Armed);
         match self.mode {
             FlightMode::Offboard => {
-                if let Some((sp, _)) = self.last_setpoint {
+                if let Some((sp, _, _)) = self.last_setpoint {
                     self.apply_offboard(&sp);
                 }
             }
@@ -516,7 +539,7 @@ impl FlightManager {
                 }
                 self.enter(FlightMode::Offboard);
                 self.failsafe = false;
-                if let Some((sp, _)) = self.last_setpoint {
+                if let Some((sp, _, _)) = self.last_setpoint {
                     if self.armed {
                         self.apply_offboard(&sp);
                     }
@@ -671,7 +694,7 @@ impl FlightManager {
             self.rejected = self.rejected.saturating_add(1);
             return Err(e);
         }
-        self.last_setpoint = Some((sp, now_us));
+        self.last_setpoint = Some((sp, now_us, self.link_now_us));
         if self.mode == FlightMode::Offboard && self.armed {
             self.apply_offboard(&sp);
         }

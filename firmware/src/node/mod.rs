@@ -171,6 +171,13 @@ impl Node {
         self.last_tick.as_ref()
     }
 
+    /// Sets the clock the links run on [us], when it is not the flight clock (SITL faster or
+    /// slower than real time: the wall clock). The offboard watchdog then fires only when the
+    /// setpoints stopped on both clocks.
+    pub fn set_link_clock(&mut self, link_now_us: u64) {
+        self.flight.set_link_clock(link_now_us);
+    }
+
     /// Feeds bytes received on `link` (a UART stream; frames may be split across calls).
     pub fn receive_stream(&mut self, link: usize, bytes: &[u8], now_us: u64) {
         self.now_us = self.now_us.max(now_us);
