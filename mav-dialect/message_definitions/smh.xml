@@ -4,7 +4,7 @@
 
   Ids were chosen to collide with nothing in common.xml, ardupilotmega.xml (and the vendor
   files it includes) nor any other definition file shipped with the mavlink 0.21.0 crate:
-  messages 52800-52801 (csAirLink uses 52000-52001, marsh 52501-52505, stemstudios
+  messages 52800-52802 (csAirLink uses 52000-52001, marsh 52501-52505, stemstudios
   52600-52601), command 31100 (common's user commands end at 31014, CAN_FORWARD is 32000).
   mav-dialect/tests/ids.rs checks this against the XML files at test time.
 
@@ -36,6 +36,9 @@
       </entry>
       <entry value="64" name="SMH_LIMIT_FLAGS_INPUT_FAULT">
         <description>A controller input (state or setpoint) was non-finite or out of range and was rejected.</description>
+      </entry>
+      <entry value="32768" name="SMH_LIMIT_FLAGS_MOTORS_OFF">
+        <description>Rotor off (disarmed): the applied command is idle. Set in the hardware-in-the-loop reply (SMH_ACTUATORS answering SMH_HIL_STATE).</description>
       </entry>
     </enum>
     <enum name="SMH_DECOUPLING_MODE">
@@ -98,6 +101,15 @@
       <field type="uint8_t" name="decoupling" enum="SMH_DECOUPLING_MODE">Decoupling mode [SMH_DECOUPLING_MODE, no unit].</field>
       <field type="uint8_t" name="traj_id" enum="SMH_TRAJECTORY">Built-in trajectory being flown [SMH_TRAJECTORY, no unit]; NONE when none.</field>
       <field type="float" name="traj_progress">Fraction of the built-in trajectory flown [0..1, no unit]; 0 when none.</field>
+    </message>
+    <message id="52802" name="SMH_HIL_STATE">
+      <description>Hardware-in-the-loop: the simulator's true vehicle state in the paper's z-up frame, sent once per controller tick. The flight controller runs one lockstep tick at time_usec with this state and answers with SMH_ACTUATORS (time_boot_ms = time_usec / 1000). Unlike HIL_STATE_QUATERNION the fields are not quantised: the controller sees the same f32 state as in SITL.</description>
+      <field type="uint64_t" name="time_usec" units="us">Simulated time of this tick [us].</field>
+      <field type="float[3]" name="pos">Position x, y, z [m] (paper frame: North, West, Up).</field>
+      <field type="float[3]" name="vel">Velocity [m/s] (paper frame).</field>
+      <field type="float[3]" name="eta">Euler angles phi, theta, psi [rad] (paper frame, ZYX).</field>
+      <field type="float[3]" name="eta_dot">Euler-angle rates [rad/s] (paper frame).</field>
+      <field type="float[2]" name="servo">Measured moving-mass positions l_x, l_y [m]; NaN when not measured.</field>
     </message>
   </messages>
 </mavlink>

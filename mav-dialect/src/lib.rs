@@ -70,5 +70,7 @@ include!(concat!(env!("OUT_DIR"), "/smh_mod.rs"));
 pub const SMH_ACTUATORS_ID: u32 = 52800;
 /// Message id of `SMH_CONTROLLER`.
 pub const SMH_CONTROLLER_ID: u32 = 52801;
+/// Message id of `SMH_HIL_STATE` (hardware-in-the-loop state, simulator -> vehicle).
+pub const SMH_HIL_STATE_ID: u32 = 52802;
 /// Command id of `MAV_CMD_SMH_FLY_TRAJECTORY` (in `COMMAND_LONG`/`COMMAND_INT`).
 pub const MAV_CMD_SMH_FLY_TRAJECTORY_ID: u16 = 31100;

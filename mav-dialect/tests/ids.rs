@@ -136,11 +136,19 @@ fn smh_own_ids() -> Ids {
 fn smh_defines_the_expected_ids() {
     let own = smh_own_ids();
     let msgs: Vec<_> = own.messages.iter().map(|(k, v)| (*k, v.as_str())).collect();
-    assert_eq!(msgs, [(52800, "SMH_ACTUATORS"), (52801, "SMH_CONTROLLER")]);
+    assert_eq!(
+        msgs,
+        [
+            (52800, "SMH_ACTUATORS"),
+            (52801, "SMH_CONTROLLER"),
+            (52802, "SMH_HIL_STATE")
+        ]
+    );
     let cmds: Vec<_> = own.commands.iter().map(|(k, v)| (*k, v.as_str())).collect();
     assert_eq!(cmds, [(31100, "MAV_CMD_SMH_FLY_TRAJECTORY")]);
     assert_eq!(smh_dialect::SMH_ACTUATORS_ID, 52800);
     assert_eq!(smh_dialect::SMH_CONTROLLER_ID, 52801);
+    assert_eq!(smh_dialect::SMH_HIL_STATE_ID, 52802);
     assert_eq!(smh_dialect::MAV_CMD_SMH_FLY_TRAJECTORY_ID, 31100);
 }
 

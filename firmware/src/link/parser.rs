@@ -59,7 +59,7 @@ use smh_dialect::smh::{
     HIL_STATE_QUATERNION_DATA, MANUAL_CONTROL_DATA, MISSION_REQUEST_LIST_DATA,
     PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PING_DATA,
     REQUEST_DATA_STREAM_DATA, SET_MODE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
-    SMH_ACTUATORS_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA,
+    SMH_ACTUATORS_DATA, SMH_HIL_STATE_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA,
 };
 use smh_dialect::{calculate_crc, MavlinkVersion, MessageData};
 
@@ -96,7 +96,7 @@ macro_rules! spec {
 /// The message ids the node accepts on input, with CRC_EXTRA and length taken from the
 /// dialect. This is the only place that decides which ids are accepted; every other id is
 /// dropped (and counted) by the parser.
-pub const MESSAGES: [MsgSpec; 17] = [
+pub const MESSAGES: [MsgSpec; 18] = [
     spec!(HEARTBEAT_DATA),
     spec!(SYSTEM_TIME_DATA),
     spec!(PING_DATA),
@@ -114,6 +114,7 @@ pub const MESSAGES: [MsgSpec; 17] = [
     spec!(TIMESYNC_DATA),
     spec!(HIL_STATE_QUATERNION_DATA),
     spec!(SMH_ACTUATORS_DATA),
+    spec!(SMH_HIL_STATE_DATA),
 ];
 
 /// Looks a message id up in [`MESSAGES`].

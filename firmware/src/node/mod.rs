@@ -95,6 +95,8 @@ pub struct Node {
     last_output: ActuatorOutput,
     /// Next parameter index to send for PARAM_REQUEST_LIST, if a listing is running.
     param_cursor: Option<usize>,
+    /// The latest SMH_HIL_STATE received and not yet taken (hardware in the loop).
+    hil_state: Option<(u64, VehicleState)>,
 }
 
 impl Node {
@@ -133,6 +135,7 @@ impl Node {
                 flags: SatFlags::default(),
             },
             param_cursor: None,
+            hil_state: None,
         }
     }
 
@@ -201,6 +204,39 @@ impl Node {
     /// Give it at least 280 bytes.
     pub fn transmit(&mut self, buf: &mut [u8]) -> usize {
         self.queue.drain_into(buf)
+    }
+
+    /// Hardware in the loop: the simulated time [us] and true state of the latest SMH_HIL_STATE
+    /// received since the last call (a newer one replaces an untaken one). The board calls
+    /// [`Node::tick`] with them, then [`Node::queue_hil_reply`].
+    pub fn take_hil_state(&mut self) -> Option<(u64, VehicleState)> {
+        self.hil_state.take()
+    }
+
+    /// Hardware in the loop: queues the reply to a lockstep tick, SMH_ACTUATORS (Critical) with
+    /// the output of the last [`Node::tick`] as applied (`t1`, `l_x`, `l_y`, `m_psi`), the
+    /// controller's command in the `*_cmd` fields, `time_boot_ms` = tick time / 1000 and
+    /// `SMH_LIMIT_FLAGS_MOTORS_OFF` set when the rotor is off.
+    pub fn queue_hil_reply(&mut self) {
+        let o = self.last_output;
+        let cmd = self.last_tick.map(|t| t.command).unwrap_or(o.command);
+        let mut limits = SmhLimitFlags::from_bits_truncate(o.flags.0 as _);
+        if !o.motors_on {
+            limits |= SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF;
+        }
+        let m = SMH_ACTUATORS_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            t1_cmd: cmd.thrust,
+            t1: o.command.thrust,
+            l_x_cmd: cmd.l_x,
+            l_x: o.command.l_x,
+            l_y_cmd: cmd.l_y,
+            l_y: o.command.l_y,
+            m_psi_cmd: cmd.m_psi,
+            m_psi: o.command.m_psi,
+            limits,
+        };
+        self.push_with(Priority::Critical, &m);
     }
 
     /// Whether frames are waiting to be sent.
@@ -349,6 +385,20 @@ impl Node {
                         let sub = ((m.custom_mode >> 24) & 0xFF) as f32;
                         let _ = self.do_set_mode(m.base_mode.bits() as f32, main, sub);
                     }
+                }
+            }
+            SMH_HIL_STATE_DATA::ID => {
+                if let Some(m) = f.decode::<SMH_HIL_STATE_DATA>() {
+                    let v = |a: [f32; 3]| Vector3::from(a);
+                    let servo = nalgebra::Vector2::from(m.servo);
+                    let state = VehicleState {
+                        pos: v(m.pos),
+                        vel: v(m.vel),
+                        eta: v(m.eta),
+                        eta_dot: v(m.eta_dot),
+                        servo: servo.iter().all(|c| c.is_finite()).then_some(servo),
+                    };
+                    self.hil_state = Some((m.time_usec, state));
                 }
             }
             PING_DATA::ID => {

@@ -1,0 +1,154 @@
+//! Hardware in the loop at the node: SMH_HIL_STATE in (bit-exact f32 state), the board's
+//! lockstep tick, SMH_ACTUATORS out as the reply.
+
+use nalgebra::{Vector2, Vector3};
+use smh_dialect::smh::*;
+use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use smh_firmware::node::{GeoOrigin, Node};
+use smh_firmware::params::Settings;
+use smh_firmware::VehicleState;
+
+fn hil_frame(time_usec: u64, s: &VehicleState) -> Vec<u8> {
+    let servo = s.servo.map(|v| [v.x, v.y]).unwrap_or([f32::NAN; 2]);
+    let msg = MavMessage::SMH_HIL_STATE(SMH_HIL_STATE_DATA {
+        time_usec,
+        pos: s.pos.into(),
+        vel: s.vel.into(),
+        eta: s.eta.into(),
+        eta_dot: s.eta_dot.into(),
+        servo,
+    });
+    let mut wire = Vec::new();
+    let header = MavHeader {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    write_v2_msg(&mut wire, header, &msg).expect("encode");
+    wire
+}
+
+fn sent(node: &mut Node) -> Vec<MavMessage> {
+    let mut out = Vec::new();
+    loop {
+        let mut buf = [0u8; 1500];
+        let n = node.transmit(&mut buf);
+        if n == 0 {
+            return out;
+        }
+        let mut r = MavlinkReader::new(&buf[..n]);
+        while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+            out.push(m);
+        }
+    }
+}
+
+fn odd_state() -> VehicleState {
+    VehicleState {
+        pos: Vector3::new(1.234_567_8, -0.000_123_4, 2.5e-7),
+        vel: Vector3::new(0.1, -0.2, 1e-6),
+        eta: Vector3::new(0.01, -0.02, 1.047_197_6),
+        eta_dot: Vector3::new(1e-5, 0.3, -0.4),
+        servo: Some(Vector2::new(0.003, -0.004)),
+    }
+}
+
+#[test]
+fn hil_state_arrives_bit_exact_split_across_uart_reads_and_is_taken_once() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    assert_eq!(node.take_hil_state(), None);
+    let s = odd_state();
+    let wire = hil_frame(1_230_000, &s);
+    // A UART delivers the frame in pieces.
+    for chunk in wire.chunks(7) {
+        node.receive_stream(2, chunk, 0);
+    }
+    assert_eq!(node.take_hil_state(), Some((1_230_000, s)));
+    assert_eq!(node.take_hil_state(), None);
+}
+
+#[test]
+fn unmeasured_servo_is_nan_on_the_wire_and_none_in_the_state_and_newer_states_win() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let mut s = odd_state();
+    s.servo = None;
+    node.receive_stream(0, &hil_frame(10_000, &odd_state()), 0);
+    node.receive_stream(0, &hil_frame(20_000, &s), 0);
+    assert_eq!(node.take_hil_state(), Some((20_000, s)));
+}
+
+#[test]
+fn reply_is_smh_actuators_with_the_tick_time_the_applied_output_and_motors_off_flag() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let s = VehicleState::at_rest(Vector3::zeros(), 0.3);
+    node.receive_stream(0, &hil_frame(40_000, &s), 0);
+    let (t, st) = node.take_hil_state().unwrap();
+    let out = node.tick(t, &st);
+    node.queue_hil_reply();
+    let msgs = sent(&mut node);
+    let MavMessage::SMH_ACTUATORS(a) = msgs.last().expect("a reply") else {
+        panic!("the reply comes last: {:?}", msgs.last());
+    };
+    assert_eq!(a.time_boot_ms, 40);
+    assert!(!out.motors_on);
+    assert!(a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF));
+    assert_eq!(
+        (a.t1, a.l_x, a.l_y, a.m_psi),
+        (
+            out.command.thrust,
+            out.command.l_x,
+            out.command.l_y,
+            out.command.m_psi
+        )
+    );
+}
+
+#[test]
+fn a_hil_driven_tick_gives_exactly_the_in_process_output_when_armed() {
+    let settings = Settings::default();
+    let mut hil = Node::new(1, GeoOrigin::default(), settings);
+    let mut sitl = Node::new(1, GeoOrigin::default(), settings);
+    let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: 21196.0,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let mut wire = Vec::new();
+    write_v2_msg(&mut wire, MavHeader::default(), &arm).unwrap();
+    let mut s = odd_state();
+    for k in 1..=50u64 {
+        let now = k * 10_000;
+        if k == 2 {
+            hil.receive_stream(0, &wire, now);
+            sitl.receive_datagram(0, &wire, now);
+        }
+        s.pos.z += 0.001;
+        hil.receive_stream(1, &hil_frame(now, &s), now);
+        let (t, st) = hil.take_hil_state().unwrap();
+        let a = hil.tick(t, &st);
+        hil.queue_hil_reply();
+        let b = sitl.tick(now, &s);
+        assert_eq!(a, b, "tick {k}");
+        let reply = sent(&mut hil)
+            .into_iter()
+            .filter_map(|m| match m {
+                MavMessage::SMH_ACTUATORS(a) if a.time_boot_ms == (now / 1000) as u32 => Some(a),
+                _ => None,
+            })
+            .next_back()
+            .expect("reply");
+        assert_eq!(reply.t1, b.command.thrust);
+        assert_eq!(reply.l_x, b.command.l_x);
+        assert_eq!(
+            reply
+                .limits
+                .contains(SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF),
+            !b.motors_on
+        );
+        let _ = sent(&mut sitl);
+    }
+    assert!(hil.flight().armed());
+}
