@@ -6,8 +6,17 @@ use sim_bridge::scenario::{
     self, ControllerKind, DecouplingKind, DisturbanceStep, PlantKind, RunSpec, ScenarioKind,
     SensorNoise,
 };
+use sim_bridge::sitl::links::{self, LinkSpec};
+use sim_bridge::sitl::pacing::Speed;
+use sim_bridge::sitl::session::{self, Console, SitlOptions};
+use sim_bridge::sitl::vehicle::InProcess;
+use smh_firmware::node::GeoOrigin;
+use smh_firmware::params::Settings;
+use smh_firmware::Decoupling;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -24,6 +33,184 @@ struct Cli {
 enum Command {
     /// Fly one of the paper's scenarios closed loop and report the tracking figures.
     Scenario(ScenarioArgs),
+    /// Software in the loop: the simulated SMH with the firmware's flight controller, over
+    /// MAVLink/UDP for MAVSDK, pymavlink, MAVProxy and ground stations (PX4 SITL ports).
+    Sitl(SitlArgs),
+}
+
+#[derive(Args)]
+struct SitlArgs {
+    /// Plant: the paper's model or the rigid-body model with servo lag.
+    #[arg(long, value_enum, default_value = "paper")]
+    plant: PlantKind,
+    /// Simulation speed: N times real time (e.g. 1, 10, 0.5) or `max`.
+    #[arg(long, default_value = "1")]
+    speed: Speed,
+    /// GCS link, replacing the default 18570 -> 127.0.0.1:14550. Forms: BIND_PORT:HOST:PORT,
+    /// BIND_PORT (learned peers only), BIND_ADDR:PORT,REMOTE_ADDR:PORT.
+    #[arg(long, value_name = "SPEC")]
+    gcs: Option<String>,
+    /// API link, replacing the default 14580 -> 127.0.0.1:14540 (same forms as --gcs).
+    #[arg(long, value_name = "SPEC")]
+    api: Option<String>,
+    /// An extra link (repeatable; same forms as --gcs).
+    #[arg(long, value_name = "SPEC")]
+    udp: Vec<String>,
+    /// Address the links bind to (default 127.0.0.1; 0.0.0.0 to accept other hosts).
+    #[arg(long, value_name = "ADDR")]
+    bind: Option<String>,
+    /// Write sitl.tlog (every MAVLink frame in and out) and sitl.csv (true state, reference,
+    /// command at the controller rate) into this folder.
+    #[arg(long, value_name = "DIR")]
+    log: Option<PathBuf>,
+    /// Draw the flight into this SVG at exit.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+    /// No status line or log lines (errors only).
+    #[arg(long)]
+    quiet: bool,
+    /// Stop after this many simulated seconds (default: run until Ctrl-C).
+    #[arg(long, allow_negative_numbers = true)]
+    duration: Option<f64>,
+    /// MAVLink system id of the vehicle (1-254).
+    #[arg(long, default_value_t = 1)]
+    sysid: u8,
+    /// Home (the local origin) as LAT,LON,ALT in degrees and metres AMSL.
+    #[arg(long, value_name = "LAT,LON,ALT", value_parser = parse_home)]
+    home: Option<GeoOrigin>,
+    /// Print a JSON report at exit (speed reached, datagram counts).
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_home(s: &str) -> Result<GeoOrigin, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [lat, lon, alt] = parts[..] else {
+        return Err(format!("expected LAT,LON,ALT, got `{s}`"));
+    };
+    let num = |v: &str, what: &str| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or(format!("{what} `{v}` is not a number"))
+    };
+    let (lat, lon, alt) = (num(lat, "LAT")?, num(lon, "LON")?, num(alt, "ALT")?);
+    if !(-90.0..=90.0).contains(&lat)
+        || !(-180.0..=180.0).contains(&lon)
+        || !(-500.0..=10_000.0).contains(&alt)
+    {
+        return Err(format!(
+            "`{s}` is out of range (lat within 90, lon within 180, alt -500..10000 m)"
+        ));
+    }
+    Ok(GeoOrigin {
+        lat_e7: (lat * 1e7).round() as i32,
+        lon_e7: (lon * 1e7).round() as i32,
+        alt_mm: (alt * 1000.0).round() as i32,
+    })
+}
+
+fn run_sitl(args: SitlArgs) -> ExitCode {
+    let bind_ip = match args.bind.as_deref().map(links::parse_bind_ip).transpose() {
+        Ok(ip) => ip.unwrap_or(links::DEFAULT_BIND_IP),
+        Err(e) => return usage_error(&format!("--bind: {e}")),
+    };
+    let link = |name: &str, spec: &Option<String>, default: LinkSpec| match spec {
+        Some(s) => LinkSpec::parse(name, s, bind_ip).map_err(|e| format!("--{name}: {e}")),
+        None => Ok(default),
+    };
+    let mut specs = Vec::new();
+    for r in [
+        link("gcs", &args.gcs, LinkSpec::gcs(bind_ip)),
+        link("api", &args.api, LinkSpec::api(bind_ip)),
+    ] {
+        match r {
+            Ok(l) => specs.push(l),
+            Err(e) => return usage_error(&e),
+        }
+    }
+    for (i, u) in args.udp.iter().enumerate() {
+        match LinkSpec::parse(format!("udp{}", i + 1), u, bind_ip) {
+            Ok(l) => specs.push(l),
+            Err(e) => return usage_error(&format!("--udp: {e}")),
+        }
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return usage_error(&format!(
+                "--duration must be a positive number of seconds, got {d}"
+            ));
+        }
+    }
+    if args.sysid == 0 || args.sysid == 255 {
+        return usage_error(&format!("--sysid must be 1-254, got {}", args.sysid));
+    }
+    let mut settings = Settings::default();
+    settings.controller.decoupling = match args.plant {
+        PlantKind::Paper => Decoupling::Paper,
+        PlantKind::Rigid => Decoupling::Body,
+    };
+    let opts = SitlOptions {
+        plant: args.plant,
+        speed: args.speed,
+        links: specs,
+        log_dir: args.log,
+        plot: args.plot,
+        console: if args.quiet {
+            Console::Quiet
+        } else {
+            Console::Auto
+        },
+        duration_s: args.duration,
+        plant_dt_s: 0.001,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        if let Err(e) = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed)) {
+            eprintln!("warning: no Ctrl-C handler: {e}");
+        }
+    }
+    let mut vehicle = InProcess::new(args.sysid, args.home.unwrap_or_default(), settings);
+    if !args.quiet {
+        print_connect_help(&opts);
+    }
+    match session::run(&opts, &mut vehicle, &stop) {
+        Ok(report) => {
+            if args.json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&report).expect("report serialises")
+                );
+            } else if !args.quiet {
+                println!(
+                    "stopped: {:.1} s simulated in {:.1} s ({:.1}x real time), {} datagrams in, {} out",
+                    report.sim_seconds, report.wall_seconds, report.achieved_speed, report.datagrams_in, report.datagrams_out
+                );
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn print_connect_help(opts: &SitlOptions) {
+    println!(
+        "SMH SITL: {:?} plant, speed {}, vehicle compid 1 (PX4 flavour)",
+        opts.plant, opts.speed
+    );
+    for l in &opts.links {
+        println!("  link {l}");
+    }
+    println!("Connect with:");
+    println!("  pymavlink : mavutil.mavlink_connection('udpin:0.0.0.0:14540')");
+    println!("  MAVSDK    : System().connect(system_address='udpin://0.0.0.0:14540')");
+    println!("  MAVProxy  : mavproxy.py --master=udpin:0.0.0.0:14550");
+    println!("  QGC       : listens on 14550 by default");
+    println!("Ctrl-C stops and flushes the logs.");
 }
 
 #[derive(Args)]
@@ -163,7 +350,7 @@ fn run_scenario(args: ScenarioArgs) -> ExitCode {
                 }
             }
             if let Some(path) = &args.plot {
-                if let Err(e) = report::plot_run(&log, &summary, path) {
+                if let Err(e) = report::plot_run(&log, &report::run_title(&summary), path) {
                     eprintln!("error: --plot {}: {e}", path.display());
                     return ExitCode::from(1);
                 }
@@ -212,5 +399,6 @@ fn main() -> ExitCode {
     };
     match cli.command {
         Command::Scenario(args) => run_scenario(args),
+        Command::Sitl(args) => run_sitl(args),
     }
 }

@@ -59,46 +59,73 @@ impl RunLog {
     }
 
     pub fn write_csv(&self, path: &Path) -> Result<(), Box<dyn std::error::Error>> {
-        let mut w = csv::Writer::from_path(path)?;
-        w.write_record(CSV_HEADER)?;
+        let mut w = CsvLog::create(path)?;
         for r in &self.ticks {
-            let s = &r.state;
-            let rf = &r.reference;
-            let o = &r.output;
-            let c = &o.command;
-            let mut row: Vec<String> = Vec::with_capacity(CSV_HEADER.len());
-            row.push(format!("{:.3}", r.t_us as f64 * 1e-6));
-            for v in s
-                .pos
-                .iter()
-                .chain(&s.vel)
-                .chain(&s.eta)
-                .chain(&s.eta_dot)
-                .chain(&s.servo)
-            {
-                row.push(format!("{v:.7e}"));
-            }
-            for v in rf
-                .pos
-                .iter()
-                .chain(&rf.vel)
-                .chain(&rf.acc)
-                .chain(&o.attitude_ref)
-            {
-                row.push(format!("{v:.7e}"));
-            }
-            for v in [c.thrust, c.l_x, c.l_y, c.m_psi] {
-                row.push(format!("{v:.7e}"));
-            }
-            row.push(o.flags.0.to_string());
-            for v in o.zeta {
-                row.push(format!("{v:.7e}"));
-            }
-            w.write_record(&row)?;
+            w.push(r)?;
         }
         w.flush()?;
         Ok(())
     }
+}
+
+/// A CSV of controller ticks written as they happen (the SITL log may run for hours).
+pub struct CsvLog {
+    w: csv::Writer<std::fs::File>,
+}
+
+impl CsvLog {
+    pub fn create(path: &Path) -> Result<Self, csv::Error> {
+        let mut w = csv::Writer::from_path(path)?;
+        w.write_record(CSV_HEADER)?;
+        Ok(CsvLog { w })
+    }
+
+    pub fn push(&mut self, r: &TickRecord) -> Result<(), csv::Error> {
+        let s = &r.state;
+        let rf = &r.reference;
+        let o = &r.output;
+        let c = &o.command;
+        let mut row: Vec<String> = Vec::with_capacity(CSV_HEADER.len());
+        row.push(format!("{:.3}", r.t_us as f64 * 1e-6));
+        for v in s
+            .pos
+            .iter()
+            .chain(&s.vel)
+            .chain(&s.eta)
+            .chain(&s.eta_dot)
+            .chain(&s.servo)
+        {
+            row.push(format!("{v:.7e}"));
+        }
+        for v in rf
+            .pos
+            .iter()
+            .chain(&rf.vel)
+            .chain(&rf.acc)
+            .chain(&o.attitude_ref)
+        {
+            row.push(format!("{v:.7e}"));
+        }
+        for v in [c.thrust, c.l_x, c.l_y, c.m_psi] {
+            row.push(format!("{v:.7e}"));
+        }
+        row.push(o.flags.0.to_string());
+        for v in o.zeta {
+            row.push(format!("{v:.7e}"));
+        }
+        self.w.write_record(&row)
+    }
+
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.w.flush()
+    }
+}
+
+pub fn run_title(s: &RunSummary) -> String {
+    format!(
+        "{:?} / {:?} controller / {:?} plant / {:?} decoupling",
+        s.scenario, s.controller, s.plant, s.decoupling
+    )
 }
 
 pub fn text_summary(s: &RunSummary) -> String {
@@ -195,15 +222,11 @@ type PlotResult = Result<(), Box<dyn std::error::Error>>;
 
 /// Draws the paper's panels: Figs. 4/7 (x, y, z, phi, theta, psi: reference against actual),
 /// Figs. 5/9 (T1, l_x, l_y, M_psi) and a top view of the path, in one SVG.
-pub fn plot_run(log: &RunLog, summary: &RunSummary, path: &Path) -> PlotResult {
+pub fn plot_run(log: &RunLog, title: &str, path: &Path) -> PlotResult {
     let root = SVGBackend::new(path, (1500, 1600)).into_drawing_area();
     root.fill(&WHITE)?;
-    let title = format!(
-        "{:?} / {:?} controller / {:?} plant / {:?} decoupling",
-        summary.scenario, summary.controller, summary.plant, summary.decoupling
-    );
     let (top, body) = root.split_vertically(40);
-    top.titled(&title, ("sans-serif", 22))?;
+    top.titled(title, ("sans-serif", 22))?;
     let panels = body.split_evenly((4, 3));
     let t: Vec<f64> = log.ticks.iter().map(|r| r.t_us as f64 * 1e-6).collect();
     let series = |f: &dyn Fn(&TickRecord) -> f64| -> Vec<f64> { log.ticks.iter().map(f).collect() };

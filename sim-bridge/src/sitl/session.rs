@@ -1,0 +1,373 @@
+//! The SITL main loop: plant and flight controller in lockstep, UDP links served between
+//! ticks, logs, console.
+//!
+//! Per 10 ms tick of simulated time: serve the links (datagrams in go to the vehicle, its output
+//! goes to every link), one controller tick with the true state, ten 1 ms RK4 plant steps with
+//! the command held and ground contact, then wait for the wall clock (`--speed`) while still
+//! serving the links, so a command is acked as soon as it arrives rather than a tick later.
+//!
+//! Clocks: the vehicle's own logic (modes, takeoff, landing detection, auto-disarm, offboard
+//! watchdog) runs on simulated time; the offboard watchdog additionally accepts a setpoint as
+//! fresh on the wall clock (see `Vehicle`), and the UDP peer table forgets silent peers after
+//! 10 s of wall clock. Nothing on the vehicle reads the wall clock.
+
+use super::links::{LinkSpec, UdpLinks};
+use super::pacing::{Pacer, SimClock, Speed};
+use super::tlog::TlogWriter;
+use super::vehicle::Vehicle;
+use crate::ground::Grounded;
+use crate::plant::{Actuation, Disturbance, Plant, TrueState};
+use crate::report::{CsvLog, RunLog};
+use crate::scenario::{make_plant, PlantKind, TickRecord};
+use nalgebra::Vector3;
+use smh_dialect::smh::{
+    MavModeFlag, HEARTBEAT_DATA, POSITION_TARGET_LOCAL_NED_DATA, SMH_CONTROLLER_DATA,
+};
+use smh_firmware::control::{Command, SatFlags, TickOutput};
+use smh_firmware::frames;
+use smh_firmware::link::Parser;
+use smh_firmware::{Params, ReferenceSample};
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How the console reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Console {
+    /// A live status line on a terminal, plain log lines otherwise.
+    Auto,
+    /// Errors only.
+    Quiet,
+}
+
+#[derive(Clone, Debug)]
+pub struct SitlOptions {
+    pub plant: PlantKind,
+    pub speed: Speed,
+    pub links: Vec<LinkSpec>,
+    /// Writes `sitl.tlog` (every frame in and out) and `sitl.csv` (state, reference, command
+    /// at the controller rate) into this folder.
+    pub log_dir: Option<PathBuf>,
+    /// Draws the flight at exit.
+    pub plot: Option<PathBuf>,
+    pub console: Console,
+    /// Stops after this much simulated time (runs until Ctrl-C otherwise).
+    pub duration_s: Option<f64>,
+    /// Plant integration step [s]; divides the 10 ms tick.
+    pub plant_dt_s: f64,
+}
+
+/// What a session did, for the exit report and the benchmarks.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct SitlReport {
+    pub sim_seconds: f64,
+    pub wall_seconds: f64,
+    pub achieved_speed: f64,
+    pub ticks: u64,
+    pub datagrams_in: u64,
+    pub datagrams_out: u64,
+    pub send_errors: u64,
+    pub pacing_lag_events: u64,
+}
+
+/// What the console shows, decoded from the vehicle's own telemetry (the same for SITL and
+/// HIL).
+#[derive(Default)]
+struct Watch {
+    parser: Parser,
+    custom_mode: u32,
+    armed: bool,
+    target: Option<Vector3<f32>>,
+    reference: Option<ReferenceSample>,
+    controller: Option<SMH_CONTROLLER_DATA>,
+}
+
+impl Watch {
+    fn see(&mut self, datagram: &[u8]) {
+        let mut parser = std::mem::take(&mut self.parser);
+        parser.parse_datagram(datagram, |f| {
+            if let Some(h) = f.decode::<HEARTBEAT_DATA>() {
+                self.custom_mode = h.custom_mode;
+                self.armed = h
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+            } else if let Some(t) = f.decode::<POSITION_TARGET_LOCAL_NED_DATA>() {
+                let ned = Vector3::new(t.x, t.y, t.z);
+                self.target = Some(ned);
+                let v = Vector3::new(t.vx, t.vy, t.vz);
+                let a = Vector3::new(t.afx, t.afy, t.afz);
+                self.reference = Some(ReferenceSample {
+                    pos: frames::paper_from_ned(&ned),
+                    vel: frames::paper_from_ned(&v),
+                    acc: frames::paper_from_ned(&a),
+                    yaw: frames::paper_yaw_from_ned(t.yaw),
+                    yaw_rate: -t.yaw_rate,
+                    yaw_acc: 0.0,
+                });
+            } else if let Some(c) = f.decode::<SMH_CONTROLLER_DATA>() {
+                self.controller = Some(c);
+            }
+        });
+        self.parser = parser;
+    }
+
+    fn mode_name(&self) -> &'static str {
+        match self.custom_mode {
+            0x0003_0000 => "POSCTL",
+            0x0304_0000 => "HOLD",
+            0x0204_0000 => "TAKEOFF",
+            0x0604_0000 => "LAND",
+            0x0504_0000 => "RTL",
+            0x0404_0000 => "TRAJECTORY",
+            0x0006_0000 => "OFFBOARD",
+            _ => "?",
+        }
+    }
+}
+
+/// Runs a SITL (or HIL) session until `stop` is set or the duration is reached.
+pub fn run(
+    opts: &SitlOptions,
+    vehicle: &mut dyn Vehicle,
+    stop: &AtomicBool,
+) -> Result<SitlReport, String> {
+    let mut links = UdpLinks::open(&opts.links).map_err(|e| e.to_string())?;
+    let params = Params::<f64>::paper();
+    let thrust_max = 2.0 * params.hover_thrust();
+    let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
+    let mut plant = Grounded::new(make_plant(opts.plant, &start), 0.0);
+    let mut clock = SimClock::default();
+    let mut pacer = Pacer::new(opts.speed);
+    let tick_s = clock.tick_us() as f64 * 1e-6;
+    let substeps = (tick_s / opts.plant_dt_s).round().max(1.0) as u64;
+    let h = tick_s / substeps as f64;
+    let end_us = opts.duration_s.map(|d| (d * 1e6) as u64);
+
+    let (mut tlog, mut csv) = match &opts.log_dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).map_err(|e| format!("--log {}: {e}", dir.display()))?;
+            let t = TlogWriter::create(dir.join("sitl.tlog")).map_err(|e| format!("--log: {e}"))?;
+            let c = CsvLog::create(&dir.join("sitl.csv")).map_err(|e| format!("--log: {e}"))?;
+            (Some(t), Some(c))
+        }
+        None => (None, None),
+    };
+    let mut plot_log = RunLog::default();
+    let mut watch = Watch::default();
+    let mut report = SitlReport::default();
+    let mut buf = vec![0u8; 65_536];
+    let mut out = vec![0u8; 1500];
+    let interactive = opts.console == Console::Auto && std::io::stdout().is_terminal();
+    let wall_start = Instant::now();
+    let mut next_status = wall_start;
+    let mut last_mode = (0u32, false);
+    let no_disturbance = |_t: f64| Disturbance::default();
+
+    // Serves the links once: datagrams in to the vehicle, everything it has to send out.
+    let mut serve = |links: &mut UdpLinks,
+                     vehicle: &mut dyn Vehicle,
+                     now_us: u64,
+                     tlog: &mut Option<TlogWriter<std::fs::File>>,
+                     watch: &mut Watch,
+                     report: &mut SitlReport| {
+        links.recv(&mut buf, |link, datagram| {
+            report.datagrams_in += 1;
+            if let Some(t) = tlog.as_mut() {
+                let _ = t.write_datagram_now(datagram);
+            }
+            vehicle.receive(link, datagram, now_us);
+        });
+        loop {
+            let n = vehicle.transmit(&mut out);
+            if n == 0 {
+                break;
+            }
+            links.send_all(&out[..n]);
+            report.datagrams_out += 1;
+            watch.see(&out[..n]);
+            if let Some(t) = tlog.as_mut() {
+                let _ = t.write_datagram_now(&out[..n]);
+            }
+        }
+    };
+
+    while !stop.load(Ordering::Relaxed) {
+        let now_us = clock.now_us();
+        if end_us.is_some_and(|e| now_us > e) {
+            break;
+        }
+        serve(
+            &mut links,
+            vehicle,
+            now_us,
+            &mut tlog,
+            &mut watch,
+            &mut report,
+        );
+        let truth = plant.state();
+        let measured = truth.to_vehicle_state(plant.measures_servo());
+        let output = vehicle.tick(now_us, &measured)?;
+        serve(
+            &mut links,
+            vehicle,
+            now_us,
+            &mut tlog,
+            &mut watch,
+            &mut report,
+        );
+        let applied = if output.motors_on {
+            Actuation::from_command(&output.command, &params, thrust_max)
+        } else {
+            Actuation {
+                thrust: 0.0,
+                l_x: 0.0,
+                l_y: 0.0,
+                m_psi: 0.0,
+            }
+        };
+        let record = tick_record(
+            now_us,
+            truth,
+            applied,
+            &output.command,
+            output.flags,
+            vehicle,
+            &watch,
+        );
+        if let Some(c) = csv.as_mut() {
+            c.push(&record).map_err(|e| format!("--log: {e}"))?;
+        }
+        // The plot keeps 20 records per simulated second.
+        if opts.plot.is_some() && report.ticks % 5 == 0 {
+            plot_log.push(&record);
+        }
+        let t = now_us as f64 * 1e-6;
+        for s in 0..substeps {
+            plant.step(&applied, t + s as f64 * h, h, &no_disturbance);
+        }
+        clock.tick();
+        report.ticks += 1;
+
+        // Wait for the wall clock, serving the links meanwhile.
+        if let Some(deadline) = pacer.deadline(clock.now_us()) {
+            loop {
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                let _ = links.wait_readable(deadline - now);
+                serve(
+                    &mut links,
+                    vehicle,
+                    clock.now_us(),
+                    &mut tlog,
+                    &mut watch,
+                    &mut report,
+                );
+            }
+        }
+
+        if opts.console != Console::Quiet {
+            let mode = (watch.custom_mode, watch.armed);
+            let now = Instant::now();
+            if interactive && now >= next_status {
+                next_status = now + Duration::from_millis(200);
+                print!(
+                    "\r{}\x1b[K",
+                    status_line(clock.now_us(), &plant.state(), &watch, &links)
+                );
+                let _ = std::io::stdout().flush();
+            } else if !interactive && mode != last_mode {
+                println!(
+                    "[{:9.2} s] {}",
+                    clock.now_s(),
+                    status_line(clock.now_us(), &plant.state(), &watch, &links)
+                );
+            }
+            last_mode = mode;
+        }
+    }
+    if interactive {
+        println!();
+    }
+    if let Some(mut t) = tlog {
+        t.flush().map_err(|e| format!("--log: {e}"))?;
+    }
+    if let Some(mut c) = csv {
+        c.flush().map_err(|e| format!("--log: {e}"))?;
+    }
+    if let Some(path) = &opts.plot {
+        crate::report::plot_run(&plot_log, "SITL flight", path)
+            .map_err(|e| format!("--plot {}: {e}", path.display()))?;
+    }
+    let stats = links.total_stats();
+    report.send_errors = stats.send_errors;
+    report.sim_seconds = clock.now_s();
+    report.wall_seconds = wall_start.elapsed().as_secs_f64();
+    report.achieved_speed = if report.wall_seconds > 0.0 {
+        report.sim_seconds / report.wall_seconds
+    } else {
+        0.0
+    };
+    report.pacing_lag_events = pacer.lag_events();
+    Ok(report)
+}
+
+fn tick_record(
+    t_us: u64,
+    state: TrueState,
+    applied: Actuation,
+    command: &Command,
+    flags: SatFlags,
+    vehicle: &dyn Vehicle,
+    watch: &Watch,
+) -> TickRecord {
+    let (reference, output) = vehicle.signals().unwrap_or_else(|| {
+        // HIL: what the firmware reported in its telemetry.
+        let c = watch.controller.as_ref();
+        let output = TickOutput {
+            command: *command,
+            flags,
+            zeta: c.map(|c| c.zeta).unwrap_or([0.0; 6]),
+            error: c.map(|c| c.error).unwrap_or([0.0; 6]),
+            attitude_ref: c
+                .map(|c| Vector3::new(c.phi_ref, c.theta_ref, c.psi_ref))
+                .unwrap_or_default(),
+        };
+        let reference = watch.reference.unwrap_or_else(|| {
+            ReferenceSample::hold(state.pos.map(|v| v as f32), state.eta.z as f32)
+        });
+        (reference, output)
+    });
+    TickRecord {
+        t_us,
+        state,
+        reference,
+        output,
+        applied,
+    }
+}
+
+fn status_line(now_us: u64, s: &TrueState, w: &Watch, links: &UdpLinks) -> String {
+    let ned = frames::ned_from_paper(&s.pos.map(|v| v as f32));
+    let target = match w.target {
+        Some(t) => format!("({:.2}, {:.2}, {:.2})", t.x, t.y, t.z),
+        None => "-".into(),
+    };
+    let stats = links.total_stats();
+    format!(
+        "t {:8.2} s | {:10} {:8} | NED ({:7.2}, {:7.2}, {:7.2}) | setpoint {} | peers {} | in {} out {} send-err {}",
+        now_us as f64 * 1e-6,
+        w.mode_name(),
+        if w.armed { "ARMED" } else { "disarmed" },
+        ned.x,
+        ned.y,
+        ned.z,
+        target,
+        links.peers().len(),
+        stats.datagrams_in,
+        stats.datagrams_out,
+        stats.send_errors,
+    )
+}
