@@ -92,6 +92,10 @@ fn reply_is_smh_actuators_with_the_tick_time_the_applied_output_and_motors_off_f
     assert_eq!(a.time_boot_ms, 40);
     assert!(!out.motors_on);
     assert!(a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF));
+    assert!(a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY));
+    // The telemetry stream's SMH_ACTUATORS (if any this tick) does not carry the reply flag.
+    assert!(msgs[..msgs.len() - 1].iter().all(|m| !matches!(m,
+        MavMessage::SMH_ACTUATORS(a) if a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY))));
     assert_eq!(
         (a.t1, a.l_x, a.l_y, a.m_psi),
         (
@@ -135,11 +139,16 @@ fn a_hil_driven_tick_gives_exactly_the_in_process_output_when_armed() {
         let reply = sent(&mut hil)
             .into_iter()
             .filter_map(|m| match m {
-                MavMessage::SMH_ACTUATORS(a) if a.time_boot_ms == (now / 1000) as u32 => Some(a),
+                MavMessage::SMH_ACTUATORS(a)
+                    if a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY) =>
+                {
+                    Some(a)
+                }
                 _ => None,
             })
             .next_back()
             .expect("reply");
+        assert_eq!(reply.time_boot_ms, (now / 1000) as u32);
         assert_eq!(reply.t1, b.command.thrust);
         assert_eq!(reply.l_x, b.command.l_x);
         assert_eq!(

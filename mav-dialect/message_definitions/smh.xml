@@ -37,6 +37,9 @@
       <entry value="64" name="SMH_LIMIT_FLAGS_INPUT_FAULT">
         <description>A controller input (state or setpoint) was non-finite or out of range and was rejected.</description>
       </entry>
+      <entry value="16384" name="SMH_LIMIT_FLAGS_HIL_REPLY">
+        <description>Not a limit: this SMH_ACTUATORS is the lockstep reply to SMH_HIL_STATE (hardware in the loop), not the telemetry stream.</description>
+      </entry>
       <entry value="32768" name="SMH_LIMIT_FLAGS_MOTORS_OFF">
         <description>Rotor off (disarmed): the applied command is idle. Set in the hardware-in-the-loop reply (SMH_ACTUATORS answering SMH_HIL_STATE).</description>
       </entry>

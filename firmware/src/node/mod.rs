@@ -216,11 +216,13 @@ impl Node {
     /// Hardware in the loop: queues the reply to a lockstep tick, SMH_ACTUATORS (Critical) with
     /// the output of the last [`Node::tick`] as applied (`t1`, `l_x`, `l_y`, `m_psi`), the
     /// controller's command in the `*_cmd` fields, `time_boot_ms` = tick time / 1000 and
+    /// `SMH_LIMIT_FLAGS_HIL_REPLY` set (it tells the reply from the SMH_ACTUATORS stream) and
     /// `SMH_LIMIT_FLAGS_MOTORS_OFF` set when the rotor is off.
     pub fn queue_hil_reply(&mut self) {
         let o = self.last_output;
         let cmd = self.last_tick.map(|t| t.command).unwrap_or(o.command);
-        let mut limits = SmhLimitFlags::from_bits_truncate(o.flags.0 as _);
+        let mut limits = SmhLimitFlags::from_bits_truncate(o.flags.0 as _)
+            | SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY;
         if !o.motors_on {
             limits |= SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF;
         }
