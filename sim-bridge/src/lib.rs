@@ -1,5 +1,6 @@
 //! SMH simulator library: plants, closed-loop scenario runner, logs and plots.
 pub mod ground;
+pub mod hil;
 pub mod plant;
 pub mod report;
 pub mod scenario;

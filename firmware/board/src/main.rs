@@ -1,0 +1,429 @@
+//! The SMH flight controller on a Cortex-M4F (QEMU `mps2-an386`).
+//!
+//! The board layer only moves bytes and time: UART0 carries MAVLink to and from the
+//! `smh-firmware` node (the same node and controller SITL links in); SysTick at 100 Hz is
+//! the board's clock. In hardware-in-the-loop the simulator is the time base: each
+//! SMH_HIL_STATE from the host triggers one lockstep [`Node::tick`] at the time it carries,
+//! answered with SMH_ACTUATORS. SysTick then watches that link: no state for
+//! [`HIL_TIMEOUT_TICKS`] puts the outputs in the safe state.
+//!
+//! Figures (NAMED_VALUE_INT on the link, every [`REPORT_EVERY`] lockstep ticks): guest
+//! instructions per controller tick (a boot-time bench on the helix) and per node tick (in
+//! flight, mean and max), and the stack high-water mark (the stack is painted at boot).
+//! Instruction counts are exact under `qemu -icount shift=0` (1 instruction = 1 ns of virtual
+//! time), calibrated at boot against a loop of known length; without icount they are
+//! meaningless.
+#![no_std]
+#![no_main]
+
+mod uart;
+
+use core::panic::PanicInfo;
+use core::sync::atomic::{AtomicU32, Ordering};
+use cortex_m::peripheral::syst::SystClkSource;
+use cortex_m_rt::{entry, exception};
+use nalgebra::Vector3;
+use smh_dialect::smh::{
+    MavSeverity, SmhLimitFlags, NAMED_VALUE_INT_DATA, SMH_ACTUATORS_DATA, SMH_HIL_STATE_DATA,
+    STATUSTEXT_DATA,
+};
+use smh_dialect::MessageData;
+use smh_firmware::link::{Encoder, Parser};
+use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, COMP_ID};
+use smh_firmware::params::Settings;
+use smh_firmware::trajectory::Helix;
+use smh_firmware::{Command, Controller, ControllerConfig, Gains, Params, VehicleState, YawMode};
+use uart::{Uart, UART0_BASE};
+
+/// Core clock of the mps2-an386 (SysTick counts it).
+const CORE_HZ: u32 = 25_000_000;
+const TICK_HZ: u32 = 100;
+const SYSTICK_RELOAD: u32 = CORE_HZ / TICK_HZ - 1;
+const BAUD: u32 = 115_200;
+/// Lockstep tick period [us] (the simulator's 100 Hz).
+const TICK_US: u64 = 1_000_000 / TICK_HZ as u64;
+const SYSID: u8 = 1;
+/// The node's parser index for the UART.
+const LINK_UART: usize = 0;
+/// SysTick ticks (10 ms) without SMH_HIL_STATE, once HIL has started, before the outputs go
+/// to the safe state.
+const HIL_TIMEOUT_TICKS: u32 = 50;
+/// Lockstep ticks between two reports of the figures.
+const REPORT_EVERY: u32 = 100;
+/// Controller ticks of the boot-time bench.
+const BENCH_TICKS: u32 = 200;
+/// Stack paint pattern.
+const PAINT: u32 = 0xC0FF_EE55;
+
+/// What the outputs do in the safe state (panic, HIL link lost).
+#[allow(dead_code)]
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum SafeThrust {
+    /// Rotor off.
+    Cut,
+    /// Hover thrust `m g`, masses centred: the vehicle stays level.
+    Hover,
+}
+/// The safe state: masses centred, and this thrust.
+const SAFE_THRUST: SafeThrust = SafeThrust::Cut;
+
+static SYSTICKS: AtomicU32 = AtomicU32::new(0);
+
+#[exception]
+fn SysTick() {
+    SYSTICKS.fetch_add(1, Ordering::Relaxed);
+}
+
+/// Core clock cycles since boot (SysTick wraps counted), for cost measurement.
+fn cycles() -> u64 {
+    loop {
+        let t0 = SYSTICKS.load(Ordering::Relaxed);
+        let v = cortex_m::peripheral::SYST::get_current();
+        let t1 = SYSTICKS.load(Ordering::Relaxed);
+        if t0 == t1 {
+            return t0 as u64 * (SYSTICK_RELOAD as u64 + 1) + (SYSTICK_RELOAD - v) as u64;
+        }
+    }
+}
+
+/// Runs `n` iterations of a two-instruction loop: a known instruction count.
+fn known_loop(n: u32) {
+    // SAFETY: register-only loop, no memory access.
+    unsafe {
+        core::arch::asm!("2:", "subs {0}, #1", "bne 2b", inout(reg) n => _, options(nomem, nostack));
+    }
+}
+
+/// Guest instructions per SysTick cycle, in 1/1024 (calibrated once at boot).
+struct Calibration {
+    ins_per_cycle_q10: u64,
+    cycles: u64,
+}
+
+impl Calibration {
+    fn measure() -> Self {
+        const N: u32 = 2_000_000;
+        let c0 = cycles();
+        known_loop(N);
+        let dc = (cycles() - c0).max(1);
+        Calibration {
+            ins_per_cycle_q10: (2 * N as u64 * 1024) / dc,
+            cycles: dc,
+        }
+    }
+    fn instructions(&self, cycles: u64) -> u64 {
+        (cycles * self.ins_per_cycle_q10) >> 10
+    }
+}
+
+extern "C" {
+    static mut _stack_end: u32;
+    static _stack_start: u32;
+}
+
+/// Paints the free stack (from the end of .bss/.uninit up to just below the current stack
+/// pointer) with [`PAINT`].
+fn paint_stack() {
+    let sp = cortex_m::register::msp::read() as usize;
+    // SAFETY: the words between `_stack_end` and 64 bytes below the live stack pointer are
+    // unused stack; nothing else refers to them.
+    unsafe {
+        let mut p = core::ptr::addr_of_mut!(_stack_end);
+        while (p as usize) < sp - 64 {
+            core::ptr::write_volatile(p, PAINT);
+            p = p.add(1);
+        }
+    }
+}
+
+/// Bytes of stack ever used (top of RAM down to the deepest word not holding [`PAINT`]), and
+/// the size of the stack region.
+fn stack_high_water() -> (u32, u32) {
+    // SAFETY: reads of the stack region painted at boot.
+    unsafe {
+        let end = core::ptr::addr_of_mut!(_stack_end) as *const u32;
+        let start = core::ptr::addr_of!(_stack_start) as usize;
+        let mut p = end;
+        while (p as usize) < start && core::ptr::read_volatile(p) == PAINT {
+            p = p.add(1);
+        }
+        ((start - p as usize) as u32, (start - end as usize) as u32)
+    }
+}
+
+/// The board's outputs. QEMU has no actuators: in HIL the outputs are the SMH_ACTUATORS
+/// reply; a real board would write its PWM/servo registers here.
+fn apply_outputs(_out: &ActuatorOutput) {}
+
+fn safe_command() -> Command {
+    let mut c = Command::safe(&Params::<f32>::paper());
+    if SAFE_THRUST == SafeThrust::Cut {
+        c.thrust = 0.0;
+    }
+    c
+}
+
+fn send<M: MessageData>(uart: &mut Uart, enc: &mut Encoder, msg: &M) {
+    let mut buf = [0u8; smh_firmware::link::encoder::MAX_ENCODED_LEN];
+    if let Some(n) = enc.encode(msg, &mut buf) {
+        uart.write_all(&buf[..n]);
+    }
+}
+
+fn named(uart: &mut Uart, enc: &mut Encoder, time_ms: u32, name: &[u8], value: u64) {
+    let mut n = [0u8; 10];
+    let k = name.len().min(10);
+    n[..k].copy_from_slice(&name[..k]);
+    let msg = NAMED_VALUE_INT_DATA {
+        time_boot_ms: time_ms,
+        name: n.into(),
+        value: value.min(i32::MAX as u64) as i32,
+    };
+    send(uart, enc, &msg);
+}
+
+fn status(uart: &mut Uart, enc: &mut Encoder, severity: MavSeverity, parts: &[&[u8]]) {
+    let mut text = [0u8; 50];
+    let mut k = 0;
+    for p in parts {
+        for &b in p.iter() {
+            if k < text.len() {
+                text[k] = b;
+                k += 1;
+            }
+        }
+    }
+    let msg = STATUSTEXT_DATA {
+        severity,
+        text: text.into(),
+        id: 0,
+        chunk_seq: 0,
+    };
+    send(uart, enc, &msg);
+}
+
+/// Mean and max guest instructions of the controller alone, over [`BENCH_TICKS`] ticks on
+/// scenario B's helix with the vehicle off the reference (so every term of the law works).
+fn bench_controller(cal: &Calibration) -> (u64, u64) {
+    let mut c = Controller::new(ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given));
+    let helix = Helix::scenario_b(Vector3::zeros());
+    let (mut sum, mut max) = (0u64, 0u64);
+    for k in 0..BENCH_TICKS {
+        let r = helix.sample(k as u64 * 10_000);
+        let mut s = VehicleState::at_rest(r.pos + Vector3::new(0.05, -0.03, 0.02), r.yaw + 0.01);
+        s.vel = r.vel;
+        let c0 = cycles();
+        let out = c.tick(&s, &r);
+        let dc = cycles() - c0;
+        core::hint::black_box(out);
+        let ins = cal.instructions(dc);
+        sum += ins;
+        max = max.max(ins);
+    }
+    (sum / BENCH_TICKS as u64, max)
+}
+
+#[entry]
+fn main() -> ! {
+    paint_stack();
+    let mut cp = cortex_m::Peripherals::take().expect("first take");
+    cp.SYST.set_clock_source(SystClkSource::Core);
+    cp.SYST.set_reload(SYSTICK_RELOAD);
+    cp.SYST.clear_current();
+    cp.SYST.enable_interrupt();
+    cp.SYST.enable_counter();
+    // VAL reads 0 until the counter has loaded the reload value.
+    while cortex_m::peripheral::SYST::get_current() == 0 {}
+
+    // SAFETY: UART0 is driven by this loop only (the panic handler takes over after it stops).
+    let mut uart = unsafe { Uart::new(UART0_BASE) };
+    uart.init(CORE_HZ, BAUD);
+    let mut enc = Encoder::new(SYSID, COMP_ID);
+
+    let cal = Calibration::measure();
+    let (ctl_mean, ctl_max) = bench_controller(&cal);
+
+    // The boot figures, once (the host may not be listening yet on a real board).
+    named(&mut uart, &mut enc, 0, b"CTL_INS", ctl_mean);
+    named(&mut uart, &mut enc, 0, b"CTL_MAX", ctl_max);
+    named(&mut uart, &mut enc, 0, b"IPC_Q10", cal.ins_per_cycle_q10);
+    named(&mut uart, &mut enc, 0, b"CAL_CYC", cal.cycles);
+
+    let node: &'static mut Node =
+        cortex_m::singleton!(: Node = Node::new(SYSID, GeoOrigin::default(), Settings::default()))
+            .expect("once");
+
+    let mut rx = [0u8; 64];
+    let mut tx = [0u8; 300];
+    let mut now_us = 0u64;
+    let mut hil_ticks = 0u32;
+    let mut last_hil_systick: Option<u32> = None;
+    let mut timed_out = false;
+    let (mut node_sum, mut node_max) = (0u64, 0u64);
+    loop {
+        let mut n = 0;
+        while n < rx.len() {
+            match uart.read() {
+                Some(b) => {
+                    rx[n] = b;
+                    n += 1;
+                }
+                None => break,
+            }
+        }
+        if n > 0 {
+            // Bytes between two lockstep ticks belong to the next tick, as in the SITL loop
+            // (which hands datagrams to the node at the time of the tick that follows).
+            let next = if last_hil_systick.is_some() {
+                now_us + TICK_US
+            } else {
+                0
+            };
+            node.receive_stream(LINK_UART, &rx[..n], next);
+        }
+        if let Some((t, state)) = node.take_hil_state() {
+            now_us = t;
+            let c0 = cycles();
+            let out = node.tick(t, &state);
+            let dc = cycles() - c0;
+            apply_outputs(&out);
+            let ins = cal.instructions(dc);
+            node_sum += ins;
+            node_max = node_max.max(ins);
+            hil_ticks += 1;
+            last_hil_systick = Some(SYSTICKS.load(Ordering::Relaxed));
+            timed_out = false;
+            #[cfg(feature = "panic-test")]
+            if hil_ticks == 300 {
+                panic!("panic-test");
+            }
+            if hil_ticks % REPORT_EVERY == 0 {
+                let ms = (t / 1000) as u32;
+                let (hw, size) = stack_high_water();
+                named(&mut uart, &mut enc, ms, b"CTL_INS", ctl_mean);
+                named(&mut uart, &mut enc, ms, b"CTL_MAX", ctl_max);
+                named(
+                    &mut uart,
+                    &mut enc,
+                    ms,
+                    b"NODE_INS",
+                    node_sum / hil_ticks as u64,
+                );
+                named(&mut uart, &mut enc, ms, b"NODE_MAX", node_max);
+                named(&mut uart, &mut enc, ms, b"STACK_HW", hw as u64);
+                named(&mut uart, &mut enc, ms, b"STACK_SZ", size as u64);
+                named(&mut uart, &mut enc, ms, b"IPC_Q10", cal.ins_per_cycle_q10);
+                named(&mut uart, &mut enc, ms, b"CAL_CYC", cal.cycles);
+                let st = SYSTICKS.load(Ordering::Relaxed) as u64;
+                named(&mut uart, &mut enc, ms, b"SYSTICKS", st);
+            }
+            // The reply goes last: the host reads everything of this tick before it.
+            node.queue_hil_reply();
+        }
+        while node.has_output() {
+            let k = node.transmit(&mut tx);
+            if k == 0 {
+                break;
+            }
+            uart.write_all(&tx[..k]);
+        }
+        if let Some(seen) = last_hil_systick {
+            let silent = SYSTICKS.load(Ordering::Relaxed).wrapping_sub(seen);
+            if !timed_out && silent > HIL_TIMEOUT_TICKS {
+                timed_out = true;
+                apply_outputs(&ActuatorOutput {
+                    command: safe_command(),
+                    motors_on: SAFE_THRUST == SafeThrust::Hover,
+                    flags: Default::default(),
+                });
+                status(
+                    &mut uart,
+                    &mut enc,
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    &[b"HIL state lost: outputs safe"],
+                );
+            }
+        }
+    }
+}
+
+/// Decimal digits of `v`.
+fn digits(mut v: u32, buf: &mut [u8; 10]) -> &[u8] {
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 || i == 0 {
+            return &buf[i..];
+        }
+    }
+}
+
+/// Safe outputs first, then a STATUSTEXT naming the place; then it keeps answering the
+/// simulator's states with the safe command (so a HIL run sees it and stops cleanly) and
+/// repeats the report every 100 states.
+#[panic_handler]
+fn panic(info: &PanicInfo) -> ! {
+    cortex_m::interrupt::disable();
+    let cmd = safe_command();
+    let motors_on = SAFE_THRUST == SafeThrust::Hover;
+    apply_outputs(&ActuatorOutput {
+        command: cmd,
+        motors_on,
+        flags: Default::default(),
+    });
+    // SAFETY: the main loop no longer runs; the panic handler owns UART0 from here on.
+    let mut uart = unsafe { Uart::new(UART0_BASE) };
+    uart.init(CORE_HZ, BAUD);
+    let mut enc = Encoder::new(SYSID, COMP_ID);
+    let mut line = [0u8; 10];
+    let (file, line) = match info.location() {
+        Some(l) => (l.file().as_bytes(), digits(l.line(), &mut line)),
+        None => (&b"?"[..], &b"?"[..]),
+    };
+    let file = &file[file.len().saturating_sub(30)..];
+    let report = |uart: &mut Uart, enc: &mut Encoder| {
+        status(
+            uart,
+            enc,
+            MavSeverity::MAV_SEVERITY_EMERGENCY,
+            &[b"PANIC ", file, b":", line],
+        )
+    };
+    report(&mut uart, &mut enc);
+    let mut parser = Parser::new();
+    let mut answered = 0u32;
+    let mut limits = SmhLimitFlags::empty();
+    if !motors_on {
+        limits |= SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF;
+    }
+    loop {
+        let Some(b) = uart.read() else { continue };
+        let mut time_ms = None;
+        parser.push(b, |f| {
+            if let Some(s) = f.decode::<SMH_HIL_STATE_DATA>() {
+                time_ms = Some((s.time_usec / 1000) as u32);
+            }
+        });
+        if let Some(ms) = time_ms {
+            if answered % 100 == 0 {
+                report(&mut uart, &mut enc);
+            }
+            answered = answered.wrapping_add(1);
+            let reply = SMH_ACTUATORS_DATA {
+                time_boot_ms: ms,
+                t1_cmd: cmd.thrust,
+                t1: cmd.thrust,
+                l_x_cmd: 0.0,
+                l_x: 0.0,
+                l_y_cmd: 0.0,
+                l_y: 0.0,
+                m_psi_cmd: 0.0,
+                m_psi: 0.0,
+                limits,
+            };
+            send(&mut uart, &mut enc, &reply);
+        }
+    }
+}

@@ -1,0 +1,95 @@
+//! Hardware in the loop under QEMU: the Cortex-M4F image (firmware/board) flies the same
+//! MAVLink-driven helix as the in-process node, over its emulated UART in lockstep.
+//!
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target: the test builds the image
+//! itself (tools/build-board.sh does the same) and FAILS when either is missing.
+
+use sim_bridge::hil::{fly_helix, HilVehicle, InProcess};
+use smh_firmware::node::GeoOrigin;
+use smh_firmware::params::Settings;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Builds the image once per test binary (a no-op when it is up to date); panics when the
+/// build fails.
+fn image() -> PathBuf {
+    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let repo = repo();
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let status = Command::new(cargo)
+                .current_dir(&repo)
+                .args(["build", "--release", "--target", "thumbv7em-none-eabihf"])
+                .args(["--manifest-path", "firmware/board/Cargo.toml"])
+                .args(["--target-dir", "target/board"])
+                // The outer cargo's settings must not leak into the cross build.
+                .env_remove("RUSTFLAGS")
+                .env_remove("CARGO_ENCODED_RUSTFLAGS")
+                .env_remove("CARGO_TARGET_DIR")
+                .env_remove("CARGO_BUILD_TARGET")
+                .status()
+                .map_err(|e| format!("running cargo: {e}"))?;
+            if !status.success() {
+                return Err(format!(
+                    "building the board image failed ({status}); needs `rustup target add thumbv7em-none-eabihf`"
+                ));
+            }
+            let img = HilVehicle::default_image(&repo);
+            if img.is_file() {
+                Ok(img)
+            } else {
+                Err(format!("{} missing after the build", img.display()))
+            }
+        })
+        .clone()
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn helix_in_hil_under_qemu_tracks_within_5_percent_of_sitl_and_the_board_meets_its_budgets() {
+    let segment = 20.0;
+    let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
+    let s = fly_helix(&mut sitl, segment).expect("SITL flight");
+    let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
+    let h = fly_helix(&mut hil, segment).unwrap_or_else(|e| panic!("HIL flight: {e}"));
+    eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
+    eprintln!(
+        "round trips {} mean {:.2} ms",
+        hil.round_trips,
+        hil.round_trip_time.as_secs_f64() * 1e3 / hil.round_trips.max(1) as f64
+    );
+    assert_eq!(h.ticks, s.ticks);
+    for axis in 0..3 {
+        let (a, b) = (h.rmse[axis], s.rmse[axis]);
+        assert!(
+            (a - b).abs() <= 0.05 * b.max(1e-3),
+            "axis {axis}: HIL RMSE {a} vs SITL {b}"
+        );
+    }
+    let fig = |name: &str| {
+        *hil.figures
+            .get(name)
+            .unwrap_or_else(|| panic!("the board reported no {name}: {:?}", hil.figures))
+    };
+    assert!(
+        fig("CTL_INS") > 100 && fig("CTL_MAX") <= 10_000,
+        "{:?}",
+        hil.figures
+    );
+    assert!(fig("NODE_INS") > fig("CTL_INS") / 2, "{:?}", hil.figures);
+    assert!(fig("STACK_HW") > 0 && fig("STACK_HW") < fig("STACK_SZ"));
+}
+
+#[test]
+fn qemu_that_cannot_start_is_an_error_not_a_pass() {
+    let e = HilVehicle::qemu(Path::new("target/no-such-image"))
+        .err()
+        .expect("must fail");
+    assert!(e.contains("no-such-image"), "{e}");
+}
