@@ -161,3 +161,34 @@ fn a_hil_driven_tick_gives_exactly_the_in_process_output_when_armed() {
     }
     assert!(hil.flight().armed());
 }
+
+#[test]
+fn a_board_node_with_a_small_queue_is_smaller_and_still_answers() {
+    let small = core::mem::size_of::<Node<16>>();
+    let default = core::mem::size_of::<Node>();
+    assert!(default - small >= 16 * 280, "{small} vs {default}");
+    let mut node = Node::<16>::with_queue(1, GeoOrigin::default(), Settings::default());
+    let s = VehicleState::at_rest(Vector3::zeros(), 0.0);
+    node.receive_stream(0, &hil_frame(10_000, &s), 0);
+    let (t, st) = node.take_hil_state().unwrap();
+    node.tick(t, &st);
+    node.queue_hil_reply();
+    let mut buf = [0u8; 1500];
+    let mut all = Vec::new();
+    loop {
+        let n = node.transmit(&mut buf);
+        if n == 0 {
+            break;
+        }
+        all.extend_from_slice(&buf[..n]);
+    }
+    let mut r = MavlinkReader::new(&all[..]);
+    let mut replies = 0;
+    while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+        if matches!(m, MavMessage::SMH_ACTUATORS(a) if a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY))
+        {
+            replies += 1;
+        }
+    }
+    assert_eq!(replies, 1);
+}

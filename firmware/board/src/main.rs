@@ -52,6 +52,10 @@ const HIL_TIMEOUT_TICKS: u32 = 50;
 const REPORT_EVERY: u32 = 100;
 /// Controller ticks of the boot-time bench.
 const BENCH_TICKS: u32 = 200;
+/// Outgoing frame queue of the node [frames]: the loop drains it every tick, so a few
+/// ticks' worth (a parameter listing sends 8 per tick) is plenty; 16 x 284 B.
+const QUEUE_FRAMES: usize = 16;
+type BoardNode = Node<QUEUE_FRAMES>;
 /// Stack paint pattern.
 const PAINT: u32 = 0xC0FF_EE55;
 
@@ -68,6 +72,8 @@ enum SafeThrust {
 const SAFE_THRUST: SafeThrust = SafeThrust::Cut;
 
 static SYSTICKS: AtomicU32 = AtomicU32::new(0);
+/// The node lives here (static RAM), not on the stack.
+static mut NODE: core::mem::MaybeUninit<BoardNode> = core::mem::MaybeUninit::uninit();
 
 #[exception]
 fn SysTick() {
@@ -249,9 +255,28 @@ fn main() -> ! {
     named(&mut uart, &mut enc, 0, b"IPC_Q10", cal.ins_per_cycle_q10);
     named(&mut uart, &mut enc, 0, b"CAL_CYC", cal.cycles);
 
-    let node: &'static mut Node =
-        cortex_m::singleton!(: Node = Node::new(SYSID, GeoOrigin::default(), Settings::default()))
-            .expect("once");
+    named(
+        &mut uart,
+        &mut enc,
+        0,
+        stack_high_water().0 as u64,
+    );
+    // SAFETY: `main` runs once and never returns: this is the only reference to NODE. The node
+    // is written in place (no stack temporary of its ~12 KB).
+    let node: &'static mut BoardNode = unsafe {
+        (*core::ptr::addr_of_mut!(NODE)).write(BoardNode::with_queue(
+            SYSID,
+            GeoOrigin::default(),
+            Settings::default(),
+        ))
+    };
+    named(
+        &mut uart,
+        &mut enc,
+        0,
+        b"STACK_BOOT",
+        stack_high_water().0 as u64,
+    );
 
     let mut rx = [0u8; 64];
     let mut tx = [0u8; 300];

@@ -73,7 +73,7 @@ fn optional(v: f32) -> Result<Option<f32>, CmdResult> {
     }
 }
 
-impl Node {
+impl<const Q: usize> Node<Q> {
     pub(super) fn handle_command_frame(&mut self, f: &Frame) {
         let p = &f.payload;
         let target_system = p[30];

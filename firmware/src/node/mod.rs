@@ -15,7 +15,7 @@ pub mod telemetry;
 use crate::control::{Command, Controller, SatFlags, TickOutput, VehicleState};
 use crate::flight::{FlightEvent, FlightManager, FlightMode, FlightOutput, LandedState};
 use crate::frames;
-use crate::link::{Encoder, Frame, Parser, ParserStats, Priority, TxQueue};
+use crate::link::{Encoder, Frame, OutQueue, Parser, ParserStats, Priority};
 use crate::params::{self, Settings, PARAMS};
 use crate::trajectory::ReferenceSample;
 use nalgebra::Vector3;
@@ -76,7 +76,9 @@ pub struct ActuatorOutput {
     pub flags: SatFlags,
 }
 
-pub struct Node {
+/// The node; `Q` is the capacity of its outgoing frame queue (default 32 frames, about
+/// 9 KB; a board that drains the queue every tick can use fewer, see [`Node::with_queue`]).
+pub struct Node<const Q: usize = 32> {
     sysid: u8,
     origin: GeoOrigin,
     settings: Settings,
@@ -84,7 +86,7 @@ pub struct Node {
     controller: Controller,
     parsers: [Parser; MAX_LINKS],
     encoder: Encoder,
-    queue: TxQueue,
+    queue: OutQueue<Q>,
     scheduler: Scheduler,
     stats: NodeStats,
     now_us: u64,
@@ -103,6 +105,13 @@ impl Node {
     /// A node with system id `sysid` (1..=254; 0 and 255 are replaced by 1), the default
     /// settings, booting landed and disarmed in HOLD.
     pub fn new(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
+        Self::with_queue(sysid, origin, settings)
+    }
+}
+
+impl<const Q: usize> Node<Q> {
+    /// [`Node::new`] with an outgoing queue of `Q` frames (1..=255).
+    pub fn with_queue(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
         let sysid = if sysid == 0 || sysid == 255 { 1 } else { sysid };
         Node {
             sysid,
@@ -117,7 +126,7 @@ impl Node {
             settings,
             parsers: core::array::from_fn(|_| Parser::new()),
             encoder: Encoder::new(sysid, COMP_ID),
-            queue: TxQueue::new(),
+            queue: OutQueue::new(),
             scheduler: Scheduler::default(),
             stats: NodeStats::default(),
             now_us: 0,

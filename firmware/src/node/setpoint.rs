@@ -81,7 +81,7 @@ pub fn decode(p: &[u8]) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
     Ok((target_system, target_component, sp))
 }
 
-impl Node {
+impl<const Q: usize> Node<Q> {
     pub(super) fn handle_setpoint_frame(&mut self, f: &Frame) {
         let p = &f.payload;
         if !self.for_us(p[50], p[51]) {
