@@ -255,14 +255,8 @@ fn main() -> ! {
     named(&mut uart, &mut enc, 0, b"IPC_Q10", cal.ins_per_cycle_q10);
     named(&mut uart, &mut enc, 0, b"CAL_CYC", cal.cycles);
 
-    named(
-        &mut uart,
-        &mut enc,
-        0,
-        stack_high_water().0 as u64,
-    );
     // SAFETY: `main` runs once and never returns: this is the only reference to NODE. The node
-    // is written in place (no stack temporary of its ~12 KB).
+    // is written in place into static RAM.
     let node: &'static mut BoardNode = unsafe {
         (*core::ptr::addr_of_mut!(NODE)).write(BoardNode::with_queue(
             SYSID,
