@@ -9,6 +9,7 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
 
 echo "== cargo test (workspace)"
+bash tools/build-board.sh -q  # the image the HIL tests fly (they rebuild it too, if stale)
 cargo test --workspace --all-targets
 
 echo "== python tests"
