@@ -15,38 +15,44 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Builds the image once per test binary (a no-op when it is up to date); panics when the
-/// build fails.
+/// Builds an image (a no-op when it is up to date); panics when the build fails.
+fn build(features: &[&str], target_dir: &str) -> Result<PathBuf, String> {
+    let repo = repo();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(&repo)
+        .args(["build", "--release", "--target", "thumbv7em-none-eabihf"])
+        .args(["--manifest-path", "firmware/board/Cargo.toml"])
+        .args(["--target-dir", target_dir])
+        // The outer cargo's settings must not leak into the cross build.
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        .env_remove("CARGO_TARGET_DIR")
+        .env_remove("CARGO_BUILD_TARGET");
+    if !features.is_empty() {
+        cmd.args(["--features", &features.join(",")]);
+    }
+    let status = cmd.status().map_err(|e| format!("running cargo: {e}"))?;
+    if !status.success() {
+        return Err(format!(
+            "building the board image failed ({status}); needs `rustup target add thumbv7em-none-eabihf`"
+        ));
+    }
+    let img = repo
+        .join(target_dir)
+        .join("thumbv7em-none-eabihf/release/smh-board");
+    if img.is_file() {
+        Ok(img)
+    } else {
+        Err(format!("{} missing after the build", img.display()))
+    }
+}
+
+/// The image the HIL flights use (built once per test binary).
 fn image() -> PathBuf {
     static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
     BUILT
-        .get_or_init(|| {
-            let repo = repo();
-            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-            let status = Command::new(cargo)
-                .current_dir(&repo)
-                .args(["build", "--release", "--target", "thumbv7em-none-eabihf"])
-                .args(["--manifest-path", "firmware/board/Cargo.toml"])
-                .args(["--target-dir", "target/board"])
-                // The outer cargo's settings must not leak into the cross build.
-                .env_remove("RUSTFLAGS")
-                .env_remove("CARGO_ENCODED_RUSTFLAGS")
-                .env_remove("CARGO_TARGET_DIR")
-                .env_remove("CARGO_BUILD_TARGET")
-                .status()
-                .map_err(|e| format!("running cargo: {e}"))?;
-            if !status.success() {
-                return Err(format!(
-                    "building the board image failed ({status}); needs `rustup target add thumbv7em-none-eabihf`"
-                ));
-            }
-            let img = HilVehicle::default_image(&repo);
-            if img.is_file() {
-                Ok(img)
-            } else {
-                Err(format!("{} missing after the build", img.display()))
-            }
-        })
+        .get_or_init(|| build(&[], "target/board"))
         .clone()
         .unwrap_or_else(|e| panic!("{e}"))
 }
@@ -92,4 +98,27 @@ fn qemu_that_cannot_start_is_an_error_not_a_pass() {
         .err()
         .expect("must fail");
     assert!(e.contains("no-such-image"), "{e}");
+}
+
+#[test]
+fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
+    // The panic-test image panics on its 300th lockstep tick (in the climb).
+    let img = build(&["panic-test"], "target/board-panic").unwrap_or_else(|e| panic!("{e}"));
+    let mut hil = HilVehicle::qemu(&img).unwrap_or_else(|e| panic!("{e}"));
+    let e = fly_helix(&mut hil, 20.0).expect_err("the board panics");
+    assert!(e.contains("panicked") && e.contains("PANIC"), "{e}");
+    assert!(e.contains("main.rs:"), "names the place: {e}");
+    // It keeps answering in lockstep, with the safe outputs: masses centred, rotor cut.
+    let s = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, 1.0), 0.0);
+    let out = sim_bridge::hil::Vehicle::tick(&mut hil, 10_000_000, &s).expect("safe reply");
+    assert!(!out.motors_on);
+    assert_eq!(
+        (
+            out.command.thrust,
+            out.command.l_x,
+            out.command.l_y,
+            out.command.m_psi
+        ),
+        (0.0, 0.0, 0.0, 0.0)
+    );
 }

@@ -72,6 +72,10 @@ enum SafeThrust {
 const SAFE_THRUST: SafeThrust = SafeThrust::Cut;
 
 static SYSTICKS: AtomicU32 = AtomicU32::new(0);
+/// Time [ms] of the lockstep tick in progress (`NO_TICK` between ticks): a panic during a
+/// tick still answers it.
+static TICK_IN_PROGRESS_MS: AtomicU32 = AtomicU32::new(NO_TICK);
+const NO_TICK: u32 = u32::MAX;
 /// The node lives here (static RAM), not on the stack.
 static mut NODE: core::mem::MaybeUninit<BoardNode> = core::mem::MaybeUninit::uninit();
 
@@ -302,6 +306,7 @@ fn main() -> ! {
         }
         if let Some((t, state)) = node.take_hil_state() {
             now_us = t;
+            TICK_IN_PROGRESS_MS.store((t / 1000) as u32, Ordering::Relaxed);
             let c0 = cycles();
             let out = node.tick(t, &state);
             let dc = cycles() - c0;
@@ -338,6 +343,7 @@ fn main() -> ! {
             }
             // The reply goes last: the host reads everything of this tick before it.
             node.queue_hil_reply();
+            TICK_IN_PROGRESS_MS.store(NO_TICK, Ordering::Relaxed);
         }
         while node.has_output() {
             let k = node.transmit(&mut tx);
@@ -411,12 +417,29 @@ fn panic(info: &PanicInfo) -> ! {
         )
     };
     report(&mut uart, &mut enc);
-    let mut parser = Parser::new();
-    let mut answered = 0u32;
-    let mut limits = SmhLimitFlags::empty();
+    let mut limits = SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY;
     if !motors_on {
         limits |= SmhLimitFlags::SMH_LIMIT_FLAGS_MOTORS_OFF;
     }
+    let reply = |ms: u32| SMH_ACTUATORS_DATA {
+        time_boot_ms: ms,
+        t1_cmd: cmd.thrust,
+        t1: cmd.thrust,
+        l_x_cmd: 0.0,
+        l_x: 0.0,
+        l_y_cmd: 0.0,
+        l_y: 0.0,
+        m_psi_cmd: 0.0,
+        m_psi: 0.0,
+        limits,
+    };
+    // The tick that panicked gets its answer too.
+    let pending = TICK_IN_PROGRESS_MS.load(Ordering::Relaxed);
+    if pending != NO_TICK {
+        send(&mut uart, &mut enc, &reply(pending));
+    }
+    let mut parser = Parser::new();
+    let mut answered = 0u32;
     loop {
         let Some(b) = uart.read() else { continue };
         let mut time_ms = None;
@@ -430,19 +453,7 @@ fn panic(info: &PanicInfo) -> ! {
                 report(&mut uart, &mut enc);
             }
             answered = answered.wrapping_add(1);
-            let reply = SMH_ACTUATORS_DATA {
-                time_boot_ms: ms,
-                t1_cmd: cmd.thrust,
-                t1: cmd.thrust,
-                l_x_cmd: 0.0,
-                l_x: 0.0,
-                l_y_cmd: 0.0,
-                l_y: 0.0,
-                m_psi_cmd: 0.0,
-                m_psi: 0.0,
-                limits,
-            };
-            send(&mut uart, &mut enc, &reply);
+            send(&mut uart, &mut enc, &reply(ms));
         }
     }
 }
