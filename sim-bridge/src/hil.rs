@@ -40,6 +40,15 @@ const BRIDGE_COMP: u8 = 1;
 /// Wall-clock limit for the board's reply to one lockstep tick.
 pub const DEFAULT_REPLY_TIMEOUT: Duration = Duration::from_millis(500);
 
+/// How [`HilVehicle::qemu_with`] reaches the emulated UART.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum QemuLink {
+    /// TCP chardev with `nodelay` (about 1.5 ms round trips): the default.
+    Tcp,
+    /// A pseudo-terminal through `serialport` (about 3 ms): the real serial path.
+    Pty,
+}
+
 /// A byte stream to the board.
 trait Port: Read + Write + Send {}
 impl<T: Read + Write + Send> Port for T {}
@@ -79,8 +88,119 @@ impl HilVehicle {
         ))
     }
 
-    /// Starts QEMU (`$SMH_QEMU` or `qemu-system-arm`) with `image` and connects to its UART0.
+    /// Starts QEMU (`$SMH_QEMU` or `qemu-system-arm`) with `image` and connects to its UART0
+    /// through a TCP chardev with `nodelay` (the fastest link, see the module docs).
     pub fn qemu(image: &Path) -> Result<Self, String> {
+        Self::qemu_with(image, QemuLink::Tcp)
+    }
+
+    /// [`HilVehicle::qemu`] with a choice of link.
+    pub fn qemu_with(image: &Path, link: QemuLink) -> Result<Self, String> {
+        match link {
+            QemuLink::Tcp => Self::qemu_tcp(image),
+            QemuLink::Pty => Self::qemu_pty(image),
+        }
+    }
+
+    fn qemu_command(image: &Path) -> (String, std::process::Command) {
+        let qemu_bin = std::env::var("SMH_QEMU").unwrap_or_else(|_| "qemu-system-arm".into());
+        let mut cmd = std::process::Command::new(&qemu_bin);
+        cmd.args(["-M", "mps2-an386", "-nographic", "-monitor", "none"])
+            .args(["-icount", "shift=0", "-kernel"])
+            .arg(image)
+            .stdin(Stdio::null());
+        (qemu_bin, cmd)
+    }
+
+    fn spawn_error(qemu_bin: &str, e: std::io::Error) -> String {
+        if e.kind() == ErrorKind::NotFound {
+            format!("{qemu_bin} not found: install QEMU (Debian: apt-get install qemu-system-arm)")
+        } else {
+            format!("starting {qemu_bin}: {e}")
+        }
+    }
+
+    /// UART0 on a pseudo-terminal (`-serial pty`), opened with `serialport`: the real serial
+    /// path of [`HilVehicle::serial`].
+    fn qemu_pty(image: &Path) -> Result<Self, String> {
+        use std::io::BufRead;
+        if !image.is_file() {
+            return Err(format!(
+                "firmware image {} not found (build it with tools/build-board.sh)",
+                image.display()
+            ));
+        }
+        let (qemu_bin, mut cmd) = Self::qemu_command(image);
+        let mut child = cmd
+            .args(["-serial", "pty"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| Self::spawn_error(&qemu_bin, e))?;
+        // QEMU names the pty on stdout or stderr: "char device redirected to /dev/pts/N".
+        let (tx, rx) = std::sync::mpsc::channel::<String>();
+        for pipe in [
+            child
+                .stdout
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>),
+            child
+                .stderr
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in std::io::BufReader::new(pipe).lines().map_while(Result::ok) {
+                    let _ = tx.send(line);
+                }
+            });
+        }
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let path = loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match rx.recv_timeout(left.min(Duration::from_millis(100))) {
+                Ok(line) => {
+                    if let Some(i) = line.find("/dev/pts/") {
+                        let p: String = line[i..]
+                            .chars()
+                            .take_while(|c| !c.is_whitespace() && *c != ')')
+                            .collect();
+                        break p;
+                    }
+                }
+                Err(_) => {
+                    if let Ok(Some(status)) = child.try_wait() {
+                        return Err(format!(
+                            "{qemu_bin} exited ({status}) before naming its pty"
+                        ));
+                    }
+                    if Instant::now() >= deadline {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        return Err(format!("{qemu_bin} named no pty within 20 s"));
+                    }
+                }
+            }
+        };
+        match Self::serial(&path, 115_200) {
+            Ok(mut v) => {
+                v.qemu = Some(child);
+                v.what = format!("QEMU ({}) on {path}", image.display());
+                Ok(v)
+            }
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                Err(e)
+            }
+        }
+    }
+
+    fn qemu_tcp(image: &Path) -> Result<Self, String> {
         if !image.is_file() {
             return Err(format!(
                 "firmware image {} not found (build it with tools/build-board.sh)",
@@ -90,26 +210,16 @@ impl HilVehicle {
         let listener =
             TcpListener::bind("127.0.0.1:0").map_err(|e| format!("HIL listener: {e}"))?;
         let port = listener.local_addr().map_err(|e| e.to_string())?.port();
-        let qemu_bin = std::env::var("SMH_QEMU").unwrap_or_else(|_| "qemu-system-arm".into());
-        let mut child = std::process::Command::new(&qemu_bin)
-            .args(["-M", "mps2-an386", "-nographic", "-monitor", "none"])
-            .args(["-icount", "shift=0"])
+        let (qemu_bin, mut cmd) = Self::qemu_command(image);
+        let mut child = cmd
             .arg("-chardev")
             .arg(format!(
                 "socket,id=mav,host=127.0.0.1,port={port},server=off,nodelay=on"
             ))
-            .args(["-serial", "chardev:mav", "-kernel"])
-            .arg(image)
-            .stdin(Stdio::null())
+            .args(["-serial", "chardev:mav"])
             .stdout(Stdio::null())
             .spawn()
-            .map_err(|e| {
-                if e.kind() == ErrorKind::NotFound {
-                    format!("{qemu_bin} not found: install QEMU (Debian: apt-get install qemu-system-arm)")
-                } else {
-                    format!("starting {qemu_bin}: {e}")
-                }
-            })?;
+            .map_err(|e| Self::spawn_error(&qemu_bin, e))?;
         listener.set_nonblocking(true).map_err(|e| e.to_string())?;
         let deadline = Instant::now() + Duration::from_secs(20);
         let stream = loop {
@@ -145,6 +255,12 @@ impl HilVehicle {
             Some(child),
             format!("QEMU ({})", image.display()),
         ))
+    }
+
+    /// The image of this source tree (for `sim-bridge hil --qemu` without an IMAGE): the
+    /// repository this crate was built from, [`IMAGE_PATH`].
+    pub fn built_image() -> PathBuf {
+        Self::default_image(&Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
     }
 
     /// The image in `repo`'s target folder (see [`IMAGE_PATH`]).

@@ -122,3 +122,27 @@ fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
         (0.0, 0.0, 0.0, 0.0)
     );
 }
+
+#[test]
+fn the_serial_path_through_a_qemu_pty_flies_the_same_flight() {
+    use sim_bridge::hil::QemuLink;
+    let segment = 3.0;
+    let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
+    let s = fly_helix(&mut sitl, segment).expect("SITL flight");
+    let mut hil = HilVehicle::qemu_with(&image(), QemuLink::Pty).unwrap_or_else(|e| panic!("{e}"));
+    let h = fly_helix(&mut hil, segment).unwrap_or_else(|e| panic!("HIL flight over the pty: {e}"));
+    eprintln!(
+        "pty: {} round trips, mean {:.2} ms",
+        hil.round_trips,
+        hil.round_trip_time.as_secs_f64() * 1e3 / hil.round_trips.max(1) as f64
+    );
+    assert_eq!(h.ticks, s.ticks);
+    for axis in 0..3 {
+        assert!(
+            (h.rmse[axis] - s.rmse[axis]).abs() <= 0.05 * s.rmse[axis].max(1e-3),
+            "axis {axis}: {:?} vs {:?}",
+            h.rmse,
+            s.rmse
+        );
+    }
+}
