@@ -9,7 +9,16 @@ use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
+use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::time::Duration;
+
+/// One QEMU flight at a time (the machine may have two cores), with a reply timeout that
+/// tolerates a loaded CI machine (the default is 500 ms).
+fn serial_test() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+const TEST_REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -59,10 +68,12 @@ fn image() -> PathBuf {
 
 #[test]
 fn helix_in_hil_under_qemu_tracks_within_5_percent_of_sitl_and_the_board_meets_its_budgets() {
+    let _one = serial_test();
     let segment = 20.0;
     let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
     let s = fly_helix(&mut sitl, segment).expect("SITL flight");
     let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
     let h = fly_helix(&mut hil, segment).unwrap_or_else(|e| panic!("HIL flight: {e}"));
     eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
     eprintln!(
@@ -102,9 +113,11 @@ fn qemu_that_cannot_start_is_an_error_not_a_pass() {
 
 #[test]
 fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
+    let _one = serial_test();
     // The panic-test image panics on its 300th lockstep tick (in the climb).
     let img = build(&["panic-test"], "target/board-panic").unwrap_or_else(|e| panic!("{e}"));
     let mut hil = HilVehicle::qemu(&img).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
     let e = fly_helix(&mut hil, 20.0).expect_err("the board panics");
     assert!(e.contains("panicked") && e.contains("PANIC"), "{e}");
     assert!(e.contains("main.rs:"), "names the place: {e}");
@@ -126,10 +139,12 @@ fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
 #[test]
 fn the_serial_path_through_a_qemu_pty_flies_the_same_flight() {
     use sim_bridge::hil::QemuLink;
+    let _one = serial_test();
     let segment = 3.0;
     let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
     let s = fly_helix(&mut sitl, segment).expect("SITL flight");
     let mut hil = HilVehicle::qemu_with(&image(), QemuLink::Pty).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
     let h = fly_helix(&mut hil, segment).unwrap_or_else(|e| panic!("HIL flight over the pty: {e}"));
     eprintln!(
         "pty: {} round trips, mean {:.2} ms",
