@@ -49,6 +49,28 @@ pub enum QemuLink {
     Pty,
 }
 
+/// Where `sim-bridge hil` finds the flight controller.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum HilTarget {
+    /// `--serial PATH [--baud N]`.
+    Serial { path: String, baud: u32 },
+    /// `--qemu [IMAGE]` (None: [`HilVehicle::built_image`]).
+    Qemu { image: Option<PathBuf> },
+}
+
+impl HilVehicle {
+    /// Opens what the command line names.
+    pub fn open(target: &HilTarget) -> Result<Self, String> {
+        match target {
+            HilTarget::Serial { path, baud } => Self::serial(path, *baud),
+            HilTarget::Qemu { image } => {
+                let image = image.clone().unwrap_or_else(Self::built_image);
+                Self::qemu(&image)
+            }
+        }
+    }
+}
+
 /// A byte stream to the board.
 trait Port: Read + Write + Send {}
 impl<T: Read + Write + Send> Port for T {}

@@ -161,3 +161,18 @@ fn the_serial_path_through_a_qemu_pty_flies_the_same_flight() {
         );
     }
 }
+
+#[test]
+fn a_missing_qemu_is_an_error_naming_the_package() {
+    let _one = serial_test();
+    let img = image();
+    // Only this test touches SMH_QEMU, under the lock every QEMU test takes.
+    std::env::set_var("SMH_QEMU", "no-such-qemu-system-arm");
+    let r = HilVehicle::qemu(&img);
+    std::env::remove_var("SMH_QEMU");
+    let e = r.err().expect("must fail without QEMU");
+    assert!(
+        e.contains("not found") && e.contains("qemu-system-arm"),
+        "{e}"
+    );
+}
