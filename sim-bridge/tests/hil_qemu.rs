@@ -176,3 +176,101 @@ fn a_missing_qemu_is_an_error_naming_the_package() {
         "{e}"
     );
 }
+
+/// The SITL session loop with the HIL vehicle: a UDP client sees the board's HEARTBEAT and
+/// arms it through the bridge, exactly as against SITL.
+#[test]
+fn a_udp_client_arms_the_board_through_the_sitl_session_loop() {
+    use sim_bridge::scenario::PlantKind;
+    use sim_bridge::sitl::links::LinkSpec;
+    use sim_bridge::sitl::pacing::Speed;
+    use sim_bridge::sitl::session::{self, Console, SitlOptions};
+    use smh_dialect::smh::*;
+    use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+    use std::net::UdpSocket;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    let _one = serial_test();
+    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+    client
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let vehicle_port = {
+        let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
+        probe.local_addr().unwrap().port()
+    };
+    let opts = SitlOptions {
+        plant: PlantKind::Paper,
+        speed: Speed::RealTime(1.0),
+        links: vec![LinkSpec::new(
+            "gcs",
+            format!("127.0.0.1:{vehicle_port}").parse().unwrap(),
+            Some(client.local_addr().unwrap()),
+        )],
+        log_dir: None,
+        plot: None,
+        console: Console::Quiet,
+        duration_s: Some(30.0),
+        plant_dt_s: 0.001,
+    };
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let img = image();
+    let stop2 = stop.clone();
+    let bridge = std::thread::spawn(move || {
+        let mut hil = HilVehicle::qemu(&img).unwrap_or_else(|e| panic!("{e}"));
+        hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+        session::run(&opts, &mut hil, &stop2)
+    });
+    let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let mut wire = Vec::new();
+    write_v2_msg(
+        &mut wire,
+        MavHeader {
+            system_id: 245,
+            component_id: 190,
+            sequence: 0,
+        },
+        &arm,
+    )
+    .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(25);
+    let (mut heartbeat, mut acked, mut armed) = (false, false, false);
+    let mut buf = [0u8; 2048];
+    while std::time::Instant::now() < deadline && !(acked && armed) {
+        if heartbeat && !acked {
+            client.send_to(&wire, ("127.0.0.1", vehicle_port)).unwrap();
+        }
+        let Ok((n, _)) = client.recv_from(&mut buf) else {
+            continue;
+        };
+        let mut r = MavlinkReader::new(&buf[..n]);
+        while let Ok((h, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+            match m {
+                MavMessage::HEARTBEAT(hb) if h.system_id == 1 => {
+                    heartbeat = true;
+                    armed |= hb
+                        .base_mode
+                        .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                }
+                MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                    acked |= a.result == MavResult::MAV_RESULT_ACCEPTED;
+                }
+                _ => {}
+            }
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let report = bridge.join().expect("bridge thread").expect("session");
+    assert!(heartbeat, "no HEARTBEAT from the board through the bridge");
+    assert!(
+        acked && armed,
+        "arming through the bridge: ack {acked}, armed {armed}"
+    );
+    assert!(report.ticks > 0 && report.datagrams_in > 0 && report.datagrams_out > 0);
+}
