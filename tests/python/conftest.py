@@ -165,9 +165,10 @@ class FiniteChecker:
 
     def assert_clean(self):
         assert self.count > 0, "no message received"
+        kinds = sorted({(t, tuple(fields)) for t, fields, _ in self.offenders})
         assert not self.offenders, (
-            "messages with NaN/Inf floats (first ones):\n"
-            + "\n".join(f"{t} {fields}: {text}" for t, fields, text in self.offenders[:10]))
+            f"messages with NaN/Inf floats ({kinds}; first ones):\n"
+            + "\n".join(f"{t} {fields}: {text}" for t, fields, text in self.offenders[:5]))
 
 
 # --------------------------------------------------------------------------- waiting helpers
@@ -339,6 +340,8 @@ class Sitl:
 
     def stop(self, timeout=10.0):
         """Terminates the SITL (SIGTERM, then SIGKILL after timeout); returns its exit code."""
+        if self.proc.poll() is not None and self.proc.returncode != 0:
+            print(f"sim-bridge exited early with {self.proc.returncode}: {self.stderr()[-2000:]}")
         for c in self.conns:
             try:
                 c.close()
