@@ -36,7 +36,10 @@
 
 use std::fmt;
 use std::io;
+use nix::poll::{ppoll, PollFd, PollFlags};
+use nix::sys::time::TimeSpec;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
+use std::os::fd::AsFd;
 use std::time::{Duration, Instant};
 
 /// Default local address the links bind to (`--bind` widens it, e.g. to 0.0.0.0).
@@ -54,8 +57,6 @@ pub const PEER_TIMEOUT: Duration = Duration::from_secs(10);
 /// At most this many datagrams are read from one socket per [`UdpLinks::recv`] call, so that a
 /// flooding client cannot stall the simulation loop.
 pub const MAX_DATAGRAMS_PER_RECV: usize = 1024;
-/// While several sockets are watched, [`UdpLinks::wait_readable`] checks the others this often.
-pub const WAIT_SLICE: Duration = Duration::from_millis(1);
 
 /// One link: a name (for the console), a local address to bind, an optional default remote.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -403,34 +404,25 @@ impl UdpLinks {
     }
 
     /// Blocks until a datagram is waiting on some link or `timeout` has passed; returns whether
-    /// one is waiting. With one link it sleeps in the kernel on that socket; with several it
-    /// waits on the first and looks at the others every [`WAIT_SLICE`] (no busy loop).
+    /// one is waiting. Sleeps in the kernel on all sockets at once (no busy loop).
     pub fn wait_readable(&mut self, timeout: Duration) -> io::Result<bool> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if self.links.iter().any(|l| readable(&l.socket)) {
-                return Ok(true);
-            }
-            let now = Instant::now();
-            if now >= deadline || self.links.is_empty() {
-                if self.links.is_empty() {
-                    std::thread::sleep(deadline.saturating_duration_since(now));
-                }
-                return Ok(false);
-            }
-            let mut slice = deadline - now;
-            if self.links.len() > 1 {
-                slice = slice.min(WAIT_SLICE);
-            }
-            let s = &self.links[0].socket;
-            s.set_nonblocking(false)?;
-            // A zero timeout means "block forever" to set_read_timeout.
-            let res = s.set_read_timeout(Some(slice.max(Duration::from_micros(1))));
-            let got = res.map(|()| readable(s));
-            s.set_nonblocking(true)?;
-            if got? {
-                return Ok(true);
-            }
+        if self.links.iter().any(|l| readable(&l.socket)) {
+            return Ok(true);
+        }
+        if self.links.is_empty() {
+            std::thread::sleep(timeout);
+            return Ok(false);
+        }
+        // ppoll on every socket at once: wakes the moment any of them has a datagram, with a
+        // nanosecond timeout (a socket read timeout is rounded up to the kernel tick, 4 ms
+        // here, which put half a tick into every command round trip).
+        let mut fds: Vec<PollFd> =
+            self.links.iter().map(|l| PollFd::new(l.socket.as_fd(), PollFlags::POLLIN)).collect();
+        let ts = TimeSpec::from_duration(timeout);
+        match ppoll(&mut fds, Some(ts), None) {
+            Ok(n) => Ok(n > 0),
+            Err(nix::errno::Errno::EINTR) => Ok(false),
+            Err(e) => Err(io::Error::from(e)),
         }
     }
 
