@@ -723,9 +723,10 @@ impl<const Q: usize> Node<Q> {
             y: home.y,
             z: home.z,
             q: [1.0, 0.0, 0.0, 0.0],
-            approach_x: f32::NAN,
-            approach_y: f32::NAN,
-            approach_z: f32::NAN,
+            // No approach vector (MAVLink allows NaN here; we publish no NaN anywhere).
+            approach_x: 0.0,
+            approach_y: 0.0,
+            approach_z: 0.0,
             time_usec: self.now_us,
         }
     }
