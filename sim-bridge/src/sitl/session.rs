@@ -22,6 +22,7 @@ use crate::scenario::{make_plant, PlantKind, TickRecord};
 use nalgebra::Vector3;
 use smh_dialect::smh::{
     MavModeFlag, HEARTBEAT_DATA, POSITION_TARGET_LOCAL_NED_DATA, SMH_CONTROLLER_DATA,
+    SYS_STATUS_DATA,
 };
 use smh_firmware::control::{Command, SatFlags, TickOutput};
 use smh_firmware::frames;
@@ -81,6 +82,8 @@ struct Watch {
     target: Option<Vector3<f32>>,
     reference: Option<ReferenceSample>,
     controller: Option<SMH_CONTROLLER_DATA>,
+    /// Frames the vehicle dropped (bad CRC, unknown id, ...), from SYS_STATUS.errors_comm.
+    rx_errors: u16,
 }
 
 impl Watch {
@@ -107,6 +110,8 @@ impl Watch {
                 });
             } else if let Some(c) = f.decode::<SMH_CONTROLLER_DATA>() {
                 self.controller = Some(c);
+            } else if let Some(s) = f.decode::<SYS_STATUS_DATA>() {
+                self.rx_errors = s.errors_comm;
             }
         });
         self.parser = parser;
@@ -357,7 +362,7 @@ fn status_line(now_us: u64, s: &TrueState, w: &Watch, links: &UdpLinks) -> Strin
     };
     let stats = links.total_stats();
     format!(
-        "t {:8.2} s | {:10} {:8} | NED ({:7.2}, {:7.2}, {:7.2}) | setpoint {} | peers {} | in {} out {} send-err {}",
+        "t {:8.2} s | {:10} {:8} | NED ({:7.2}, {:7.2}, {:7.2}) | setpoint {} | peers {} | in {} out {} | rx-drop {} send-err {}",
         now_us as f64 * 1e-6,
         w.mode_name(),
         if w.armed { "ARMED" } else { "disarmed" },
@@ -368,6 +373,7 @@ fn status_line(now_us: u64, s: &TrueState, w: &Watch, links: &UdpLinks) -> Strin
         links.peers().len(),
         stats.datagrams_in,
         stats.datagrams_out,
+        w.rx_errors,
         stats.send_errors,
     )
 }
