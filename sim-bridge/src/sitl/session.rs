@@ -20,13 +20,10 @@ use crate::plant::{Actuation, Disturbance, Plant, TrueState};
 use crate::report::{CsvLog, RunLog};
 use crate::scenario::{make_plant, PlantKind, TickRecord};
 use nalgebra::Vector3;
-use smh_dialect::smh::{
-    MavModeFlag, HEARTBEAT_DATA, POSITION_TARGET_LOCAL_NED_DATA, SMH_CONTROLLER_DATA,
-    SYS_STATUS_DATA,
-};
+use smh_dialect::smh::{MavMessage, MavModeFlag, SMH_CONTROLLER_DATA};
+use smh_dialect::{MavlinkReader, MavlinkVersion};
 use smh_firmware::control::{Command, SatFlags, TickOutput};
 use smh_firmware::frames;
-use smh_firmware::link::Parser;
 use smh_firmware::{Params, ReferenceSample};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -76,7 +73,6 @@ pub struct SitlReport {
 /// HIL).
 #[derive(Default)]
 struct Watch {
-    parser: Parser,
     custom_mode: u32,
     armed: bool,
     target: Option<Vector3<f32>>,
@@ -87,34 +83,37 @@ struct Watch {
 }
 
 impl Watch {
+    /// Decodes the vehicle's outgoing frames with mavlink-core's full reader (the firmware's
+    /// parser only knows the vehicle's inputs).
     fn see(&mut self, datagram: &[u8]) {
-        let mut parser = std::mem::take(&mut self.parser);
-        parser.parse_datagram(datagram, |f| {
-            if let Some(h) = f.decode::<HEARTBEAT_DATA>() {
-                self.custom_mode = h.custom_mode;
-                self.armed = h
-                    .base_mode
-                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
-            } else if let Some(t) = f.decode::<POSITION_TARGET_LOCAL_NED_DATA>() {
-                let ned = Vector3::new(t.x, t.y, t.z);
-                self.target = Some(ned);
-                let v = Vector3::new(t.vx, t.vy, t.vz);
-                let a = Vector3::new(t.afx, t.afy, t.afz);
-                self.reference = Some(ReferenceSample {
-                    pos: frames::paper_from_ned(&ned),
-                    vel: frames::paper_from_ned(&v),
-                    acc: frames::paper_from_ned(&a),
-                    yaw: frames::paper_yaw_from_ned(t.yaw),
-                    yaw_rate: -t.yaw_rate,
-                    yaw_acc: 0.0,
-                });
-            } else if let Some(c) = f.decode::<SMH_CONTROLLER_DATA>() {
-                self.controller = Some(c);
-            } else if let Some(s) = f.decode::<SYS_STATUS_DATA>() {
-                self.rx_errors = s.errors_comm;
+        let mut reader = MavlinkReader::new(datagram);
+        while let Ok((_, msg)) = reader.read_message::<MavMessage>(MavlinkVersion::V2) {
+            match msg {
+                MavMessage::HEARTBEAT(h) => {
+                    self.custom_mode = h.custom_mode;
+                    self.armed = h
+                        .base_mode
+                        .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                }
+                MavMessage::POSITION_TARGET_LOCAL_NED(t) => {
+                    let ned = Vector3::new(t.x, t.y, t.z);
+                    self.target = Some(ned);
+                    let v = Vector3::new(t.vx, t.vy, t.vz);
+                    let a = Vector3::new(t.afx, t.afy, t.afz);
+                    self.reference = Some(ReferenceSample {
+                        pos: frames::paper_from_ned(&ned),
+                        vel: frames::paper_from_ned(&v),
+                        acc: frames::paper_from_ned(&a),
+                        yaw: frames::paper_yaw_from_ned(t.yaw),
+                        yaw_rate: -t.yaw_rate,
+                        yaw_acc: 0.0,
+                    });
+                }
+                MavMessage::SMH_CONTROLLER(c) => self.controller = Some(c),
+                MavMessage::SYS_STATUS(s) => self.rx_errors = s.errors_comm,
+                _ => {}
             }
-        });
-        self.parser = parser;
+        }
     }
 
     fn mode_name(&self) -> &'static str {
