@@ -34,10 +34,10 @@
 //! port, see [`UdpLinks::local_addr`]); a remote port may not be 0. Defaults:
 //! [`LinkSpec::gcs`] (`18570:127.0.0.1:14550`) and [`LinkSpec::api`] (`14580:127.0.0.1:14540`).
 
-use std::fmt;
-use std::io;
 use nix::poll::{ppoll, PollFd, PollFlags};
 use nix::sys::time::TimeSpec;
+use std::fmt;
+use std::io;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::os::fd::AsFd;
 use std::time::{Duration, Instant};
@@ -416,8 +416,11 @@ impl UdpLinks {
         // ppoll on every socket at once: wakes the moment any of them has a datagram, with a
         // nanosecond timeout (a socket read timeout is rounded up to the kernel tick, 4 ms
         // here, which put half a tick into every command round trip).
-        let mut fds: Vec<PollFd> =
-            self.links.iter().map(|l| PollFd::new(l.socket.as_fd(), PollFlags::POLLIN)).collect();
+        let mut fds: Vec<PollFd> = self
+            .links
+            .iter()
+            .map(|l| PollFd::new(l.socket.as_fd(), PollFlags::POLLIN))
+            .collect();
         let ts = TimeSpec::from_duration(timeout);
         match ppoll(&mut fds, Some(ts), None) {
             Ok(n) => Ok(n > 0),
