@@ -8,13 +8,17 @@ The paper frame is North-West-Up, so in LOCAL_NED: north = x, east = -y, down = 
 Each SET_POSITION_TARGET_LOCAL_NED (50 Hz) carries position, velocity and acceleration (the
 curve's exact derivatives) and yaw: type_mask 0x0800 (only yaw rate ignored).
 
-RMSE: from LOCAL_POSITION_NED, against the reference at the *vehicle's* time of each sample
-(its time_boot_ms). The vehicle clock is mapped to this script's clock by a least-squares
-fit of (receive time, time_boot_ms) shifted to the lowest-latency sample, so the telemetry
-latency is not counted as tracking error, while the setpoint latency (what the vehicle
-really gets) is. For comparison the RMSE against the reference at each sample's *receive*
-time is printed too ("at receive time": includes the telemetry latency). Both cover t in
-[0, 60] s, initial transient included, like `sim-bridge scenario helix`.
+Timing: the curve is parameterised by the *vehicle's* clock (time_boot_ms), estimated
+from its telemetry (VehicleClock: rate from a long baseline, offset from the least-delayed
+recent sample), so the stream stays in step with the vehicle even when a loaded SITL runs
+a little slower than real time (or at --speed N).
+
+RMSE: from LOCAL_POSITION_NED, against the reference evaluated exactly at each sample's
+time_boot_ms (the curve is analytic), so the telemetry latency is not
+counted as tracking error while the setpoint latency (what the vehicle really gets) is.
+For comparison the RMSE against the reference at each sample's *receive* time (the vehicle
+clock estimated when it arrived) is printed too: it includes the telemetry latency. Both
+cover t in [0, 60] s, initial transient included, like `sim-bridge scenario helix`.
 
 Start: like scenario B, the helix starts with the vehicle at rest and its yaw at
 psi = pi/3 (paper, counter-clockwise) = -60 deg NED, while the curve flies yaw 0: the yaw
@@ -67,17 +71,50 @@ def mode_of(hb):
     return ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF)
 
 
+class VehicleClock:
+    """Estimates the vehicle's time_boot_ms *now* from its timestamped telemetry: the rate
+    (vehicle ms per local ms: 1 in real time, N in a SITL at --speed N, and whatever a loaded
+    SITL really achieves) from a long baseline, the offset from the least-delayed recent
+    sample. The helix is driven by this clock, so it stays in step with the vehicle even if
+    the vehicle's clock runs at another rate than ours."""
+
+    def __init__(self):
+        self.first = None
+        self.recent = []
+        self.rate = 1.0
+
+    def update(self, time_boot_ms):
+        now = time.monotonic() * 1000.0
+        if self.first is None:
+            self.first = (now, time_boot_ms)
+        base = now - self.first[0]
+        if base > 2000.0:
+            self.rate = (time_boot_ms - self.first[1]) / base
+        self.recent.append((now, time_boot_ms))
+        if len(self.recent) > 100:
+            del self.recent[:50]
+
+    def now_ms(self):
+        if not self.recent:
+            raise Failure("no timestamped telemetry yet")
+        now = time.monotonic() * 1000.0
+        return max(tb + self.rate * (now - t) for t, tb in self.recent[-50:])
+
+
 class Vehicle:
     def __init__(self, url, target_system=1):
         self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
         self.sys = target_system
         self.last_hb = None
         self.on_message = None
+        self.clock = VehicleClock()
 
     def recv(self, timeout):
         m = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout))
         if m is None:
             return None
+        if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE"):
+            self.clock.update(m.time_boot_ms)
         if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
             self.last_hb = m
         if self.on_message is not None:
@@ -110,18 +147,21 @@ class Vehicle:
             *pos, *vel, *acc, yaw, 0.0)
 
 
-def stream(vehicle, setpoint_at, duration, rate, until=None):
-    """Sends setpoint_at(t) every 1/rate s for duration s (t from 0), receiving in between
-    (no blind sleeps); returns the message for which until(m) was true, or None."""
+def stream(vehicle, setpoint_at, duration, rate, until=None, timebase=None, done=None):
+    """Sends setpoint_at(t) every 1/rate s for at most duration s of local time, receiving
+    in between (no blind sleeps); t = timebase() (default: local seconds since the start).
+    Returns the message for which until(m) was true, or None at the end (duration elapsed
+    or done() true)."""
     period = 1.0 / rate
     t0 = time.monotonic()
     next_send = t0
     while True:
         now = time.monotonic()
-        if now - t0 >= duration:
+        if now - t0 >= duration or (done is not None and done()):
             return None
         if now >= next_send:
-            vehicle.send_setpoint(*setpoint_at(next_send - t0))
+            t = timebase() if timebase is not None else next_send - t0
+            vehicle.send_setpoint(*setpoint_at(t))
             next_send += period
             if next_send < now:  # fell behind: skip, do not burst
                 next_send = now + period
@@ -193,7 +233,7 @@ def run(args):
             vel, acc = zero, zero
         return tuple(a + b for a, b in zip(p0, p)), vel, acc, 0.0
 
-    samples = []  # (receive time since start, time_boot_ms, x, y, z)
+    samples = []  # (estimated vehicle ms at receipt, time_boot_ms, x, y, z)
     state = {"t0": None, "left": None, "bad": None}
 
     def on_message(m):
@@ -202,17 +242,21 @@ def run(args):
             vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
             if not all(math.isfinite(x) for x in vals):
                 state["bad"] = str(m)
-            samples.append((time.monotonic() - state["t0"], m.time_boot_ms, m.x, m.y, m.z))
+            samples.append((v.clock.now_ms(), m.time_boot_ms, m.x, m.y, m.z))
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1 and mode_of(m) != OFFBOARD \
                 and state["left"] is None and state["t0"] is not None:
-            state["left"] = (time.monotonic() - state["t0"], mode_of(m))
+            state["left"] = ((v.clock.now_ms() - state["t0"]) / 1000.0, mode_of(m))
 
     v.on_message = on_message
     log(f"streaming the helix for {args.duration:.0f} s at {args.rate:.0f} Hz "
         f"(pos+vel+acc+yaw, type_mask 0x{TYPE_MASK_PVA_YAW:04X})")
-    state["t0"] = time.monotonic()
-    stream(v, helix_setpoint, args.duration, args.rate,
-           lambda m: state["left"] is not None)
+    t0_vehicle = v.clock.now_ms()
+    helix_time = lambda: (v.clock.now_ms() - t0_vehicle) / 1000.0  # noqa: E731
+    state["t0"] = t0_vehicle
+    # Bounded in local time too (3x the helix, for a vehicle clock much slower than ours).
+    stream(v, helix_setpoint, 3.0 * args.duration + 10.0, args.rate,
+           lambda m: state["left"] is not None, timebase=helix_time,
+           done=lambda: helix_time() > args.duration + 0.1)
     if state["left"] is not None:
         raise Failure(f"left OFFBOARD during the helix at t = {state['left'][0]:.2f} s "
                       f"(mode {state['left'][1]})")
@@ -223,18 +267,9 @@ def run(args):
         raise Failure(f"non-finite LOCAL_POSITION_NED: {state['bad']}")
     v.command(176, (1, HOLD[0], HOLD[1]), "DO_SET_MODE HOLD")
 
-    in_window = [s for s in samples if s[0] <= args.duration + 0.5]
+    in_window = [s for s in samples if (s[1] - t0_vehicle) / 1000.0 <= args.duration + 0.5]
     if len(in_window) < args.duration * 10:
         raise Failure(f"only {len(in_window)} LOCAL_POSITION_NED in {args.duration} s")
-
-    # Vehicle clock -> this clock: least squares, then shift to the lowest-latency sample.
-    n = len(in_window)
-    mw = sum(s[0] for s in in_window) / n
-    mb = sum(s[1] for s in in_window) / n
-    sww = sum((s[0] - mw) ** 2 for s in in_window)
-    a = sum((s[0] - mw) * (s[1] - mb) for s in in_window) / sww  # vehicle ms per wall s
-    b = mb - a * mw
-    b += max(s[1] - (a * s[0] + b) for s in in_window)
 
     def errors(time_of):
         out = []
@@ -245,8 +280,9 @@ def run(args):
                 out.append(tuple(s[2 + i] - (p0[i] + ref[i]) for i in range(3)))
         return out
 
-    err_vehicle = errors(lambda s: (s[1] - b) / a)
-    err_receive = errors(lambda s: s[0])
+    err_vehicle = errors(lambda s: (s[1] - t0_vehicle) / 1000.0)
+    err_receive = errors(lambda s: (s[0] - t0_vehicle) / 1000.0)
+    a = v.clock.rate * 1000.0
     # Report in the paper's axes (x North, y West, z Up): same magnitudes as NED per axis.
     r_vehicle, r_receive = rmse(err_vehicle), rmse(err_receive)
     final = in_window[-1]
@@ -258,7 +294,7 @@ def run(args):
         "start_ned": p0,
         "final_ned": final[2:],
     }
-    log(f"{len(err_vehicle)} samples; vehicle clock {a:.1f} ms per s")
+    log(f"{len(err_vehicle)} samples; vehicle clock {a:.1f} ms per local s")
     log("RMSE [m] (reference at the vehicle's time_boot_ms): "
         + "  ".join(f"{k} {x:.4f}" for k, x in zip("xyz", r_vehicle)))
     log("RMSE [m] (reference at receive time):              "
