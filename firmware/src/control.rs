@@ -11,6 +11,7 @@ use core::f32::consts::PI;
 // Float math comes from nalgebra's traits in no_std; which trait supplies a method depends on
 // nalgebra's features, so one of the two can look unused on some builds.
 #[allow(unused_imports)]
+use crate::trig;
 use nalgebra::{ComplexField, Matrix2, Matrix3, RealField, Vector2, Vector3};
 
 /// Gains of the six channels `(x, y, z, phi, theta, psi)`.
@@ -524,7 +525,7 @@ impl Controller {
                 let speed2 = r.vel.x * r.vel.x + r.vel.y * r.vel.y;
                 if speed2 > 1e-6 {
                     let rate = (r.vel.x * r.acc.y - r.vel.y * r.acc.x) / speed2;
-                    (r.vel.y.atan2(r.vel.x), rate, 0.0)
+                    (RealField::atan2(r.vel.y, r.vel.x), rate, 0.0)
                 } else {
                     (prev.unwrap_or(r.yaw), 0.0, 0.0)
                 }
@@ -533,7 +534,7 @@ impl Controller {
                 let dx = r.pos.x - state.pos.x;
                 let dy = r.pos.y - state.pos.y;
                 if dx * dx + dy * dy > 0.05 * 0.05 {
-                    (dy.atan2(dx), 0.0, 0.0)
+                    (RealField::atan2(dy, dx), 0.0, 0.0)
                 } else {
                     (prev.unwrap_or(r.yaw), 0.0, 0.0)
                 }
@@ -558,15 +559,15 @@ impl Controller {
         const C_MIN: f32 = 0.5;
         let lim = &self.config.limits;
         let u_z = u.z.max(C_MIN * lim.thrust_min);
-        let tilt = state.eta.x.cos() * state.eta.y.cos();
+        let tilt = trig::cos(state.eta.x) * trig::cos(state.eta.y);
         let t_raw = u_z / tilt.max(C_MIN);
         let thrust = t_raw.clamp(lim.thrust_min, lim.thrust_max);
         flags.set(SatFlags::THRUST, thrust != t_raw || u_z != u.z);
-        let s_max = lim.tilt_max.sin();
-        let (sp, cp) = psi_ik.sin_cos();
+        let s_max = trig::sin(lim.tilt_max);
+        let (sp, cp) = trig::sin_cos(psi_ik);
         let a = (u.x * sp - u.y * cp) / thrust;
         let phi_ref = a.clamp(-s_max, s_max).asin();
-        let b = (u.x * cp + u.y * sp) / (thrust * phi_ref.cos());
+        let b = (u.x * cp + u.y * sp) / (thrust * trig::cos(phi_ref));
         let theta_ref = b.clamp(-s_max, s_max).asin();
         flags.set(SatFlags::TILT, a.abs() > s_max || b.abs() > s_max);
         ThrustAim {

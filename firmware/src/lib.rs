@@ -18,6 +18,7 @@ pub mod model;
 pub mod node;
 pub mod params;
 pub mod trajectory;
+pub mod trig;
 
 pub use control::{
     Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags, TickOutput,

@@ -3,6 +3,7 @@
 //! The controller (f32) inverts these functions and the simulator's paper plant (f64)
 //! integrates them, so the two cannot drift apart.
 
+use crate::trig::SinCos;
 use nalgebra::{convert, Matrix3, RealField, Vector3};
 
 /// Physical parameters (spec section 1). All SI.
@@ -82,11 +83,12 @@ pub struct Trig<T> {
     pub c_psi: T,
 }
 
-impl<T: RealField + Copy> Trig<T> {
+impl<T: RealField + Copy + SinCos> Trig<T> {
+    /// f32 (controller) through [`crate::trig`], f64 (plant) through `RealField::sin_cos`.
     pub fn new(eta: &Vector3<T>) -> Self {
-        let (s_phi, c_phi) = eta.x.sin_cos();
-        let (s_theta, c_theta) = eta.y.sin_cos();
-        let (s_psi, c_psi) = eta.z.sin_cos();
+        let (s_phi, c_phi) = eta.x.sin_cos_f();
+        let (s_theta, c_theta) = eta.y.sin_cos_f();
+        let (s_psi, c_psi) = eta.z.sin_cos_f();
         Trig {
             s_phi,
             c_phi,

@@ -156,8 +156,8 @@ impl Helix {
         };
         let (ax, wx) = phase(self.period_x_us);
         let (ay, wy) = phase(self.period_y_us);
-        let (sx, cx) = ax.sin_cos();
-        let (sy, cy) = ay.sin_cos();
+        let (sx, cx) = crate::trig::sin_cos(ax);
+        let (sy, cy) = crate::trig::sin_cos(ay);
         let (hx, hy) = (self.amplitude_x, self.amplitude_y);
         let t = t_us as f32 * 1e-6;
         let pos = self.origin + Vector3::new(hx * (1.0 - cx), hy * sy, self.climb_rate * t);

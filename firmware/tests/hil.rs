@@ -47,7 +47,7 @@ fn odd_state() -> VehicleState {
     VehicleState {
         pos: Vector3::new(1.234_567_8, -0.000_123_4, 2.5e-7),
         vel: Vector3::new(0.1, -0.2, 1e-6),
-        eta: Vector3::new(0.01, -0.02, 1.047_197_6),
+        eta: Vector3::new(0.01, -0.02, 1.047),
         eta_dot: Vector3::new(1e-5, 0.3, -0.4),
         servo: Some(Vector2::new(0.003, -0.004)),
     }

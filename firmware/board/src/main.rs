@@ -213,7 +213,8 @@ fn status(uart: &mut Uart, enc: &mut Encoder, severity: MavSeverity, parts: &[&[
 }
 
 /// Mean and max guest instructions of the controller alone, over [`BENCH_TICKS`] ticks on
-/// scenario B's helix with the vehicle off the reference (so every term of the law works).
+/// scenario B's helix with the vehicle off the reference, tilted and turning (so every term
+/// of the law works).
 fn bench_controller(cal: &Calibration) -> (u64, u64) {
     let mut c = Controller::new(ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given));
     let helix = Helix::scenario_b(Vector3::zeros());
@@ -222,6 +223,11 @@ fn bench_controller(cal: &Calibration) -> (u64, u64) {
         let r = helix.sample(k as u64 * 10_000);
         let mut s = VehicleState::at_rest(r.pos + Vector3::new(0.05, -0.03, 0.02), r.yaw + 0.01);
         s.vel = r.vel;
+        // Tilted and turning, as in flight (level attitudes take libm's trivial paths).
+        let kf = k as f32;
+        s.eta.x = 0.02 + 0.0003 * kf;
+        s.eta.y = -0.03 + 0.0002 * kf;
+        s.eta_dot = Vector3::new(0.01, -0.02, 0.005);
         let c0 = cycles();
         let out = c.tick(&s, &r);
         let dc = cycles() - c0;
@@ -231,6 +237,27 @@ fn bench_controller(cal: &Calibration) -> (u64, u64) {
         max = max.max(ins);
     }
     (sum / BENCH_TICKS as u64, max)
+}
+
+/// Mean guest instructions of one `sin_cos` over 100 angles in [-0.5, 0.5) rad (attitudes in
+/// flight): `libm`'s (through nalgebra; its f32 kernels compute in f64, soft-float on this
+/// FPU) and the core's f32 [`smh_firmware::trig::sin_cos`], which the controller uses.
+fn bench_sin_cos(cal: &Calibration) -> (u64, u64) {
+    use nalgebra::ComplexField;
+    let x = |k: u32| core::hint::black_box(k as f32 * 0.01 - 0.5);
+    let c0 = cycles();
+    for k in 0..100u32 {
+        core::hint::black_box(ComplexField::sin_cos(x(k)));
+    }
+    let c1 = cycles();
+    for k in 0..100u32 {
+        core::hint::black_box(smh_firmware::trig::sin_cos(x(k)));
+    }
+    let c2 = cycles();
+    (
+        cal.instructions(c1 - c0) / 100,
+        cal.instructions(c2 - c1) / 100,
+    )
 }
 
 #[entry]
@@ -258,6 +285,9 @@ fn main() -> ! {
     named(&mut uart, &mut enc, 0, b"CTL_MAX", ctl_max);
     named(&mut uart, &mut enc, 0, b"IPC_Q10", cal.ins_per_cycle_q10);
     named(&mut uart, &mut enc, 0, b"CAL_CYC", cal.cycles);
+    let (libm_sc, trig_sc) = bench_sin_cos(&cal);
+    named(&mut uart, &mut enc, 0, b"LIBM_SC", libm_sc);
+    named(&mut uart, &mut enc, 0, b"TRIG_SC", trig_sc);
 
     // SAFETY: `main` runs once and never returns: this is the only reference to NODE. The node
     // is written in place into static RAM.
