@@ -1,6 +1,7 @@
 //! `sim-bridge`: the SMH simulator's command line.
 
 use clap::{Args, Parser, Subcommand};
+use sim_bridge::hil::{HilTarget, HilVehicle};
 use sim_bridge::report;
 use sim_bridge::scenario::{
     self, ControllerKind, DecouplingKind, DisturbanceStep, PlantKind, RunSpec, ScenarioKind,
@@ -9,7 +10,7 @@ use sim_bridge::scenario::{
 use sim_bridge::sitl::links::{self, LinkSpec};
 use sim_bridge::sitl::pacing::Speed;
 use sim_bridge::sitl::session::{self, Console, SitlOptions};
-use sim_bridge::sitl::vehicle::InProcess;
+use sim_bridge::sitl::vehicle::{InProcess, Vehicle};
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use smh_firmware::Decoupling;
@@ -36,6 +37,29 @@ enum Command {
     /// Software in the loop: the simulated SMH with the firmware's flight controller, over
     /// MAVLink/UDP for MAVSDK, pymavlink, MAVProxy and ground stations (PX4 SITL ports).
     Sitl(SitlArgs),
+    /// Hardware in the loop: the same session with the flight controller on a serial line (a
+    /// board, or the Cortex-M4F image under QEMU); the plant stays here, in lockstep.
+    Hil(HilArgs),
+}
+
+#[derive(Args)]
+struct HilArgs {
+    /// Serial device of the board (a real UART or a pseudo-terminal).
+    #[arg(
+        long,
+        value_name = "PATH",
+        conflicts_with = "qemu",
+        required_unless_present = "qemu"
+    )]
+    serial: Option<String>,
+    /// Baud rate of --serial.
+    #[arg(long, default_value_t = 921_600, requires = "serial")]
+    baud: u32,
+    /// Start QEMU (mps2-an386) with this image [default: the image tools/build-board.sh builds].
+    #[arg(long, value_name = "IMAGE", num_args = 0..=1)]
+    qemu: Option<Option<PathBuf>>,
+    #[command(flatten)]
+    session: SitlArgs,
 }
 
 #[derive(Args)]
@@ -111,6 +135,34 @@ fn parse_home(s: &str) -> Result<GeoOrigin, String> {
 }
 
 fn run_sitl(args: SitlArgs) -> ExitCode {
+    let (sysid, home) = (args.sysid, args.home.unwrap_or_default());
+    run_session(args, |settings| {
+        Ok(Box::new(InProcess::new(sysid, home, settings)))
+    })
+}
+
+fn run_hil(args: HilArgs) -> ExitCode {
+    let target = match (&args.serial, &args.qemu) {
+        (Some(path), _) => HilTarget::Serial {
+            path: path.clone(),
+            baud: args.baud,
+        },
+        (None, Some(image)) => HilTarget::Qemu {
+            image: image.clone(),
+        },
+        (None, None) => return usage_error("hil needs --serial PATH or --qemu [IMAGE]"),
+    };
+    // The board keeps its own parameters (set them over MAVLink, e.g. SMH_DECOUPLING = 1 for
+    // the rigid plant); the bridge's settings are for the in-process controller only.
+    run_session(args.session, move |_| {
+        HilVehicle::open(&target).map(|v| Box::new(v) as Box<dyn Vehicle>)
+    })
+}
+
+fn run_session(
+    args: SitlArgs,
+    make_vehicle: impl FnOnce(Settings) -> Result<Box<dyn Vehicle>, String>,
+) -> ExitCode {
     let bind_ip = match args.bind.as_deref().map(links::parse_bind_ip).transpose() {
         Ok(ip) => ip.unwrap_or(links::DEFAULT_BIND_IP),
         Err(e) => return usage_error(&format!("--bind: {e}")),
@@ -171,11 +223,17 @@ fn run_sitl(args: SitlArgs) -> ExitCode {
             eprintln!("warning: no Ctrl-C handler: {e}");
         }
     }
-    let mut vehicle = InProcess::new(args.sysid, args.home.unwrap_or_default(), settings);
+    let mut vehicle = match make_vehicle(settings) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
     if !args.quiet {
         print_connect_help(&opts);
     }
-    match session::run(&opts, &mut vehicle, &stop) {
+    match session::run(&opts, vehicle.as_mut(), &stop) {
         Ok(report) => {
             if args.json {
                 println!(
@@ -400,5 +458,6 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Scenario(args) => run_scenario(args),
         Command::Sitl(args) => run_sitl(args),
+        Command::Hil(args) => run_hil(args),
     }
 }
