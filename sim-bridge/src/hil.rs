@@ -8,11 +8,23 @@
 //! whole for [`Vehicle::transmit`], and ground-station datagrams go out on the line as they
 //! come ([`Vehicle::receive`]), so the SITL loop and its UDP clients work unchanged.
 //!
+//! Why SMH_HIL_STATE and not HIL_STATE_QUATERNION: the latter quantises (lat/lon 1e-7 deg,
+//! velocities in cm/s as int16, altitude in mm), is NED with body rates and a quaternion (a
+//! conversion each way), and has no servo positions. The dialect message carries the f32
+//! paper-frame state bit for bit, so HIL differs from SITL only by the target's float maths
+//! (the 20 s helix: equal RMSE to 6 digits).
+//!
+//! Timing: commands from the ground station are written to the line before the next state, and
+//! the board stamps bytes received between two ticks with the next tick's time, as the SITL
+//! loop does: a command takes effect at the same tick in both.
+//!
 //! Transports: [`HilVehicle::serial`] (a real board or a pseudo-terminal, via `serialport`) and
 //! [`HilVehicle::qemu`], which starts `qemu-system-arm -M mps2-an386` with the image and
-//! connects its UART0 through a TCP chardev with `nodelay` (round trips of about 1.5 ms
-//! against about 3 ms through a pty: a 20 s flight is 2,000 lockstep round trips), under
-//! `-icount shift=0` so the board's instruction counts are exact. QEMU is killed on drop.
+//! connects its UART0 through a TCP chardev with `nodelay` ([`QemuLink::Tcp`], the default: the
+//! fastest, and no pty or serial settings in the way; [`QemuLink::Pty`] exercises the serial
+//! path instead). Measured on a loaded 2-core machine: about 4 ms per lockstep round trip over
+//! TCP, 5 ms over the pty (a 20 s flight plus take-off is 2,600 round trips). QEMU runs with
+//! `-icount shift=0` so the board's instruction counts are exact; it is killed on drop.
 //!
 //! [`fly_helix`] is one MAVLink-driven flight (arm, take off, fly the built-in helix) over any
 //! [`Vehicle`]: the same flight and code path in SITL ([`InProcess`]) and in HIL.
