@@ -307,7 +307,11 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() || !hi.is_finite() {
         return (-1.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.05).max(1e-6 + hi.abs().max(lo.abs()) * 1e-3);
+    // A flat signal (e.g. roll during a vertical climb) gets a readable unit span.
+    if hi - lo < 1e-9 + 1e-6 * hi.abs().max(lo.abs()) {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = (hi - lo) * 0.05;
     (lo - pad, hi + pad)
 }
 
