@@ -126,7 +126,7 @@ fn any_message() -> impl Strategy<Value = MavMessage> {
         any::<u16>(),
         prop_oneof![
             Just(MavFrame::MAV_FRAME_LOCAL_NED),
-            Just(MavFrame::MAV_FRAME_BODY_NED)
+            Just(MavFrame::MAV_FRAME_BODY_FRD)
         ],
     )
         .prop_map(|(v, mask, frame)| {
