@@ -314,6 +314,8 @@ pub struct Controller {
     filters: Option<[RefFilter; 2]>,
     psi_ref_prev: Option<f32>,
     l_applied: Vector2<f32>,
+    /// Tracking errors and their rates of the last tick, for a bumpless configuration change.
+    last_error: Option<([f32; 6], [f32; 6])>,
 }
 
 /// Intermediate results of the position loop and inverse kinematics.
@@ -332,6 +334,7 @@ impl Controller {
             filters: None,
             psi_ref_prev: None,
             l_applied: Vector2::zeros(),
+            last_error: None,
         }
     }
 
@@ -339,9 +342,29 @@ impl Controller {
         &self.config
     }
 
-    /// Replaces the configuration; takes effect at the next tick. The integrator and filter
-    /// states are kept, so a gain change does not jump the command through a reset.
+    /// Replaces the configuration; takes effect at the next tick, bumplessly: the filter states
+    /// are kept and, with the robust loop on in the new configuration, the integrator `zeta` is
+    /// re-solved per channel so that the feedback part of the virtual input (PD plus robust
+    /// term, at the last tick's errors) is what the old configuration produced. Switching the
+    /// robust loop *off* cannot be made bumpless (its contribution simply ends).
     pub fn set_config(&mut self, config: ControllerConfig) {
+        if let Some((e, e_dot)) = self.last_error {
+            if config.robust {
+                let old = self.config;
+                for i in 0..6 {
+                    let before = feedback(&old, i, e[i], e_dot[i], self.zeta[i]);
+                    let ig = inv_g(&config, i);
+                    let g = &config.gains;
+                    let pd = -ig * (g.kp[i] * e[i] + g.kd[i] * e_dot[i]);
+                    let coef = g.kd[i] * g.ki[i] * ig * ig;
+                    let zeta = (pd - g.ki[i] * ig * ig * ig * g.kp[i] * e[i] - before) / coef;
+                    let m = config.limits.zeta_max[i];
+                    if zeta.is_finite() {
+                        self.zeta[i] = zeta.clamp(-m, m);
+                    }
+                }
+            }
+        }
         self.filter_phi = filter_matrix(config.filter_bandwidth, config.ts);
         self.config = config;
     }
@@ -352,6 +375,7 @@ impl Controller {
         self.filters = None;
         self.psi_ref_prev = None;
         self.l_applied = Vector2::zeros();
+        self.last_error = None;
     }
 
     /// Robust-loop integrator state.
@@ -431,26 +455,14 @@ impl Controller {
         let e_vel = state.vel - reference.vel;
         let (psi_ref, psi_ref_rate, psi_ref_acc) = self.yaw_reference(state, reference);
 
-        // Channel input gains g_i of G: alpha = 1/m_t for translation, 1 for rotation.
-        let inv_g = |i: usize| if i < 3 { p.mass_total } else { 1.0 };
-        // Robust term u_o,i = -(kI/g^3) kp e - (kd kI/g^2) zeta, using this tick's errors
-        // and the zeta from before the update.
+        // 2. Position PD+ (u = G^-1 w) plus the robust term u_o (this tick's errors, the zeta
+        //    from before the update): feed-forward and gravity, then `feedback`.
         let robust = cfg.robust;
-        let u_o = |i: usize, e: f32, zeta: f32| {
-            if !robust {
-                return 0.0;
-            }
-            let ig = inv_g(i);
-            -(g.ki[i] * ig * ig * ig) * g.kp[i] * e - (g.kd[i] * g.ki[i] * ig * ig) * zeta
-        };
-
-        // 2. Position PD+ (u = G^-1 w) plus the robust term.
         let mut u_t = Vector3::zeros();
         for i in 0..3 {
             let gv = if i == 2 { p.gravity } else { 0.0 };
-            u_t[i] = p.mass_total
-                * (gv + reference.acc[i] - g.kp[i] * e_pos[i] - g.kd[i] * e_vel[i])
-                + u_o(i, e_pos[i], self.zeta[i]);
+            u_t[i] = p.mass_total * (gv + reference.acc[i])
+                + feedback(&cfg, i, e_pos[i], e_vel[i], self.zeta[i]);
         }
 
         // 3. Inverse kinematics.
@@ -478,8 +490,8 @@ impl Controller {
         let mut upsilon_bar = Vector3::zeros();
         for i in 0..3 {
             let c = i + 3;
-            upsilon_bar[i] = eta_r_ddot[i] - g.kp[c] * e_att[i] - g.kd[c] * e_att_dot[i]
-                + u_o(c, e_att[i], self.zeta[c]);
+            upsilon_bar[i] =
+                eta_r_ddot[i] + feedback(&cfg, c, e_att[i], e_att_dot[i], self.zeta[c]);
         }
 
         // 6. Decoupling and saturation.
@@ -488,6 +500,15 @@ impl Controller {
 
         // 7. Robust integrator with conditional anti-windup.
         let error = [e_pos.x, e_pos.y, e_pos.z, e_att.x, e_att.y, e_att.z];
+        let error_rate = [
+            e_vel.x,
+            e_vel.y,
+            e_vel.z,
+            e_att_dot.x,
+            e_att_dot.y,
+            e_att_dot.z,
+        ];
+        self.last_error = Some((error, error_rate));
         if robust {
             let freeze_t = flags.has(SatFlags::THRUST | SatFlags::TILT);
             let freeze_l = flags.has(SatFlags::L_X | SatFlags::L_Y);
@@ -503,7 +524,7 @@ impl Controller {
                     continue;
                 }
                 let m = cfg.limits.zeta_max[i];
-                self.zeta[i] = (self.zeta[i] + cfg.ts * g.kp[i] * e * inv_g(i)).clamp(-m, m);
+                self.zeta[i] = (self.zeta[i] + cfg.ts * g.kp[i] * e * inv_g(&cfg, i)).clamp(-m, m);
             }
         }
 
@@ -620,6 +641,28 @@ impl Controller {
             l_y: clamp(l_y, l_max, SatFlags::L_Y, flags),
             m_psi: clamp(m_psi, lim.m_psi_max.abs(), SatFlags::YAW_TORQUE, flags),
         }
+    }
+}
+
+/// `1/g_i`: `m_t` for the translational channels, 1 for the rotational ones.
+fn inv_g(c: &ControllerConfig, i: usize) -> f32 {
+    if i < 3 {
+        c.params.mass_total
+    } else {
+        1.0
+    }
+}
+
+/// The feedback part of channel `i`'s virtual input (without feed-forward and gravity):
+/// `-(1/g)(kp e + kd e')` plus the robust term when the loop is on.
+fn feedback(c: &ControllerConfig, i: usize, e: f32, e_dot: f32, zeta: f32) -> f32 {
+    let g = &c.gains;
+    let ig = inv_g(c, i);
+    let pd = -ig * (g.kp[i] * e + g.kd[i] * e_dot);
+    if c.robust {
+        pd - g.ki[i] * ig * ig * ig * g.kp[i] * e - g.kd[i] * g.ki[i] * ig * ig * zeta
+    } else {
+        pd
     }
 }
 

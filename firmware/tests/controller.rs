@@ -312,20 +312,67 @@ fn wrap_pi_maps_into_the_half_open_interval() {
     }
 }
 
+/// Two controllers with the same history; at the switch tick one gets new gains (or the robust
+/// loop switched on). With the bumpless transfer its command equals the unchanged one's; a
+/// plain replacement of the gains would jump by `delta_kp * m_t * e` and more.
 #[test]
-fn a_gain_change_keeps_the_integrator_and_does_not_jump_the_command() {
+fn a_configuration_change_is_bumpless() {
     let cfg = ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given);
-    let mut c = Controller::new(cfg);
-    let s = VehicleState::at_rest(Vector3::new(0.01, 0.0, 0.0), 0.0);
+    let s = VehicleState {
+        pos: Vector3::new(0.4, -0.3, 0.2),
+        vel: Vector3::new(0.1, 0.05, -0.1),
+        eta: Vector3::new(0.02, -0.03, 0.1),
+        eta_dot: Vector3::new(0.05, 0.02, -0.04),
+        servo: None,
+    };
     let r = ReferenceSample::hold(Vector3::zeros(), 0.0);
-    for _ in 0..50 {
-        c.tick(&s, &r);
+    let mut changes = Vec::new();
+    let mut stiffer = cfg;
+    stiffer.gains.kp = stiffer.gains.kp.map(|k| 2.0 * k);
+    stiffer.gains.kd[0] *= 1.5;
+    stiffer.gains.ki[3] *= 3.0;
+    changes.push(("gains", cfg, stiffer));
+    let mut plain = cfg;
+    plain.robust = false;
+    changes.push(("robust on", plain, cfg));
+    for (what, before, after) in changes {
+        let mut a = Controller::new(before);
+        for _ in 0..30 {
+            a.tick(&s, &r);
+        }
+        let mut b = a.clone();
+        let mut naive = a.clone();
+        b.set_config(after);
+        // A naive switch: the same new gains without re-solving the integrator.
+        naive.set_config(before);
+        let zeta = naive.zeta();
+        let mut naive_cfg = Controller::new(after);
+        for _ in 0..30 {
+            naive_cfg.tick(&s, &r);
+        }
+        naive_cfg.set_zeta(zeta);
+        let ca = a.tick(&s, &r).command;
+        let cb = b.tick(&s, &r).command;
+        let cn = naive_cfg.tick(&s, &r).command;
+        // The matching is exact at the last tick's errors; the attitude reference still moves
+        // one tick on, so roll/pitch keep a residue of (delta gain) x (one tick of error change).
+        assert!(
+            (ca.thrust - cb.thrust).abs() < 1e-3,
+            "{what}: thrust {} -> {}",
+            ca.thrust,
+            cb.thrust
+        );
+        let dl = |x: &smh_firmware::Command, y: &smh_firmware::Command| {
+            (x.l_x - y.l_x).abs().max((x.l_y - y.l_y).abs())
+        };
+        let (bumpless, naive) = (dl(&ca, &cb), dl(&ca, &cn));
+        assert!(
+            bumpless < 0.03 * naive,
+            "{what}: l moved {bumpless} (a naive switch: {naive})"
+        );
+        assert!(
+            naive > 1e-3 || (ca.thrust - cn.thrust).abs() > 0.1,
+            "{what}: the check cannot tell a naive switch"
+        );
     }
-    let before = c.tick(&s, &r);
-    let mut cfg2 = cfg;
-    cfg2.gains.kp[0] *= 1.05;
-    c.set_config(cfg2);
-    assert_eq!(c.zeta(), before.zeta);
-    let after = c.tick(&s, &r);
-    assert!((after.command.thrust - before.command.thrust).abs() < 0.01);
 }
