@@ -49,7 +49,8 @@ use std::time::{Duration, Instant};
 /// Our identity on the serial line (a simulator, not a ground station).
 const BRIDGE_SYS: u8 = 250;
 const BRIDGE_COMP: u8 = 1;
-/// Wall-clock limit for the board's reply to one lockstep tick.
+/// Wall-clock limit for the board's reply to one lockstep tick (`$SMH_HIL_REPLY_TIMEOUT_MS`
+/// overrides it, e.g. on a loaded machine).
 pub const DEFAULT_REPLY_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// How [`HilVehicle::qemu_with`] reaches the emulated UART.
@@ -103,6 +104,9 @@ pub struct HilVehicle {
     /// Lockstep round trips and their total wall time.
     pub round_trips: u64,
     pub round_trip_time: Duration,
+    /// Replies that carried another tick's time (ignored), and the last such time [ms].
+    pub stale_replies: u64,
+    last_stale_ms: Option<u32>,
 }
 
 /// The board's image built by `tools/build-board.sh` (relative to the repository root).
@@ -310,11 +314,17 @@ impl HilVehicle {
             encoder: Encoder::new(BRIDGE_SYS, BRIDGE_COMP),
             rx: Vec::with_capacity(4096),
             out: VecDeque::new(),
-            reply_timeout: DEFAULT_REPLY_TIMEOUT,
+            reply_timeout: std::env::var("SMH_HIL_REPLY_TIMEOUT_MS")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .map(Duration::from_millis)
+                .unwrap_or(DEFAULT_REPLY_TIMEOUT),
             figures: BTreeMap::new(),
             status_texts: Vec::new(),
             round_trips: 0,
             round_trip_time: Duration::ZERO,
+            stale_replies: 0,
+            last_stale_ms: None,
         }
     }
 
@@ -362,6 +372,9 @@ impl HilVehicle {
                     if a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY) {
                         if a.time_boot_ms == want_ms {
                             reply = Some(a);
+                        } else {
+                            self.stale_replies += 1;
+                            self.last_stale_ms = Some(a.time_boot_ms);
                         }
                         // A reply is link-local: not forwarded.
                         continue;
@@ -438,10 +451,15 @@ impl Vehicle for HilVehicle {
             if Instant::now() > deadline {
                 let c = self.cause();
                 return Err(format!(
-                    "{}: no SMH_ACTUATORS reply to the state at t = {:.2} s within {} ms{c}",
+                    "{}: no SMH_ACTUATORS reply to the state at t = {:.2} s within {} ms{c} \
+                     ({} bytes pending: {:02x?}; stale replies {}, last for {:?} ms)",
                     self.what,
                     now_us as f64 * 1e-6,
-                    self.reply_timeout.as_millis()
+                    self.reply_timeout.as_millis(),
+                    self.rx.len(),
+                    &self.rx[..self.rx.len().min(24)],
+                    self.stale_replies,
+                    self.last_stale_ms
                 ));
             }
             if !self.fill()? {

@@ -402,6 +402,24 @@ fn main() -> ! {
     }
 }
 
+/// A fault is handled like a panic: safe outputs, a report naming the faulting pc.
+#[exception]
+unsafe fn HardFault(ef: &cortex_m_rt::ExceptionFrame) -> ! {
+    let mut pc = [0u8; 10];
+    let pc = digits(ef.pc(), &mut pc);
+    // SAFETY: the faulted code no longer runs; the handler owns UART0 from here on.
+    let mut uart = unsafe { Uart::new(UART0_BASE) };
+    uart.init(CORE_HZ, BAUD);
+    let mut enc = Encoder::new(SYSID, COMP_ID);
+    status(
+        &mut uart,
+        &mut enc,
+        MavSeverity::MAV_SEVERITY_EMERGENCY,
+        &[b"PANIC HardFault pc=", pc],
+    );
+    panic!("HardFault");
+}
+
 /// Decimal digits of `v`.
 fn digits(mut v: u32, buf: &mut [u8; 10]) -> &[u8] {
     let mut i = buf.len();
