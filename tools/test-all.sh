@@ -19,3 +19,6 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 "$venv/bin/python" -m pytest -q tests/python
+
+echo "== python tests against HIL (the pymavlink flow, unchanged, against the M4F image in QEMU)"
+SMH_VEHICLE=hil "$venv/bin/python" -m pytest -q tests/python/test_sitl_pymavlink.py

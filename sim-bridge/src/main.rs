@@ -58,6 +58,9 @@ struct HilArgs {
     /// Start QEMU (mps2-an386) with this image [default: the image tools/build-board.sh builds].
     #[arg(long, value_name = "IMAGE", num_args = 0..=1)]
     qemu: Option<Option<PathBuf>>,
+    /// Wall-clock limit for the firmware's answer to one lockstep tick [ms].
+    #[arg(long, value_name = "MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    reply_timeout: u64,
     #[command(flatten)]
     session: SitlArgs,
 }
@@ -154,8 +157,12 @@ fn run_hil(args: HilArgs) -> ExitCode {
     };
     // The board keeps its own parameters (set them over MAVLink, e.g. SMH_DECOUPLING = 1 for
     // the rigid plant); the bridge's settings are for the in-process controller only.
+    let timeout = std::time::Duration::from_millis(args.reply_timeout);
     run_session(args.session, move |_| {
-        HilVehicle::open(&target).map(|v| Box::new(v) as Box<dyn Vehicle>)
+        HilVehicle::open(&target).map(|mut v| {
+            v.set_reply_timeout(timeout);
+            Box::new(v) as Box<dyn Vehicle>
+        })
     })
 }
 

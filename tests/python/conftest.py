@@ -308,7 +308,10 @@ class Sitl:
         self.api_url = f"udpin:127.0.0.1:{self.api_port}"
         self.gcs_url = f"udpin:127.0.0.1:{self.gcs_port}"
         self.api_mavsdk_url = f"udpin://127.0.0.1:{self.api_port}"
-        self.cmd = [str(binary), "sitl", "--quiet",
+        # $SMH_VEHICLE=hil runs the same tests against the Cortex-M4F image under QEMU
+        # (`sim-bridge hil --qemu`): every SITL client must work unchanged against HIL.
+        mode = ["hil", "--qemu", "--reply-timeout", "5000"] if os.environ.get("SMH_VEHICLE") == "hil" else ["sitl"]
+        self.cmd = [str(binary), *mode, "--quiet",
                     "--gcs", f"{self.gcs_bind}:127.0.0.1:{self.gcs_port}",
                     "--api", f"{self.api_bind}:127.0.0.1:{self.api_port}",
                     "--log", str(self.log_dir)]
