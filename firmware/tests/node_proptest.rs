@@ -22,8 +22,7 @@ fn assert_telemetry_finite(g: &Gcs) {
 
 fn tick_checked(g: &mut Gcs, n: usize) {
     for _ in 0..n {
-        g.now_us += 10_000;
-        let out = g.node.tick(g.now_us, &g.state);
+        let out = g.tick_output();
         assert!(
             out.command.is_finite(),
             "non-finite command {:?}",
@@ -31,14 +30,7 @@ fn tick_checked(g: &mut Gcs, n: usize) {
         );
         if let Some(f) = g.node.last_flight_output() {
             assert!(f.reference.is_finite());
-            if out.motors_on {
-                g.state.pos = f.reference.pos;
-                g.state.vel = f.reference.vel;
-                g.state.eta.z = f.reference.yaw;
-            }
         }
-        g.state.pos.z = g.state.pos.z.max(0.0);
-        g.collect();
     }
     assert_telemetry_finite(g);
 }

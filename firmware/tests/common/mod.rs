@@ -7,7 +7,7 @@
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
 use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
-use smh_firmware::node::{GeoOrigin, Node};
+use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node};
 use smh_firmware::params::Settings;
 use smh_firmware::VehicleState;
 
@@ -79,6 +79,11 @@ impl Gcs {
 
     /// One 10 ms tick; the vehicle moves onto the reference while the motors run.
     pub fn tick(&mut self) {
+        self.tick_output();
+    }
+
+    /// [`Gcs::tick`], returning what the node commanded.
+    pub fn tick_output(&mut self) -> ActuatorOutput {
         self.now_us += 10_000;
         let out = self.node.tick(self.now_us, &self.state);
         if out.motors_on {
@@ -96,6 +101,7 @@ impl Gcs {
             self.state.vel.z = self.state.vel.z.max(0.0);
         }
         self.collect();
+        out
     }
 
     pub fn ticks(&mut self, n: usize) {
