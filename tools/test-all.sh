@@ -1,12 +1,25 @@
 #!/usr/bin/env bash
-# Runs every test of the project: the Rust workspace (unit, closed-loop, CLI, dialect) and the
-# Python tests (pymavlink against the generated dialect), in a virtual environment it makes
-# itself (.venv, git-ignored) from tests/python/requirements.txt.
+# Runs every test of the project: the Rust workspace (unit, closed-loop, CLI, dialect, HIL under
+# QEMU) and the Python end-to-end tests (pymavlink, MAVSDK, MAVProxy against real SITL and HIL
+# processes), in a virtual environment it makes itself (.venv, git-ignored) from
+# tests/python/requirements.txt.
 #
-# Usage: tools/test-all.sh            (from anywhere; needs cargo and python3)
+# Usage: tools/test-all.sh            (from anywhere; needs cargo, rustup and python3; installs
+#                                      the thumbv7em target, and QEMU when run as root)
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
+
+# What a fresh machine lacks: the Cortex-M4F target and QEMU (the HIL tests fail without them).
+rustup target add thumbv7em-none-eabihf >/dev/null 2>&1 || true
+if ! command -v qemu-system-arm >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        apt-get update -qq && apt-get install -y -qq qemu-system-arm
+    else
+        echo "error: qemu-system-arm is missing (Debian: apt-get install qemu-system-arm)" >&2
+        exit 1
+    fi
+fi
 
 echo "== cargo test (workspace)"
 bash tools/build-board.sh -q  # the image the HIL tests fly (they rebuild it too, if stale)
