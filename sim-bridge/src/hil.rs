@@ -147,6 +147,20 @@ impl HilVehicle {
             .args(["-icount", "shift=0", "-kernel"])
             .arg(image)
             .stdin(Stdio::null());
+        // QEMU dies with the bridge even when the bridge cannot run its destructors (SIGKILL):
+        // an orphaned emulator keeps a core busy forever.
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::unix::process::CommandExt;
+            // SAFETY: the closure runs in the child between fork and exec and only calls
+            // prctl(2), which is async-signal-safe; it touches no memory of the parent.
+            unsafe {
+                cmd.pre_exec(|| {
+                    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)
+                        .map_err(std::io::Error::from)
+                });
+            }
+        }
         (qemu_bin, cmd)
     }
 
