@@ -3,7 +3,7 @@
 //! accepted command is accepted again).
 
 use super::telemetry::{Override, Stream};
-use super::{Node, FORCE_MAGIC};
+use super::{f32_at, Node, FORCE_MAGIC};
 use crate::flight::{BuiltIn, FlightMode, Refusal};
 use crate::frames;
 use crate::link::{Frame, Priority, MAX_FRAME_LEN};
@@ -43,10 +43,6 @@ pub mod cmd {
 /// A command's parameters as read from the raw payload (so that ids and frames the dialect's
 /// enums do not know still reach us). COMMAND_INT's x, y arrive as integers and z as a float.
 struct Params([f32; 7]);
-
-fn f32_at(p: &[u8], i: usize) -> f32 {
-    f32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
-}
 
 fn i32_at(p: &[u8], i: usize) -> i32 {
     i32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])

@@ -376,7 +376,12 @@ impl<const Q: usize> Node<Q> {
                         };
                         match index {
                             Some(i) => self.send_param(i),
-                            None => self.send_param_error(&m.param_id[..], m.param_index, f),
+                            None => self.send_param_error(
+                                &m.param_id[..],
+                                m.param_index,
+                                MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                                f,
+                            ),
                         }
                     }
                 }
@@ -496,7 +501,7 @@ impl<const Q: usize> Node<Q> {
         self.param_cursor = if end >= PARAMS.len() { None } else { Some(end) };
     }
 
-    fn send_param_error(&mut self, name: &[u8], index: i16, f: &Frame) {
+    fn send_param_error(&mut self, name: &[u8], index: i16, error: MavParamError, f: &Frame) {
         let mut id = [0u8; 16];
         let n = name.len().min(16);
         id[..n].copy_from_slice(&name[..n]);
@@ -505,7 +510,7 @@ impl<const Q: usize> Node<Q> {
             target_system: f.sysid,
             target_component: f.compid,
             param_id: id.into(),
-            error: MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+            error,
         };
         self.push(&msg);
     }
@@ -513,7 +518,12 @@ impl<const Q: usize> Node<Q> {
     fn handle_param_set(&mut self, m: &PARAM_SET_DATA, f: &Frame) {
         let Some(index) = params::find(&m.param_id[..]) else {
             self.stats.params_rejected = self.stats.params_rejected.wrapping_add(1);
-            self.send_param_error(&m.param_id[..], -1, f);
+            self.send_param_error(
+                &m.param_id[..],
+                -1,
+                MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                f,
+            );
             return;
         };
         match self.settings.set(index, m.param_value, m.param_type as u8) {
@@ -531,16 +541,7 @@ impl<const Q: usize> Node<Q> {
                     params::ParamError::WrongType => MavParamError::MAV_PARAM_ERROR_TYPE_MISMATCH,
                     _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
                 };
-                let mut id = [0u8; 16];
-                id.copy_from_slice(&m.param_id[..16]);
-                let msg = PARAM_ERROR_DATA {
-                    param_index: index as i16,
-                    target_system: f.sysid,
-                    target_component: f.compid,
-                    param_id: id.into(),
-                    error,
-                };
-                self.push(&msg);
+                self.send_param_error(&m.param_id[..], index as i16, error, f);
                 // The unchanged value, so a client waiting for an echo sees the refusal.
                 self.send_param(index);
                 self.status_text(MavSeverity::MAV_SEVERITY_WARNING, "Parameter value refused");
@@ -790,6 +791,11 @@ impl<const Q: usize> Node<Q> {
             traj_id,
         }
     }
+}
+
+/// A little-endian f32 at byte `i` of a (zero-filled, 255-byte) payload.
+fn f32_at(p: &[u8], i: usize) -> f32 {
+    f32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
 }
 
 fn param_type(kind: params::ParamKind) -> MavParamType {

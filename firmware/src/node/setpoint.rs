@@ -3,7 +3,7 @@
 //! Read from the raw payload so that an unknown frame or mask value is refused by us, counted,
 //! and never half-decoded. A setpoint is validated whole before the flight manager sees it.
 
-use super::Node;
+use super::{f32_at, Node};
 use crate::flight::OffboardSetpoint;
 use crate::frames;
 use crate::link::Frame;
@@ -26,10 +26,6 @@ pub enum SetpointError {
     Mask,
     NotFinite,
     Empty,
-}
-
-fn f32_at(p: &[u8], i: usize) -> f32 {
-    f32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
 }
 
 /// Decodes the payload of a SET_POSITION_TARGET_LOCAL_NED into a paper-frame setpoint.
