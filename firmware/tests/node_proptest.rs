@@ -87,21 +87,7 @@ fn any_message() -> impl Strategy<Value = MavMessage> {
         0u8..3,
         0u8..3,
     )
-        .prop_map(|(command, p, ts, tc)| {
-            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: p[0],
-                param2: p[1],
-                param3: p[2],
-                param4: p[3],
-                param5: p[4],
-                param6: p[5],
-                param7: p[6],
-                command,
-                target_system: ts,
-                target_component: tc,
-                confirmation: 0,
-            })
-        });
+        .prop_map(|(command, p, ts, tc)| command_long(command, p, ts, tc));
     let mode = (0u32..8, 0u32..8).prop_map(|(main, sub)| {
         MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: 129.0,

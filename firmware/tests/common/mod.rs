@@ -120,19 +120,7 @@ impl Gcs {
 
     pub fn command_to(&mut self, command: MavCmd, p: [f32; 7], sys: u8, comp: u8) -> MavResult {
         self.inbox.clear();
-        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command,
-            target_system: sys,
-            target_component: comp,
-            confirmation: 0,
-        }));
+        self.send(&command_long(command, p, sys, comp));
         let acks: Vec<_> = self
             .inbox
             .iter()
@@ -226,6 +214,23 @@ impl Gcs {
 }
 
 pub const NAN7: [f32; 7] = [f32::NAN; 7];
+
+/// A COMMAND_LONG with parameters `p` for `(sys, comp)`.
+pub fn command_long(command: MavCmd, p: [f32; 7], sys: u8, comp: u8) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: sys,
+        target_component: comp,
+        confirmation: 0,
+    })
+}
 pub const HOLD: (u32, u32) = (4, 3);
 pub const OFFBOARD: (u32, u32) = (6, 0);
 pub const MODE_HOLD: u32 = 0x0304_0000;
