@@ -64,3 +64,83 @@ pub fn paper_attitude_from_ned(a: &NedAttitude) -> (Vector3<f32>, Vector3<f32>) 
     let eta_dot = model::euler_e(&Trig::new(&eta)) * omega;
     (eta, eta_dot)
 }
+
+/// A yaw rate: paper (CCW) -> NED (CW), and back (the same map).
+pub fn ned_yaw_rate_from_paper(rate: f32) -> f32 {
+    -rate
+}
+
+/// A yaw rate: NED -> paper.
+pub fn paper_yaw_rate_from_ned(rate: f32) -> f32 {
+    -rate
+}
+
+/// A heading in degrees as mission items carry it (NED: clockwise from North) -> paper yaw
+/// [rad].
+pub fn paper_yaw_from_ned_deg(deg: f32) -> f32 {
+    paper_yaw_from_ned(deg.to_radians())
+}
+
+/// Where the local origin is on the globe, for GLOBAL_POSITION_INT, HOME_POSITION and the
+/// latitude/longitude of mission, fence and rally items.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GeoOrigin {
+    /// Latitude [1e-7 deg].
+    pub lat_e7: i32,
+    /// Longitude [1e-7 deg].
+    pub lon_e7: i32,
+    /// Altitude of the local origin [mm AMSL].
+    pub alt_mm: i32,
+}
+
+impl Default for GeoOrigin {
+    /// PX4 SITL's default home (Zurich).
+    fn default() -> Self {
+        GeoOrigin {
+            lat_e7: 473_977_420,
+            lon_e7: 85_455_940,
+            alt_mm: 488_000,
+        }
+    }
+}
+
+/// Metres per 1e-7 degree of latitude on a spherical Earth (R = 6371 km): fine for the few
+/// kilometres a flight spans (the projection is equirectangular about the origin).
+const DEG_E7_PER_M: f32 = 1e7 * 180.0 / (core::f32::consts::PI * 6_371_000.0);
+
+impl GeoOrigin {
+    fn cos_lat(&self) -> f32 {
+        use nalgebra::ComplexField;
+        let lat0_rad = (self.lat_e7 as f32 * 1e-7).to_radians();
+        ComplexField::cos(lat0_rad).abs().max(1e-3)
+    }
+
+    /// Latitude/longitude [1e-7 deg] of a local NED offset (north, east) [m].
+    pub fn global_from_ned(&self, north_m: f32, east_m: f32) -> (i32, i32) {
+        let dlat = (north_m * DEG_E7_PER_M) as i32;
+        let dlon = (east_m * DEG_E7_PER_M / self.cos_lat()) as i32;
+        (
+            self.lat_e7.saturating_add(dlat),
+            self.lon_e7.saturating_add(dlon),
+        )
+    }
+
+    /// Local NED offset (north, east) [m] of a latitude/longitude [1e-7 deg]. The difference
+    /// is taken in integers first, so nearby points keep their centimetres in f32.
+    pub fn ned_from_global(&self, lat_e7: i32, lon_e7: i32) -> (f32, f32) {
+        let dlat = (lat_e7 as i64 - self.lat_e7 as i64) as f32;
+        let dlon = (lon_e7 as i64 - self.lon_e7 as i64) as f32;
+        (dlat / DEG_E7_PER_M, dlon * self.cos_lat() / DEG_E7_PER_M)
+    }
+
+    /// Paper-frame horizontal position (x North, y West) of a latitude/longitude.
+    pub fn paper_xy_from_global(&self, lat_e7: i32, lon_e7: i32) -> (f32, f32) {
+        let (n, e) = self.ned_from_global(lat_e7, lon_e7);
+        (n, -e)
+    }
+
+    /// Paper-frame z of an altitude AMSL [m].
+    pub fn paper_z_from_amsl(&self, alt_m: f32) -> f32 {
+        alt_m - self.alt_mm as f32 * 1e-3
+    }
+}

@@ -14,6 +14,7 @@ pub mod control;
 pub mod flight;
 pub mod frames;
 pub mod link;
+pub mod mission;
 pub mod model;
 pub mod node;
 pub mod params;

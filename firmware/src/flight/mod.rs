@@ -56,13 +56,15 @@
 //!   commanded on the ground; `COM_DISARM_PRFLT` after arming when the vehicle never left the
 //!   ground (not while a takeoff is running). 0 disables either.
 
+pub mod mission;
 pub mod modes;
 pub mod params;
 pub mod shaper;
 
+pub use mission::{MissionAction, MissionInput, MissionRefusal, MissionRun, MissionState};
 pub use modes::{
     BuiltIn, BuiltInKind, DisarmReason, FlightEvent, FlightManager, FlightMode, FlightOutput,
     LandedState, OffboardSetpoint, Refusal,
 };
-pub use params::{FlightParams, OffboardLossAction};
+pub use params::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
 pub use shaper::{Goal, Shaper, ShaperError, ShaperLimits};

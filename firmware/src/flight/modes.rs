@@ -1,14 +1,19 @@
 //! The flight-mode state machine: arming, modes, landed detection, failsafes, auto-disarm.
 //! See the module documentation of [`super`] for the behaviour.
 
-use super::params::{FlightParams, OffboardLossAction};
+use super::mission::{self, Ctx, MissionAction, MissionInput, MissionRefusal, MissionRun};
+use super::params::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
 use super::shaper::{Goal, Shaper};
 use crate::control::{wrap_pi, VehicleState};
+use crate::mission::fence::{Braking, Fence};
+use crate::mission::RALLY_CAPACITY;
 use crate::trajectory::{Helix, Quintic, ReferenceSample, Trajectory};
 use heapless::Vec;
 #[allow(unused_imports)]
 use nalgebra::{ComplexField, RealField, Vector3};
 
+/// Margin added to the predicted stopping distance of the geofence check [m].
+pub const FENCE_MARGIN_M: f32 = 0.3;
 /// Largest offboard acceleration setpoint [m/s^2] (about 5 g).
 pub const MAX_SETPOINT_ACC: f32 = 50.0;
 /// Largest offboard yaw-rate setpoint [rad/s].
@@ -43,6 +48,9 @@ pub enum FlightMode {
     /// POSCTL: accepted for clients that ask for it; with no stick input it behaves exactly
     /// as Hold.
     Posctl,
+    /// AUTO.MISSION: fly the uploaded mission (entered through
+    /// [`FlightManager::start_mission`]).
+    Mission,
 }
 
 /// Like MAVLink's `MAV_LANDED_STATE` in EXTENDED_SYS_STATE.
@@ -112,6 +120,14 @@ pub enum FlightEvent {
     Landed,
     TakeoffComplete,
     TrajectoryComplete,
+    /// The mission's last item was reached (or it handed over to RTL).
+    MissionComplete,
+    /// The reference's stopping point left the geofence; the action follows.
+    FenceBreach(FenceAction),
+    /// No GCS HEARTBEAT for `COM_DL_LOSS_T` while armed; the `NAV_DLL_ACT` action follows.
+    DataLinkLost,
+    /// GCS HEARTBEATs again after a loss.
+    DataLinkRegained,
 }
 
 /// Why a command was refused.
@@ -144,6 +160,14 @@ pub enum Refusal {
     ModeNotArmable,
     /// Parameters failed [`FlightParams::validate`].
     InvalidParams,
+    /// AUTO.MISSION without a mission.
+    NoMission,
+    /// A mission item is too far from home or not finite.
+    MissionInfeasible,
+    /// Mission mode is entered with `start_mission`, not `set_mode`.
+    UseStartMission,
+    /// A setpoint, a mission item or a mission leg outside the geofence.
+    OutsideFence,
 }
 
 impl Refusal {
@@ -178,6 +202,10 @@ impl Refusal {
             Refusal::UseFlyTrajectory => "Denied: use a trajectory command",
             Refusal::ModeNotArmable => "Denied: cannot arm in this mode",
             Refusal::InvalidParams => "Denied: invalid parameters",
+            Refusal::NoMission => "Denied: no valid mission",
+            Refusal::MissionInfeasible => "Denied: mission item too far or invalid",
+            Refusal::UseStartMission => "Denied: start a mission",
+            Refusal::OutsideFence => "Denied: outside the geofence",
         }
     }
 }
@@ -243,6 +271,7 @@ pub struct FlightManager {
     mode: FlightMode,
     rtl_phase: RtlPhase,
     rtl_alt: f32,
+    rtl_target: Vector3<f32>,
     flying: Option<Flying>,
     direct: Option<Direct>,
     armed: bool,
@@ -264,6 +293,16 @@ pub struct FlightManager {
     link_now_us: Option<u64>,
     rejected: u32,
     pending: Vec<FlightEvent, 16>,
+    mission: MissionRun,
+    /// The geofence in force (zones from the fence plan, limits from the parameters).
+    fence: Fence,
+    /// A predicted breach was acted on; cleared when the prediction is inside again.
+    fence_latched: bool,
+    /// Rally points (local frame): RTL goes to the nearest of home and these.
+    rally: Vec<Vector3<f32>, RALLY_CAPACITY>,
+    /// The last GCS HEARTBEAT on the flight clock and on the link clock.
+    last_gcs: Option<(u64, Option<u64>)>,
+    link_lost: bool,
 }
 
 fn finite3(v: &Vector3<f32>) -> bool {
@@ -294,6 +333,7 @@ impl FlightManager {
             mode: FlightMode::Hold,
             rtl_phase: RtlPhase::Climb,
             rtl_alt: home.z,
+            rtl_target: home,
             flying: None,
             direct: None,
             armed: false,
@@ -309,6 +349,12 @@ impl FlightManager {
             link_now_us: None,
             rejected: 0,
             pending: Vec::new(),
+            mission: MissionRun::default(),
+            fence: Fence::empty(),
+            fence_latched: false,
+            rally: Vec::new(),
+            last_gcs: None,
+            link_lost: false,
         })
     }
 
@@ -329,7 +375,58 @@ impl FlightManager {
         let _ = shaper.set_yaw_goal(g[3]);
         self.shaper = shaper;
         self.params = params;
+        self.refresh_fence_limits();
         Ok(())
+    }
+
+    /// Replaces the geofence zones (the limits come from the parameters and home).
+    pub fn set_fence(&mut self, fence: Fence) {
+        self.fence = fence;
+        self.fence_latched = false;
+        self.refresh_fence_limits();
+    }
+
+    pub fn fence(&self) -> &Fence {
+        &self.fence
+    }
+
+    /// Replaces the rally points (local frame; non-finite ones are skipped).
+    pub fn set_rally_points(&mut self, points: &[Vector3<f32>]) {
+        self.rally.clear();
+        for p in points.iter().filter(|p| finite3(p)) {
+            let _ = self.rally.push(*p);
+        }
+    }
+
+    pub fn rally_points(&self) -> &[Vector3<f32>] {
+        &self.rally
+    }
+
+    fn refresh_fence_limits(&mut self) {
+        let p = &self.params;
+        let _ = self
+            .fence
+            .set_limits(self.home, p.fence_max_hor_m, p.fence_max_ver_m);
+    }
+
+    /// How the reference brakes in Hold (the shaper's limits), for the fence prediction.
+    fn braking(&self) -> Braking {
+        let l = &self.params.shaper;
+        Braking {
+            h_acc: l.h_acc,
+            v_acc: l.v_acc,
+            jerk: l.h_jerk.min(l.v_jerk),
+            margin_m: FENCE_MARGIN_M,
+        }
+    }
+
+    /// A HEARTBEAT from a ground station (MAV_TYPE_GCS) arrived.
+    pub fn gcs_heartbeat(&mut self, now_us: u64) {
+        self.last_gcs = Some((now_us, self.link_now_us));
+        if self.link_lost {
+            self.link_lost = false;
+            self.push(FlightEvent::DataLinkRegained);
+        }
     }
 
     pub fn mode(&self) -> FlightMode {
@@ -385,6 +482,7 @@ impl FlightManager {
                 FlightMode::Takeoff => LandedState::Takeoff,
                 FlightMode::Land => LandedState::Landing,
                 FlightMode::Rtl if self.rtl_phase == RtlPhase::Descend => LandedState::Landing,
+                FlightMode::Mission if self.mission.landing() => LandedState::Landing,
                 _ => LandedState::InAir,
             }
         }
@@ -402,6 +500,9 @@ impl FlightManager {
     fn enter(&mut self, mode: FlightMode) {
         if mode != self.mode {
             self.push(FlightEvent::ModeChanged(mode));
+            if self.mode == FlightMode::Mission {
+                self.mission.pause();
+            }
         }
         self.mode = mode;
         self.flying = None;
@@ -462,6 +563,7 @@ impl FlightManager {
         }
         self.home = state.pos;
         self.home_yaw = wrap_pi(state.eta.z);
+        self.refresh_fence_limits();
         self.reference = ReferenceSample::hold(state.pos, self.home_yaw);
         let _ = self.shaper.reset(&self.reference);
         self.armed = true;
@@ -480,6 +582,8 @@ impl FlightManager {
             FlightMode::Land | FlightMode::Rtl | FlightMode::Takeoff | FlightMode::Trajectory => {
                 self.enter(FlightMode::Hold)
             }
+            // Armed in AUTO.MISSION: the mission starts (with a takeoff), as in PX4.
+            FlightMode::Mission => self.mission.start(true),
             FlightMode::Hold | FlightMode::Posctl => {}
         }
         Ok(())
@@ -508,9 +612,14 @@ impl FlightManager {
         self.landed_at_us = None;
         self.ground_since_us = None;
         self.push(FlightEvent::Disarmed(reason));
+        self.mission.landed();
         if matches!(
             self.mode,
-            FlightMode::Takeoff | FlightMode::Land | FlightMode::Rtl | FlightMode::Trajectory
+            FlightMode::Takeoff
+                | FlightMode::Land
+                | FlightMode::Rtl
+                | FlightMode::Trajectory
+                | FlightMode::Mission
         ) {
             self.enter(FlightMode::Hold);
         }
@@ -533,6 +642,7 @@ impl FlightManager {
             FlightMode::Land => self.land(now_us),
             FlightMode::Rtl => self.rtl(),
             FlightMode::Trajectory => Err(Refusal::UseFlyTrajectory),
+            FlightMode::Mission => Err(Refusal::UseStartMission),
             FlightMode::Offboard => {
                 if !self.offboard_fresh(now_us) {
                     return Err(Refusal::NoOffboardSignal);
@@ -612,7 +722,22 @@ impl FlightManager {
             Goal::Velocity(0.0),
             Goal::Position(self.rtl_alt),
         );
+        // Return to the nearest of home and the rally points (horizontally).
+        let here = self.reference.pos;
+        let d = |p: &Vector3<f32>| (p.xy() - here.xy()).norm();
+        let mut target = self.home;
+        for r in self.rally.iter() {
+            if d(r) < d(&target) {
+                target = *r;
+            }
+        }
+        self.rtl_target = target;
         Ok(())
+    }
+
+    /// Where RTL returns to (home or the nearest rally point).
+    pub fn rtl_target(&self) -> Vector3<f32> {
+        self.rtl_target
     }
 
     /// Flies a built-in trajectory from the current hover (reference position and yaw). In the
@@ -719,6 +844,9 @@ impl FlightManager {
         if !(pos_ok && vel_ok && acc_ok && yaw_ok && rate_ok) {
             return Err(Refusal::InvalidSetpoint);
         }
+        if sp.pos.is_some_and(|v| !self.fence.contains(&v)) {
+            return Err(Refusal::OutsideFence);
+        }
         let any_motion = sp.pos.is_some() || sp.vel.is_some();
         let any_yaw = sp.yaw.is_some() || sp.yaw_rate.is_some();
         if !any_motion && (sp.acc.is_some() || !any_yaw) {
@@ -758,8 +886,65 @@ impl FlightManager {
 
     // ----- the tick -------------------------------------------------------------------------
 
-    /// Advances everything by one controller tick.
+    // ----- missions -------------------------------------------------------------------------
+
+    /// The mission's execution state (current item, MISSION_CURRENT state, reached items).
+    pub fn mission(&self) -> &MissionRun {
+        &self.mission
+    }
+
+    pub fn mission_mut(&mut self) -> &mut MissionRun {
+        &mut self.mission
+    }
+
+    /// AUTO.MISSION (DO_SET_MODE 4/4, MISSION_START): refused without a mission or with an item
+    /// that is not finite or beyond `max_distance_m` of home. Disarmed it waits; armed it flies
+    /// from the current item (taking off first on the ground).
+    pub fn start_mission(&mut self, now_us: u64, input: &MissionInput) -> Result<(), Refusal> {
+        let _ = now_us;
+        self.mission
+            .sync_plan(input.opaque_id, input.items.len() as u16);
+        mission::feasible(input, &self.home, &self.params, &self.fence).map_err(|e| match e {
+            MissionRefusal::NoMission => Refusal::NoMission,
+            MissionRefusal::Infeasible => Refusal::MissionInfeasible,
+            MissionRefusal::OutsideFence => Refusal::OutsideFence,
+        })?;
+        if self.mode == FlightMode::Mission {
+            self.failsafe = false;
+            return Ok(());
+        }
+        self.enter(FlightMode::Mission);
+        self.failsafe = false;
+        self.mission.start(self.armed);
+        Ok(())
+    }
+
+    /// DO_SET_MISSION_CURRENT: the next item to fly (re-planned at once when flying).
+    pub fn set_mission_current(&mut self, seq: u16, reset_jumps: bool) -> bool {
+        let ok = self.mission.jump_to(seq, reset_jumps);
+        if ok && self.mode == FlightMode::Mission && self.armed {
+            let _ = self.shaper.reset(&self.reference);
+        }
+        ok
+    }
+
+    /// Advances everything by one controller tick, with no mission in force.
     pub fn update(&mut self, now_us: u64, state: &VehicleState) -> FlightOutput {
+        self.update_with(now_us, state, None)
+    }
+
+    /// Advances everything by one controller tick; `mission` is the mission in force.
+    pub fn update_with(
+        &mut self,
+        now_us: u64,
+        state: &VehicleState,
+        mission: Option<&MissionInput>,
+    ) -> FlightOutput {
+        let (id, total) = mission.map_or((0, 0), |m| (m.opaque_id, m.items.len() as u16));
+        if self.mission.sync_plan(id, total) && self.mode == FlightMode::Mission {
+            // A different plan replaced the one being flown: stop and hold (PX4 does too).
+            self.enter(FlightMode::Hold);
+        }
         let finite = state_finite(state);
         // Offboard loss (armed or not: PX4 leaves Offboard either way).
         if self.mode == FlightMode::Offboard && !self.offboard_fresh(now_us) {
@@ -783,7 +968,7 @@ impl FlightManager {
             self.reference = hold;
             let _ = self.shaper.reset(&hold);
         } else {
-            progress = self.advance(now_us);
+            progress = self.advance(now_us, mission);
             let mut r = self.shaper.sample();
             r.yaw = wrap_pi(r.yaw);
             if r.is_finite() {
@@ -795,6 +980,8 @@ impl FlightManager {
             if finite {
                 self.detect_ground(now_us, state);
             }
+            self.check_fence(now_us);
+            self.check_link(now_us);
             self.auto_disarm(now_us);
         }
         let mut events = Vec::new();
@@ -814,8 +1001,35 @@ impl FlightManager {
     }
 
     /// Steps the active mode; the shaper then holds the new reference.
-    fn advance(&mut self, now_us: u64) -> Option<(BuiltInKind, f32)> {
+    fn advance(&mut self, now_us: u64, input: Option<&MissionInput>) -> Option<(BuiltInKind, f32)> {
         match self.mode {
+            FlightMode::Mission => {
+                let mut ctx = Ctx {
+                    now_us,
+                    shaper: &mut self.shaper,
+                    reference: self.reference,
+                    params: &self.params,
+                    home: self.home,
+                    on_ground: self.on_ground,
+                    input,
+                };
+                let was_complete = self.mission.state() == super::MissionState::Complete;
+                let action = self.mission.step(&mut ctx);
+                if !was_complete && self.mission.state() == super::MissionState::Complete {
+                    self.push(FlightEvent::MissionComplete);
+                }
+                match action {
+                    Some(MissionAction::Land) => self.start_descent(now_us),
+                    Some(MissionAction::Rtl) => {
+                        if self.rtl().is_err() {
+                            self.enter(FlightMode::Land);
+                            self.start_descent(now_us);
+                        }
+                    }
+                    Some(MissionAction::Trajectory) | None => {}
+                }
+                return None;
+            }
             FlightMode::Hold | FlightMode::Posctl | FlightMode::Land => {
                 self.shaper.step();
             }
@@ -835,8 +1049,8 @@ impl FlightManager {
                     let _ = if self.rtl_phase == RtlPhase::Climb {
                         self.rtl_phase = RtlPhase::Return;
                         self.shaper.set_position_target(Vector3::new(
-                            self.home.x,
-                            self.home.y,
+                            self.rtl_target.x,
+                            self.rtl_target.y,
                             self.rtl_alt,
                         ))
                     } else {
@@ -884,6 +1098,97 @@ impl FlightManager {
         None
     }
 
+    /// Predicted geofence breach: the reference's stopping point (braking at the shaper's
+    /// limits plus a margin) leaves the fence -> `GF_ACTION`, once per breach.
+    fn check_fence(&mut self, now_us: u64) {
+        if self.on_ground || self.fence.is_empty() {
+            self.fence_latched = false;
+            return;
+        }
+        let r = self.reference;
+        let breach = self.fence.predict_breach(&r.pos, &r.vel, &self.braking());
+        if !breach {
+            self.fence_latched = false;
+            return;
+        }
+        if self.fence_latched {
+            return;
+        }
+        self.fence_latched = true;
+        let action = self.params.fence_action;
+        if action == FenceAction::None {
+            return;
+        }
+        self.push(FlightEvent::FenceBreach(action));
+        match action {
+            FenceAction::None | FenceAction::Warning => {}
+            FenceAction::Hold => {
+                if !matches!(self.mode, FlightMode::Hold | FlightMode::Land) {
+                    self.enter(FlightMode::Hold);
+                }
+                self.failsafe = true;
+            }
+            FenceAction::Return => {
+                if self.mode != FlightMode::Rtl && self.rtl().is_err() {
+                    self.enter(FlightMode::Hold);
+                }
+                self.failsafe = true;
+            }
+            FenceAction::Land => {
+                if self.mode != FlightMode::Land {
+                    self.enter(FlightMode::Land);
+                    self.start_descent(now_us);
+                }
+                self.failsafe = true;
+            }
+        }
+    }
+
+    /// Data-link loss: armed, a GCS was seen, and no HEARTBEAT for `COM_DL_LOSS_T` on either
+    /// clock (the offboard watchdog's rule) -> `NAV_DLL_ACT`, once per loss.
+    fn check_link(&mut self, now_us: u64) {
+        let Some((t, link_t)) = self.last_gcs else {
+            return;
+        };
+        if self.link_lost || self.params.link_loss_action == LinkLossAction::Off {
+            return;
+        }
+        let limit = self.params.link_loss_timeout_us;
+        let fresh_flight = now_us.saturating_sub(t) <= limit;
+        let fresh_link = match (self.link_now_us, link_t) {
+            (Some(now), Some(t)) => now.saturating_sub(t) <= limit,
+            _ => false,
+        };
+        if fresh_flight || fresh_link {
+            return;
+        }
+        self.link_lost = true;
+        self.push(FlightEvent::DataLinkLost);
+        if self.on_ground {
+            return;
+        }
+        match self.params.link_loss_action {
+            LinkLossAction::Off => {}
+            LinkLossAction::Hold => {
+                if self.mode != FlightMode::Hold {
+                    self.enter(FlightMode::Hold);
+                }
+            }
+            LinkLossAction::Return => {
+                if self.mode != FlightMode::Rtl && self.rtl().is_err() {
+                    self.enter(FlightMode::Hold);
+                }
+            }
+            LinkLossAction::Land => {
+                if self.mode != FlightMode::Land {
+                    self.enter(FlightMode::Land);
+                    self.start_descent(now_us);
+                }
+            }
+        }
+        self.failsafe = true;
+    }
+
     /// Land detector (see [`super`]).
     fn detect_ground(&mut self, now_us: u64, state: &VehicleState) {
         let p = &self.params;
@@ -899,7 +1204,8 @@ impl FlightManager {
             return;
         }
         let descending = self.mode == FlightMode::Land
-            || (self.mode == FlightMode::Rtl && self.rtl_phase == RtlPhase::Descend);
+            || (self.mode == FlightMode::Rtl && self.rtl_phase == RtlPhase::Descend)
+            || (self.mode == FlightMode::Mission && self.mission.landing());
         let near_home =
             (state.pos.z - self.home.z).abs() < tol && self.reference.pos.z < self.home.z + tol;
         let stalled = descending && self.reference.pos.z < state.pos.z - 2.0 * tol;
@@ -910,6 +1216,10 @@ impl FlightManager {
                 self.landed_at_us = Some(now_us);
                 self.ground_since_us = None;
                 self.push(FlightEvent::Landed);
+                if self.mission.landing() {
+                    self.mission.landed();
+                    self.push(FlightEvent::MissionComplete);
+                }
                 if descending {
                     // Stop the descent smoothly (keeps pressing a little into the ground).
                     let _ = self.shaper.set_goals(

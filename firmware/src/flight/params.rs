@@ -13,6 +13,36 @@ pub enum OffboardLossAction {
     Land,
 }
 
+/// What the vehicle does when the ground station's HEARTBEATs stop (PX4 `NAV_DLL_ACT`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LinkLossAction {
+    /// 0: nothing (PX4's default).
+    #[default]
+    Off,
+    /// 1: hold position.
+    Hold,
+    /// 2: return to launch (nearest rally point).
+    Return,
+    /// 3: land where it is.
+    Land,
+}
+
+/// What the vehicle does on a (predicted) geofence breach (PX4 `GF_ACTION`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FenceAction {
+    /// 0: nothing.
+    None,
+    /// 1: a warning only.
+    Warning,
+    /// 2: stop and hold (default).
+    #[default]
+    Hold,
+    /// 3: return to launch.
+    Return,
+    /// 5: land.
+    Land,
+}
+
 /// Parameters of [`super::FlightManager`]. Times are integer microseconds; `0` disables an
 /// auto-disarm timer (PX4 uses a negative value for that).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -53,6 +83,22 @@ pub struct FlightParams {
     pub max_speed_m_s: f32,
     /// Controller tick period, the shaper's step [s] (0.01).
     pub dt_s: f32,
+    /// `MPC_XY_CRUISE`: horizontal mission speed [m/s] until a DO_CHANGE_SPEED (capped by
+    /// `MPC_XY_VEL_MAX`). PX4: 5 m/s; here 2 m/s, the shaper's speed limit.
+    pub cruise_m_s: f32,
+    /// `NAV_ACC_RAD`: default acceptance radius of a waypoint [m]: how far a fly-through
+    /// corner may be cut. PX4: 10 m (large outdoor vehicles); here 1 m.
+    pub acceptance_radius_m: f32,
+    /// `NAV_DLL_ACT`: data-link loss action.
+    pub link_loss_action: LinkLossAction,
+    /// `COM_DL_LOSS_T`: GCS heartbeat timeout [us]. PX4 default 10 s.
+    pub link_loss_timeout_us: u64,
+    /// `GF_ACTION`.
+    pub fence_action: FenceAction,
+    /// `GF_MAX_HOR_DIST`: largest horizontal distance from home [m], 0 = none.
+    pub fence_max_hor_m: f32,
+    /// `GF_MAX_VER_DIST`: largest height above home [m], 0 = none.
+    pub fence_max_ver_m: f32,
 }
 
 impl Default for FlightParams {
@@ -72,6 +118,13 @@ impl Default for FlightParams {
             max_distance_m: 10_000.0,
             max_speed_m_s: 50.0,
             dt_s: 0.01,
+            cruise_m_s: 2.0,
+            acceptance_radius_m: 1.0,
+            link_loss_action: LinkLossAction::Off,
+            link_loss_timeout_us: 10_000_000,
+            fence_action: FenceAction::Hold,
+            fence_max_hor_m: 0.0,
+            fence_max_ver_m: 0.0,
         }
     }
 }
@@ -99,5 +152,11 @@ impl FlightParams {
             && pos(self.max_distance_m, 100_000.0)
             && pos(self.max_speed_m_s, 1000.0)
             && pos(self.dt_s, 1.0)
+            && pos(self.cruise_m_s, 100.0)
+            && pos(self.acceptance_radius_m, 1000.0)
+            && self.link_loss_timeout_us > 0
+            && self.link_loss_timeout_us <= HOUR_US
+            && (0.0..=100_000.0).contains(&self.fence_max_hor_m)
+            && (0.0..=100_000.0).contains(&self.fence_max_ver_m)
     }
 }

@@ -23,6 +23,7 @@ pub enum CmdResult {
     TemporarilyRejected = 1,
     Denied = 2,
     Unsupported = 3,
+    Failed = 4,
 }
 
 /// MAV_CMD ids the node handles.
@@ -38,7 +39,15 @@ pub mod cmd {
     pub const REQUEST_MESSAGE: u16 = 512;
     pub const REQUEST_AUTOPILOT_CAPABILITIES: u16 = 520;
     pub const SMH_FLY_TRAJECTORY: u16 = smh_dialect::MAV_CMD_SMH_FLY_TRAJECTORY_ID;
+    pub const DO_SET_MISSION_CURRENT: u16 = 224;
+    pub const MISSION_START: u16 = 300;
+    pub const REQUEST_PROTOCOL_VERSION: u16 = 519;
 }
+
+/// Message ids of REQUEST_MESSAGE answers beyond the streams.
+const PROTOCOL_VERSION_ID: f32 = 300.0;
+const COMPONENT_INFORMATION_ID: f32 = 395.0;
+const COMPONENT_METADATA_ID: f32 = 397.0;
 
 /// A command's parameters as read from the raw payload (so that ids and frames the dialect's
 /// enums do not know still reach us). COMMAND_INT's x, y arrive as integers and z as a float.
@@ -215,6 +224,47 @@ impl<const Q: usize> Node<Q> {
                 Ok(())
             }
             cmd::SMH_FLY_TRAJECTORY => self.fly_trajectory(p),
+            cmd::MISSION_START => {
+                // p1: first item (NaN / -1: the current one); p2 (last item) is not used.
+                if let Some(first) = optional(p[0])? {
+                    if first >= 0.0 {
+                        if !is_whole(first) || !self.flight.set_mission_current(first as u16, false)
+                        {
+                            return Err(CmdResult::Denied);
+                        }
+                    }
+                }
+                self.start_mission()?;
+                if !self.flight.armed() {
+                    // PX4 switches to AUTO.MISSION and arms.
+                    let r = self.flight.arm(now, &state, false);
+                    self.flight_result(r)?;
+                }
+                Ok(())
+            }
+            cmd::DO_SET_MISSION_CURRENT => {
+                // p1: seq (-1 or NaN keeps it), p2 = 1 resets the DO_JUMP counters. The mode
+                // does not change.
+                let seq = optional(p[0])?.unwrap_or(-1.0);
+                let reset = optional(p[1])?.is_some_and(|r| r == 1.0);
+                let seq = if seq == -1.0 {
+                    self.flight.mission().current() as f32
+                } else {
+                    seq
+                };
+                if !is_whole(seq) || seq < 0.0 || seq > u16::MAX as f32 {
+                    return Err(CmdResult::Failed);
+                }
+                if !self.flight.set_mission_current(seq as u16, reset) {
+                    return Err(CmdResult::Failed);
+                }
+                self.send_mission_current();
+                Ok(())
+            }
+            cmd::REQUEST_PROTOCOL_VERSION => {
+                self.send_protocol_version();
+                Ok(())
+            }
             _ => {
                 let _ = f;
                 Err(CmdResult::Unsupported)
@@ -232,19 +282,41 @@ impl<const Q: usize> Node<Q> {
         if !(0.0..=255.0).contains(&base) || (base as u32) & 1 == 0 {
             return Err(CmdResult::Denied);
         }
-        let mode = match (main as u32, sub as u32) {
-            _ if !is_whole(main) || !is_whole(sub) => return Err(CmdResult::Denied),
-            (3, _) => FlightMode::Posctl,
-            (4, 3) => FlightMode::Hold,
-            (4, 2) => FlightMode::Takeoff,
-            (4, 6) => FlightMode::Land,
-            (4, 5) => FlightMode::Rtl,
-            (6, _) => FlightMode::Offboard,
-            // MISSION without a mission, MANUAL/ALTCTL/ACRO/STABILIZED without sticks.
-            _ => return Err(CmdResult::Denied),
-        };
+        if !is_whole(main) || !is_whole(sub) {
+            return Err(CmdResult::Denied);
+        }
+        // MANUAL/ALTCTL/ACRO/STABILIZED and the rest need sticks this vehicle has not.
+        let mode = super::mode_from_px4(main as u32, sub as u32).ok_or(CmdResult::Denied)?;
+        if mode == FlightMode::Mission {
+            return self.start_mission();
+        }
         let r = self.flight.set_mode(self.now_us, mode);
         self.flight_result(r)
+    }
+
+    /// AUTO.MISSION with the mission in force (refusals explained in a STATUSTEXT).
+    fn start_mission(&mut self) -> Result<(), CmdResult> {
+        let plan = &self.missions.plans().mission;
+        let input = crate::flight::MissionInput {
+            items: &plan.items,
+            opaque_id: plan.opaque_id,
+            origin: self.origin,
+        };
+        let r = self.flight.start_mission(self.now_us, &input);
+        self.flight_result(r)
+    }
+
+    /// PROTOCOL_VERSION: MAVLink 2 (QGroundControl drops to MAVLink 1 without it; the
+    /// message is deprecated in common.xml, QGC still asks for it).
+    #[allow(deprecated)]
+    fn send_protocol_version(&mut self) {
+        let m = smh_dialect::smh::PROTOCOL_VERSION_DATA {
+            version: 200,
+            min_version: 100,
+            max_version: 200,
+            ..Default::default()
+        };
+        self.push_with(Priority::High, &m);
     }
 
     fn send_requested(&mut self, msg_id: f32) -> Result<(), CmdResult> {
@@ -254,6 +326,11 @@ impl<const Q: usize> Node<Q> {
         } else if msg_id == HOME_POSITION_DATA::ID as f32 {
             let m = self.home_position();
             self.push(&m);
+        } else if msg_id == PROTOCOL_VERSION_ID {
+            self.send_protocol_version();
+        } else if msg_id == COMPONENT_INFORMATION_ID || msg_id == COMPONENT_METADATA_ID {
+            // No component metadata: QGroundControl falls back to its built-in PX4 metadata.
+            return Err(CmdResult::Unsupported);
         } else if let Some(s) = stream_of(msg_id) {
             self.send_stream(s, Priority::High);
         } else {

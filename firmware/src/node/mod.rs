@@ -9,13 +9,18 @@
 //! Everything inside is in the paper's frame (z up); [`crate::frames`] converts at the edge.
 
 mod commands;
+mod mission;
 mod setpoint;
 pub mod telemetry;
 
 use crate::control::{Command, Controller, SatFlags, TickOutput, VehicleState};
-use crate::flight::{FlightEvent, FlightManager, FlightMode, FlightOutput, LandedState};
+use crate::flight::{
+    FenceAction, FlightEvent, FlightManager, FlightMode, FlightOutput, LandedState,
+};
 use crate::frames;
 use crate::link::{Encoder, Frame, OutQueue, Parser, ParserStats, Priority};
+use crate::mission::fence::Fence;
+use crate::mission::protocol::MissionService;
 use crate::params::{self, Settings, PARAMS};
 use crate::trajectory::ReferenceSample;
 use nalgebra::Vector3;
@@ -29,30 +34,27 @@ pub const MAX_LINKS: usize = 4;
 pub const COMP_ID: u8 = 1;
 /// PX4's magic for a forced arm/disarm.
 pub const FORCE_MAGIC: f32 = 21196.0;
+/// The crate version as AUTOPILOT_VERSION carries it: `major << 24 | minor << 16 | patch << 8
+/// | type`, type FIRMWARE_VERSION_TYPE_DEV (0) while the major version is 0.
+pub const FLIGHT_SW_VERSION: u32 = {
+    const fn num(s: &str) -> u32 {
+        let b = s.as_bytes();
+        let mut v = 0u32;
+        let mut i = 0;
+        while i < b.len() {
+            v = v * 10 + (b[i] - b'0') as u32;
+            i += 1;
+        }
+        v
+    }
+    (num(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
+        | (num(env!("CARGO_PKG_VERSION_MINOR")) << 16)
+        | (num(env!("CARGO_PKG_VERSION_PATCH")) << 8)
+};
 /// PARAM_VALUE messages sent per tick while answering PARAM_REQUEST_LIST.
 const PARAMS_PER_TICK: usize = 8;
 
-/// Where the local origin is on the globe, for GLOBAL_POSITION_INT and HOME_POSITION.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GeoOrigin {
-    /// Latitude [1e-7 deg].
-    pub lat_e7: i32,
-    /// Longitude [1e-7 deg].
-    pub lon_e7: i32,
-    /// Altitude of the local origin [mm AMSL].
-    pub alt_mm: i32,
-}
-
-impl Default for GeoOrigin {
-    /// PX4 SITL's default home (Zurich).
-    fn default() -> Self {
-        GeoOrigin {
-            lat_e7: 473_977_420,
-            lon_e7: 85_455_940,
-            alt_mm: 488_000,
-        }
-    }
-}
+pub use crate::frames::GeoOrigin;
 
 /// Counters the node reports (SYS_STATUS, console, tests).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -99,6 +101,11 @@ pub struct Node<const Q: usize = 32> {
     param_cursor: Option<usize>,
     /// The latest SMH_HIL_STATE received and not yet taken (hardware in the loop).
     hil_state: Option<(u64, VehicleState)>,
+    /// The links' clock [us], when the caller keeps one apart from the flight clock (SITL:
+    /// the wall clock); the mission transfers' timers run on it.
+    link_now_us: Option<u64>,
+    /// Mission, fence and rally plans and their transfers.
+    missions: MissionService,
 }
 
 impl Node {
@@ -145,6 +152,8 @@ impl<const Q: usize> Node<Q> {
             },
             param_cursor: None,
             hil_state: None,
+            link_now_us: None,
+            missions: MissionService::new(),
         }
     }
 
@@ -187,7 +196,23 @@ impl<const Q: usize> Node<Q> {
     /// slower than real time: the wall clock). The offboard watchdog then fires only when the
     /// setpoints stopped on both clocks.
     pub fn set_link_clock(&mut self, link_now_us: u64) {
+        self.link_now_us = Some(link_now_us);
         self.flight.set_link_clock(link_now_us);
+    }
+
+    /// The links' clock: the one given by [`Node::set_link_clock`], else the flight clock.
+    fn link_now(&self) -> u64 {
+        self.link_now_us.unwrap_or(self.now_us)
+    }
+
+    /// The mission service (plans in force, transfer counters).
+    pub fn missions(&self) -> &MissionService {
+        &self.missions
+    }
+
+    /// The geofence in force.
+    pub fn fence(&self) -> &Fence {
+        self.flight.fence()
     }
 
     /// Feeds bytes received on `link` (a UART stream; frames may be split across calls).
@@ -262,7 +287,14 @@ impl<const Q: usize> Node<Q> {
         self.now_us = self.now_us.max(now_us);
         let now = self.now_us;
         self.state = *state;
-        let out = self.flight.update(now, state);
+        self.mission_tick();
+        let plan = &self.missions.plans().mission;
+        let input = crate::flight::MissionInput {
+            items: &plan.items,
+            opaque_id: plan.opaque_id,
+            origin: self.origin,
+        };
+        let out = self.flight.update_with(now, state, Some(&input));
         for e in out.events.iter() {
             self.report_event(e);
         }
@@ -290,9 +322,10 @@ impl<const Q: usize> Node<Q> {
         self.last_flight = Some(out);
         self.last_tick = Some(tick);
         self.last_output = output;
+        self.mission_feedback();
         self.send_param_batch();
         let rates = self.settings.telemetry;
-        let mut due: heapless::Vec<Stream, 10> = heapless::Vec::new();
+        let mut due: heapless::Vec<Stream, { telemetry::STREAMS.len() }> = heapless::Vec::new();
         self.scheduler.due(now, &rates, |s| {
             let _ = due.push(s);
         });
@@ -342,6 +375,18 @@ impl<const Q: usize> Node<Q> {
             FlightEvent::TakeoffComplete => (MAV_SEVERITY_INFO, "Takeoff complete"),
             FlightEvent::TrajectoryComplete => (MAV_SEVERITY_INFO, "Trajectory complete"),
             FlightEvent::LiftOff => (MAV_SEVERITY_INFO, "Lift-off"),
+            FlightEvent::MissionComplete => (MAV_SEVERITY_INFO, "Mission finished"),
+            FlightEvent::FenceBreach(a) => (
+                MAV_SEVERITY_CRITICAL,
+                match a {
+                    FenceAction::Warning | FenceAction::None => "Geofence breach predicted",
+                    FenceAction::Hold => "Geofence breach predicted: holding",
+                    FenceAction::Return => "Geofence breach predicted: returning",
+                    FenceAction::Land => "Geofence breach predicted: landing",
+                },
+            ),
+            FlightEvent::DataLinkLost => (MAV_SEVERITY_CRITICAL, "Failsafe: GCS data link lost"),
+            FlightEvent::DataLinkRegained => (MAV_SEVERITY_INFO, "GCS data link regained"),
         };
         self.status_text(sev, text);
         if matches!(
@@ -356,6 +401,9 @@ impl<const Q: usize> Node<Q> {
     #[allow(deprecated)]
     fn handle_frame(&mut self, f: &Frame) {
         self.stats.frames_in = self.stats.frames_in.wrapping_add(1);
+        if self.handle_mission_frame(f) {
+            return;
+        }
         match f.msg_id {
             COMMAND_LONG_DATA::ID | COMMAND_INT_DATA::ID => self.handle_command_frame(f),
             SET_POSITION_TARGET_LOCAL_NED_DATA::ID => self.handle_setpoint_frame(f),
@@ -430,19 +478,6 @@ impl<const Q: usize> Node<Q> {
                     }
                 }
             }
-            MISSION_REQUEST_LIST_DATA::ID => {
-                if let Some(m) = f.decode::<MISSION_REQUEST_LIST_DATA>() {
-                    if self.for_us(m.target_system, m.target_component) {
-                        let reply = MISSION_COUNT_DATA {
-                            count: 0,
-                            target_system: f.sysid,
-                            target_component: f.compid,
-                            ..Default::default()
-                        };
-                        self.push(&reply);
-                    }
-                }
-            }
             TIMESYNC_DATA::ID => {
                 if let Some(m) = f.decode::<TIMESYNC_DATA>() {
                     if m.tc1 == 0 {
@@ -455,7 +490,13 @@ impl<const Q: usize> Node<Q> {
                     }
                 }
             }
-            // HEARTBEAT of clients, REQUEST_DATA_STREAM, MANUAL_CONTROL, FTP, ...: ignored, as PX4.
+            HEARTBEAT_DATA::ID => {
+                // A ground station's heartbeat (type GCS, byte 4) feeds the link-loss failsafe.
+                if f.payload[4] == MavType::MAV_TYPE_GCS as u8 {
+                    self.flight.gcs_heartbeat(self.now_us);
+                }
+            }
+            // REQUEST_DATA_STREAM, MANUAL_CONTROL, FTP, ...: ignored, as PX4.
             _ => {}
         }
     }
@@ -630,6 +671,7 @@ impl<const Q: usize> Node<Q> {
                 let m = self.smh_controller();
                 self.push_with(prio, &m);
             }
+            Stream::MissionCurrent => self.send_mission_current(),
         }
     }
 
@@ -698,19 +740,9 @@ impl<const Q: usize> Node<Q> {
         }
     }
 
-    /// Latitude/longitude [1e-7 deg] of a local NED offset, on a spherical Earth (fine for the
-    /// few kilometres SITL flies).
+    /// Latitude/longitude [1e-7 deg] of a local NED offset.
     fn geo_offset(&self, north_m: f32, east_m: f32) -> (i32, i32) {
-        use nalgebra::ComplexField;
-        const DEG_E7_PER_M: f32 = 1e7 * 180.0 / (core::f32::consts::PI * 6_371_000.0);
-        let lat0_rad = (self.origin.lat_e7 as f32 * 1e-7).to_radians();
-        let cos_lat = ComplexField::cos(lat0_rad).abs().max(1e-3);
-        let dlat = (north_m * DEG_E7_PER_M) as i32;
-        let dlon = (east_m * DEG_E7_PER_M / cos_lat) as i32;
-        (
-            self.origin.lat_e7.saturating_add(dlat),
-            self.origin.lon_e7.saturating_add(dlon),
-        )
+        self.origin.global_from_ned(north_m, east_m)
     }
 
     fn home_position(&self) -> HOME_POSITION_DATA {
@@ -736,11 +768,17 @@ impl<const Q: usize> Node<Q> {
         AUTOPILOT_VERSION_DATA {
             capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+            // "SMH" in the top bytes, then the system id: unique per vehicle of a fleet.
             uid: 0x534D_4800_0000_0000 | self.sysid as u64,
-            // 0.1.0, FIRMWARE_VERSION_TYPE_DEV (0) in the low byte.
-            flight_sw_version: 0x0001_0000,
+            flight_sw_version: FLIGHT_SW_VERSION,
+            middleware_sw_version: FLIGHT_SW_VERSION,
+            product_id: 0x5348,
             ..Default::default()
         }
     }
@@ -805,25 +843,104 @@ fn param_type(kind: params::ParamKind) -> MavParamType {
     }
 }
 
-/// PX4's custom_mode encoding: `main << 16 | sub << 24` (mavlink-wire.md section 1).
+/// One PX4 mode: what this vehicle calls it, PX4's (main, sub) numbers
+/// (mavlink-wire.md section 1) and the name the console and STATUSTEXT use.
+pub struct Px4Mode {
+    pub mode: FlightMode,
+    pub main: u32,
+    pub sub: u32,
+    pub name: &'static str,
+}
+
+/// The one PX4 mode table: HEARTBEAT encoding, DO_SET_MODE / SET_MODE decoding and names.
+/// A built-in trajectory flies as AUTO.MISSION too (the mode clients show for "flying a
+/// plan"); a mode request 4/4 means the mission.
+pub const PX4_MODES: [Px4Mode; 8] = [
+    Px4Mode {
+        mode: FlightMode::Posctl,
+        main: 3,
+        sub: 0,
+        name: "POSCTL",
+    },
+    Px4Mode {
+        mode: FlightMode::Hold,
+        main: 4,
+        sub: 3,
+        name: "HOLD",
+    },
+    Px4Mode {
+        mode: FlightMode::Takeoff,
+        main: 4,
+        sub: 2,
+        name: "TAKEOFF",
+    },
+    Px4Mode {
+        mode: FlightMode::Land,
+        main: 4,
+        sub: 6,
+        name: "LAND",
+    },
+    Px4Mode {
+        mode: FlightMode::Rtl,
+        main: 4,
+        sub: 5,
+        name: "RTL",
+    },
+    Px4Mode {
+        mode: FlightMode::Mission,
+        main: 4,
+        sub: 4,
+        name: "MISSION",
+    },
+    Px4Mode {
+        mode: FlightMode::Trajectory,
+        main: 4,
+        sub: 4,
+        name: "TRAJECTORY",
+    },
+    Px4Mode {
+        mode: FlightMode::Offboard,
+        main: 6,
+        sub: 0,
+        name: "OFFBOARD",
+    },
+];
+
+fn px4_entry(mode: FlightMode) -> &'static Px4Mode {
+    PX4_MODES
+        .iter()
+        .find(|m| m.mode == mode)
+        .unwrap_or(&PX4_MODES[1])
+}
+
+/// PX4's custom_mode encoding: `main << 16 | sub << 24`.
 pub fn px4_custom_mode(mode: FlightMode) -> u32 {
-    let (main, sub) = px4_mode_numbers(mode);
-    (main << 16) | (sub << 24)
+    let e = px4_entry(mode);
+    (e.main << 16) | (e.sub << 24)
 }
 
 /// `(main, sub)` of PX4's mode numbering.
 pub fn px4_mode_numbers(mode: FlightMode) -> (u32, u32) {
-    match mode {
-        FlightMode::Posctl => (3, 0),
-        FlightMode::Hold => (4, 3),
-        FlightMode::Takeoff => (4, 2),
-        FlightMode::Land => (4, 6),
-        FlightMode::Rtl => (4, 5),
-        FlightMode::Offboard => (6, 0),
-        // A built-in trajectory is an autonomous flight: AUTO.MISSION, the mode clients show
-        // for "flying a plan".
-        FlightMode::Trajectory => (4, 4),
-    }
+    let e = px4_entry(mode);
+    (e.main, e.sub)
+}
+
+/// The mode a PX4 (main, sub) request asks for (POSCTL and OFFBOARD ignore the sub mode);
+/// `None` for modes this vehicle does not fly (MANUAL, ALTCTL, ACRO, STABILIZED, ...).
+pub fn mode_from_px4(main: u32, sub: u32) -> Option<FlightMode> {
+    PX4_MODES
+        .iter()
+        .find(|m| m.main == main && (m.sub == sub || matches!(main, 3 | 6)))
+        .map(|m| m.mode)
+}
+
+/// The name of a HEARTBEAT custom_mode ("?" if unknown).
+pub fn px4_mode_name(custom_mode: u32) -> &'static str {
+    let (main, sub) = ((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF);
+    PX4_MODES
+        .iter()
+        .find(|m| m.main == main && m.sub == sub)
+        .map_or("?", |m| m.name)
 }
 
 fn mode_text(m: FlightMode) -> &'static str {
@@ -835,6 +952,7 @@ fn mode_text(m: FlightMode) -> &'static str {
         FlightMode::Rtl => "Mode: RTL",
         FlightMode::Offboard => "Mode: OFFBOARD",
         FlightMode::Trajectory => "Mode: TRAJECTORY",
+        FlightMode::Mission => "Mode: MISSION",
     }
 }
 
@@ -862,7 +980,7 @@ fn position_target(r: &ReferenceSample, time_boot_ms: u32) -> POSITION_TARGET_LO
         afy: a.y,
         afz: a.z,
         yaw: frames::ned_yaw_from_paper(r.yaw),
-        yaw_rate: -r.yaw_rate,
+        yaw_rate: frames::ned_yaw_rate_from_paper(r.yaw_rate),
         type_mask: PositionTargetTypemask::empty(),
         coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
     }

@@ -69,7 +69,7 @@ pub fn decode(p: &[u8]) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
         vel: triple(IGNORE_VEL, 16)?,
         acc: triple(IGNORE_ACC, 28)?,
         yaw: scalar(IGNORE_YAW, 40)?.map(frames::paper_yaw_from_ned),
-        yaw_rate: scalar(IGNORE_YAW_RATE, 44)?.map(|r| -r),
+        yaw_rate: scalar(IGNORE_YAW_RATE, 44)?.map(frames::paper_yaw_rate_from_ned),
     };
     if sp.pos.is_none() && sp.vel.is_none() && sp.acc.is_none() {
         return Err(SetpointError::Empty);

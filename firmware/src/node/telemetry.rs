@@ -4,8 +4,8 @@
 use crate::params::TelemetryRates;
 use smh_dialect::smh::{
     ATTITUDE_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
-    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, POSITION_TARGET_LOCAL_NED_DATA,
-    SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA, SYS_STATUS_DATA,
+    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MISSION_CURRENT_DATA,
+    POSITION_TARGET_LOCAL_NED_DATA, SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA, SYS_STATUS_DATA,
 };
 use smh_dialect::MessageData;
 
@@ -22,9 +22,11 @@ pub enum Stream {
     HomePosition,
     SmhActuators,
     SmhController,
+    /// MISSION_CURRENT, 1 Hz (and on every change).
+    MissionCurrent,
 }
 
-pub const STREAMS: [Stream; 10] = [
+pub const STREAMS: [Stream; 11] = [
     Stream::Heartbeat,
     Stream::SysStatus,
     Stream::ExtendedSysState,
@@ -35,6 +37,7 @@ pub const STREAMS: [Stream; 10] = [
     Stream::HomePosition,
     Stream::SmhActuators,
     Stream::SmhController,
+    Stream::MissionCurrent,
 ];
 
 impl Stream {
@@ -50,6 +53,7 @@ impl Stream {
             Stream::HomePosition => HOME_POSITION_DATA::ID,
             Stream::SmhActuators => SMH_ACTUATORS_DATA::ID,
             Stream::SmhController => SMH_CONTROLLER_DATA::ID,
+            Stream::MissionCurrent => MISSION_CURRENT_DATA::ID,
         }
     }
 
@@ -64,7 +68,7 @@ impl Stream {
     /// Default interval [us] from the rate parameters (HEARTBEAT is fixed at 1 Hz).
     pub fn default_interval_us(self, rates: &TelemetryRates) -> Option<u64> {
         let hz = match self {
-            Stream::Heartbeat => 1.0,
+            Stream::Heartbeat | Stream::MissionCurrent => 1.0,
             Stream::SysStatus => rates.sys_status_hz,
             Stream::ExtendedSysState => rates.extended_sys_state_hz,
             Stream::Attitude => rates.attitude_hz,

@@ -105,7 +105,7 @@ impl Watch {
                         vel: frames::paper_from_ned(&v),
                         acc: frames::paper_from_ned(&a),
                         yaw: frames::paper_yaw_from_ned(t.yaw),
-                        yaw_rate: -t.yaw_rate,
+                        yaw_rate: frames::paper_yaw_rate_from_ned(t.yaw_rate),
                         yaw_acc: 0.0,
                     });
                 }
@@ -117,16 +117,7 @@ impl Watch {
     }
 
     fn mode_name(&self) -> &'static str {
-        match self.custom_mode {
-            0x0003_0000 => "POSCTL",
-            0x0304_0000 => "HOLD",
-            0x0204_0000 => "TAKEOFF",
-            0x0604_0000 => "LAND",
-            0x0504_0000 => "RTL",
-            0x0404_0000 => "TRAJECTORY",
-            0x0006_0000 => "OFFBOARD",
-            _ => "?",
-        }
+        smh_firmware::node::px4_mode_name(self.custom_mode)
     }
 }
 

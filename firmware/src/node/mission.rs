@@ -1,0 +1,393 @@
+//! The node's side of the mission service: decodes the mission messages from their raw
+//! payloads (so an unknown command, frame or mission type reaches the service and gets its
+//! MAV_MISSION_RESULT instead of failing to decode), encodes the service's replies, and
+//! publishes the execution feedback (MISSION_CURRENT, MISSION_ITEM_REACHED).
+
+// MISSION_ITEM, MISSION_REQUEST and MISSION_SET_CURRENT are deprecated, and clients send them.
+#![allow(deprecated)]
+
+use super::{f32_at, Node, COMP_ID};
+use crate::link::{Frame, Priority, MAX_FRAME_LEN};
+use crate::mission::fence::{self, Fence, ZoneKind};
+use crate::mission::protocol::{Out, Partner, Replies};
+use crate::mission::{cmd, frame, Item, MissionType};
+use nalgebra::{Vector2, Vector3};
+use smh_dialect::smh::{
+    MavSeverity, MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA,
+    MISSION_CURRENT_DATA, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MISSION_ITEM_REACHED_DATA,
+    MISSION_REQUEST_DATA, MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA,
+    MISSION_SET_CURRENT_DATA,
+};
+use smh_dialect::MessageData;
+
+/// MAV_COMP_ID_MISSIONPLANNER: some ground stations address mission messages to it.
+const COMP_ID_MISSIONPLANNER: u8 = 190;
+
+fn u16_at(p: &[u8], i: usize) -> u16 {
+    u16::from_le_bytes([p[i], p[i + 1]])
+}
+
+fn i32_at(p: &[u8], i: usize) -> i32 {
+    i32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
+}
+
+/// An item from a MISSION_ITEM_INT (`int`) or MISSION_ITEM payload (both 38 bytes, same
+/// layout but x/y). Legacy float x/y become MISSION_ITEM_INT's integers: degrees * 1e7 in
+/// global frames, rounded plain values otherwise.
+fn item_from_payload(p: &[u8], int: bool) -> Item {
+    let frame = p[34];
+    let (x, y) = if int {
+        (i32_at(p, 16), i32_at(p, 20))
+    } else {
+        let scale = if frame::is_global(frame) { 1e7 } else { 1.0 };
+        let to_int = |v: f32| {
+            let v = v as f64 * scale;
+            if v.is_finite() {
+                // Round half away from zero; `as` saturates at the i32 range.
+                (if v >= 0.0 { v + 0.5 } else { v - 0.5 }) as i32
+            } else if v.is_nan() {
+                0
+            } else {
+                // An infinity: out of every valid range, so the item check refuses it.
+                i32::MAX
+            }
+        };
+        (to_int(f32_at(p, 16)), to_int(f32_at(p, 20)))
+    };
+    Item {
+        command: u16_at(p, 30),
+        frame,
+        autocontinue: p[36],
+        params: [f32_at(p, 0), f32_at(p, 4), f32_at(p, 8), f32_at(p, 12)],
+        x,
+        y,
+        z: f32_at(p, 24),
+    }
+}
+
+impl<const Q: usize> Node<Q> {
+    /// A mission message addressed to us: our system (or broadcast) and our autopilot, all
+    /// components, or the mission planner id.
+    fn mission_for_us(&mut self, target_system: u8, target_component: u8) -> bool {
+        let ok = (target_system == self.sysid || target_system == 0)
+            && matches!(target_component, 0 | COMP_ID | COMP_ID_MISSIONPLANNER);
+        if !ok {
+            self.stats.frames_not_for_us = self.stats.frames_not_for_us.wrapping_add(1);
+        }
+        ok
+    }
+
+    /// Handles a mission-protocol frame; false if `f` is not one.
+    pub(super) fn handle_mission_frame(&mut self, f: &Frame) -> bool {
+        let p = &f.payload;
+        let from = Partner {
+            sysid: f.sysid,
+            compid: f.compid,
+        };
+        let now = self.link_now();
+        let replies = match f.msg_id {
+            MISSION_COUNT_DATA::ID => {
+                if !self.mission_for_us(p[2], p[3]) {
+                    return true;
+                }
+                self.missions.on_count(now, from, p[4], u16_at(p, 0))
+            }
+            MISSION_ITEM_INT_DATA::ID | MISSION_ITEM_DATA::ID => {
+                if !self.mission_for_us(p[32], p[33]) {
+                    return true;
+                }
+                let item = item_from_payload(p, f.msg_id == MISSION_ITEM_INT_DATA::ID);
+                self.missions.on_item(now, from, p[37], u16_at(p, 28), item)
+            }
+            MISSION_REQUEST_INT_DATA::ID | MISSION_REQUEST_DATA::ID => {
+                if !self.mission_for_us(p[2], p[3]) {
+                    return true;
+                }
+                let legacy = f.msg_id == MISSION_REQUEST_DATA::ID;
+                self.missions.on_request(from, p[4], u16_at(p, 0), legacy)
+            }
+            MISSION_REQUEST_LIST_DATA::ID => {
+                if !self.mission_for_us(p[0], p[1]) {
+                    return true;
+                }
+                self.missions.on_request_list(from, p[2])
+            }
+            MISSION_ACK_DATA::ID => {
+                if self.mission_for_us(p[0], p[1]) {
+                    self.missions.on_ack(from, p[3]);
+                }
+                return true;
+            }
+            MISSION_CLEAR_ALL_DATA::ID => {
+                if !self.mission_for_us(p[0], p[1]) {
+                    return true;
+                }
+                self.missions.on_clear_all(from, p[2])
+            }
+            MISSION_SET_CURRENT_DATA::ID => {
+                if self.mission_for_us(p[2], p[3]) {
+                    // No ack for the message: the next MISSION_CURRENT tells (MAVSDK waits for
+                    // it); an out-of-range seq is refused with a STATUSTEXT.
+                    if !self.flight.set_mission_current(u16_at(p, 0), false) {
+                        self.status_text(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            "Mission item out of range",
+                        );
+                    }
+                    self.send_mission_current();
+                }
+                return true;
+            }
+            _ => return false,
+        };
+        self.send_mission_replies(replies);
+        true
+    }
+
+    /// Once per tick: transfer timers, plan changes, execution feedback.
+    pub(super) fn mission_tick(&mut self) {
+        let replies = self.missions.poll(self.link_now());
+        self.send_mission_replies(replies);
+        let changed = self.missions.take_changed();
+        if changed[MissionType::Fence.index()] {
+            self.rebuild_fence();
+        }
+        if changed[MissionType::Rally.index()] {
+            self.rebuild_rally();
+        }
+    }
+
+    /// The geofence zones from the fence plan (local frame). The plan was checked whole on
+    /// upload, so a zone the geometry still refuses (a self-intersecting polygon) is reported
+    /// and left out.
+    fn rebuild_fence(&mut self) {
+        let mut fence = Fence::empty();
+        let items = &self.missions.plans().fence.items;
+        let mut ok = true;
+        let mut i = 0;
+        while i < items.len() {
+            let it = items[i];
+            let xy = |it: &Item| {
+                let (x, y) = self.origin.paper_xy_from_global(it.x, it.y);
+                Vector2::new(x, y)
+            };
+            match it.command {
+                cmd::NAV_FENCE_POLYGON_VERTEX_INCLUSION
+                | cmd::NAV_FENCE_POLYGON_VERTEX_EXCLUSION => {
+                    let n = (it.params[0] as usize).min(items.len() - i);
+                    let mut v: heapless::Vec<Vector2<f32>, { fence::MAX_VERTICES }> =
+                        heapless::Vec::new();
+                    for vi in &items[i..i + n] {
+                        let _ = v.push(xy(vi));
+                    }
+                    let kind = if it.command == cmd::NAV_FENCE_POLYGON_VERTEX_INCLUSION {
+                        ZoneKind::Inclusion
+                    } else {
+                        ZoneKind::Exclusion
+                    };
+                    ok &= fence.add_polygon(kind, &v).is_ok();
+                    i += n.max(1);
+                }
+                cmd::NAV_FENCE_CIRCLE_INCLUSION | cmd::NAV_FENCE_CIRCLE_EXCLUSION => {
+                    let kind = if it.command == cmd::NAV_FENCE_CIRCLE_INCLUSION {
+                        ZoneKind::Inclusion
+                    } else {
+                        ZoneKind::Exclusion
+                    };
+                    ok &= fence.add_circle(kind, xy(&it), it.params[0]).is_ok();
+                    i += 1;
+                }
+                _ => i += 1,
+            }
+        }
+        if !ok {
+            self.status_text(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Geofence: a zone is invalid, left out",
+            );
+        }
+        self.flight.set_fence(fence);
+    }
+
+    /// Rally points (local frame) from the rally plan.
+    fn rebuild_rally(&mut self) {
+        let home = self.flight.home();
+        let mut points: heapless::Vec<Vector3<f32>, { crate::mission::RALLY_CAPACITY }> =
+            heapless::Vec::new();
+        for it in self.missions.plans().rally.items.iter() {
+            let (x, y) = self.origin.paper_xy_from_global(it.x, it.y);
+            let z = if frame::is_relative(it.frame) {
+                home.z + it.z
+            } else {
+                self.origin.paper_z_from_amsl(it.z)
+            };
+            let _ = points.push(Vector3::new(x, y, z));
+        }
+        self.flight.set_rally_points(&points);
+    }
+
+    /// After the flight manager's tick: MISSION_ITEM_REACHED for each reached item,
+    /// MISSION_CURRENT on every change (and at 1 Hz from the scheduler).
+    pub(super) fn mission_feedback(&mut self) {
+        let run = self.flight.mission_mut();
+        let reached = run.take_reached();
+        let changed = run.take_changed();
+        for seq in reached {
+            let mut payload = [0u8; 2];
+            payload.copy_from_slice(&seq.to_le_bytes());
+            self.push_raw(
+                Priority::High,
+                MISSION_ITEM_REACHED_DATA::ID,
+                MISSION_ITEM_REACHED_DATA::EXTRA_CRC,
+                &payload,
+            );
+        }
+        if changed {
+            self.send_mission_current();
+        }
+    }
+
+    /// MISSION_CURRENT: seq, total (UINT16_MAX without a mission), mission_state, mission_mode
+    /// (1 in AUTO.MISSION, 2 otherwise), and the three plans' opaque ids.
+    pub(super) fn send_mission_current(&mut self) {
+        let plans = self.missions.plans();
+        let run = self.flight.mission();
+        let total = if plans.mission.is_empty() {
+            u16::MAX
+        } else {
+            plans.mission.len() as u16
+        };
+        let mode = if self.flight.mode() == crate::flight::FlightMode::Mission {
+            1
+        } else {
+            2
+        };
+        let mut p = [0u8; 18];
+        p[0..2].copy_from_slice(&run.current().to_le_bytes());
+        p[2..4].copy_from_slice(&total.to_le_bytes());
+        p[4] = run.state() as u8;
+        p[5] = mode;
+        p[6..10].copy_from_slice(&plans.mission.opaque_id.to_le_bytes());
+        p[10..14].copy_from_slice(&plans.fence.opaque_id.to_le_bytes());
+        p[14..18].copy_from_slice(&plans.rally.opaque_id.to_le_bytes());
+        self.push_raw(
+            Priority::High,
+            MISSION_CURRENT_DATA::ID,
+            MISSION_CURRENT_DATA::EXTRA_CRC,
+            &p,
+        );
+    }
+
+    fn send_mission_replies(&mut self, replies: Replies) {
+        for r in replies {
+            match r {
+                Out::Request { t, seq, to } => {
+                    let mut p = [0u8; 5];
+                    p[0..2].copy_from_slice(&seq.to_le_bytes());
+                    p[2] = to.sysid;
+                    p[3] = to.compid;
+                    p[4] = t as u8;
+                    self.push_raw(
+                        Priority::High,
+                        MISSION_REQUEST_INT_DATA::ID,
+                        MISSION_REQUEST_INT_DATA::EXTRA_CRC,
+                        &p,
+                    );
+                }
+                Out::Ack {
+                    t_raw,
+                    result,
+                    opaque_id,
+                    to,
+                } => {
+                    let mut p = [0u8; 8];
+                    p[0] = to.sysid;
+                    p[1] = to.compid;
+                    p[2] = result as u8;
+                    p[3] = t_raw;
+                    p[4..8].copy_from_slice(&opaque_id.to_le_bytes());
+                    self.push_raw(
+                        Priority::Critical,
+                        MISSION_ACK_DATA::ID,
+                        MISSION_ACK_DATA::EXTRA_CRC,
+                        &p,
+                    );
+                }
+                Out::Count {
+                    t,
+                    count,
+                    opaque_id,
+                    to,
+                } => {
+                    let mut p = [0u8; 9];
+                    p[0..2].copy_from_slice(&count.to_le_bytes());
+                    p[2] = to.sysid;
+                    p[3] = to.compid;
+                    p[4] = t as u8;
+                    p[5..9].copy_from_slice(&opaque_id.to_le_bytes());
+                    self.push_raw(
+                        Priority::High,
+                        MISSION_COUNT_DATA::ID,
+                        MISSION_COUNT_DATA::EXTRA_CRC,
+                        &p,
+                    );
+                }
+                Out::Item {
+                    t,
+                    seq,
+                    item,
+                    legacy,
+                    to,
+                } => {
+                    let current =
+                        t == MissionType::Mission && seq == self.flight.mission().current();
+                    let mut p = [0u8; 38];
+                    for (i, v) in item.params.iter().enumerate() {
+                        p[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
+                    }
+                    if legacy {
+                        let scale = if frame::is_global(item.frame) {
+                            1e-7
+                        } else {
+                            1.0
+                        };
+                        let x = (item.x as f64 * scale) as f32;
+                        let y = (item.y as f64 * scale) as f32;
+                        p[16..20].copy_from_slice(&x.to_le_bytes());
+                        p[20..24].copy_from_slice(&y.to_le_bytes());
+                    } else {
+                        p[16..20].copy_from_slice(&item.x.to_le_bytes());
+                        p[20..24].copy_from_slice(&item.y.to_le_bytes());
+                    }
+                    p[24..28].copy_from_slice(&item.z.to_le_bytes());
+                    p[28..30].copy_from_slice(&seq.to_le_bytes());
+                    p[30..32].copy_from_slice(&item.command.to_le_bytes());
+                    p[32] = to.sysid;
+                    p[33] = to.compid;
+                    p[34] = item.frame;
+                    p[35] = current as u8;
+                    p[36] = item.autocontinue;
+                    p[37] = t as u8;
+                    let (id, crc) = if legacy {
+                        (MISSION_ITEM_DATA::ID, MISSION_ITEM_DATA::EXTRA_CRC)
+                    } else {
+                        (MISSION_ITEM_INT_DATA::ID, MISSION_ITEM_INT_DATA::EXTRA_CRC)
+                    };
+                    self.push_raw(Priority::High, id, crc, &p);
+                }
+                Out::Text(text) => self.status_text(MavSeverity::MAV_SEVERITY_WARNING, text),
+            }
+        }
+    }
+
+    /// Queues a frame built from a raw payload (trailing zeros truncated by the encoder).
+    pub(super) fn push_raw(&mut self, prio: Priority, id: u32, crc_extra: u8, payload: &[u8]) {
+        let mut frame = [0u8; MAX_FRAME_LEN];
+        if let Some(n) = self
+            .encoder
+            .encode_payload(id, crc_extra, payload, &mut frame)
+        {
+            self.queue.push(prio, &frame[..n]);
+        }
+    }
+}
