@@ -5,7 +5,7 @@
 //! are copied bytewise into the float field of PARAM_VALUE / PARAM_SET.
 
 use crate::control::{ControllerConfig, Decoupling, Gains, YawMode};
-use crate::flight::{FlightParams, OffboardLossAction};
+use crate::flight::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
 
 /// MAV_PARAM_TYPE values used on the wire.
 pub const MAV_PARAM_TYPE_INT32: u8 = 6;
@@ -256,6 +256,55 @@ pub const PARAMS: &[ParamDef] = &[
     real!("MPC_ACC_UP_MAX", 0.1, 20.0, flight.shaper.v_acc),
     real!("MPC_YAWRAUTO_MAX", 0.05, 10.0, flight.shaper.yaw_rate),
     real!("MPC_LAND_SPEED", 0.1, 5.0, flight.land_speed_m_s),
+    real!("MPC_XY_CRUISE", 0.1, 20.0, flight.cruise_m_s),
+    real!("NAV_ACC_RAD", 0.05, 100.0, flight.acceptance_radius_m),
+    ParamDef {
+        name: "NAV_DLL_ACT",
+        kind: ParamKind::Int,
+        // PX4: 0 disabled, 1 hold, 2 return, 3 land.
+        min: 0.0,
+        max: 3.0,
+        get: |s| match s.flight.link_loss_action {
+            LinkLossAction::Off => 0.0,
+            LinkLossAction::Hold => 1.0,
+            LinkLossAction::Return => 2.0,
+            LinkLossAction::Land => 3.0,
+        },
+        set: |s, v| {
+            s.flight.link_loss_action = match v as i32 {
+                1 => LinkLossAction::Hold,
+                2 => LinkLossAction::Return,
+                3 => LinkLossAction::Land,
+                _ => LinkLossAction::Off,
+            }
+        },
+    },
+    seconds!("COM_DL_LOSS_T", 1.0, 300.0, flight.link_loss_timeout_us),
+    ParamDef {
+        name: "GF_ACTION",
+        kind: ParamKind::Int,
+        // PX4: 0 none, 1 warning, 2 hold, 3 return, 4 terminate (refused here), 5 land.
+        min: 0.0,
+        max: 5.0,
+        get: |s| match s.flight.fence_action {
+            FenceAction::None => 0.0,
+            FenceAction::Warning => 1.0,
+            FenceAction::Hold => 2.0,
+            FenceAction::Return => 3.0,
+            FenceAction::Land => 5.0,
+        },
+        set: |s, v| {
+            s.flight.fence_action = match v as i32 {
+                0 => FenceAction::None,
+                1 => FenceAction::Warning,
+                3 => FenceAction::Return,
+                5 => FenceAction::Land,
+                _ => FenceAction::Hold,
+            }
+        },
+    },
+    real!("GF_MAX_HOR_DIST", 0.0, 100_000.0, flight.fence_max_hor_m),
+    real!("GF_MAX_VER_DIST", 0.0, 100_000.0, flight.fence_max_ver_m),
     real!("SMH_RATE_ATT", 0.0, 100.0, telemetry.attitude_hz),
     real!("SMH_RATE_LPOS", 0.0, 100.0, telemetry.local_position_hz),
     real!("SMH_RATE_GPOS", 0.0, 100.0, telemetry.global_position_hz),
@@ -313,6 +362,10 @@ impl Settings {
             return Err(ParamError::NotFinite);
         }
         if value < def.min || value > def.max || (def.kind == ParamKind::Int && !is_whole(value)) {
+            return Err(ParamError::OutOfRange);
+        }
+        if def.name == "GF_ACTION" && value == 4.0 {
+            // Flight termination: this vehicle has no parachute to deploy.
             return Err(ParamError::OutOfRange);
         }
         let mut next = *self;
