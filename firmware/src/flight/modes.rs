@@ -919,6 +919,16 @@ impl FlightManager {
         Ok(())
     }
 
+    /// Takes note of the mission in force (done every tick by [`FlightManager::update_with`];
+    /// call it before mission commands). A different plan restarts the run at item 0; one
+    /// that replaces the plan being flown stops the vehicle in Hold (PX4 does too).
+    pub fn sync_mission(&mut self, input: &MissionInput) {
+        let total = input.items.len() as u16;
+        if self.mission.sync_plan(input.opaque_id, total) && self.mode == FlightMode::Mission {
+            self.enter(FlightMode::Hold);
+        }
+    }
+
     /// DO_SET_MISSION_CURRENT: the next item to fly (re-planned at once when flying).
     pub fn set_mission_current(&mut self, seq: u16, reset_jumps: bool) -> bool {
         let ok = self.mission.jump_to(seq, reset_jumps);
@@ -940,10 +950,13 @@ impl FlightManager {
         state: &VehicleState,
         mission: Option<&MissionInput>,
     ) -> FlightOutput {
-        let (id, total) = mission.map_or((0, 0), |m| (m.opaque_id, m.items.len() as u16));
-        if self.mission.sync_plan(id, total) && self.mode == FlightMode::Mission {
-            // A different plan replaced the one being flown: stop and hold (PX4 does too).
-            self.enter(FlightMode::Hold);
+        match mission {
+            Some(m) => self.sync_mission(m),
+            None => self.sync_mission(&MissionInput {
+                items: &[],
+                opaque_id: 0,
+                origin: Default::default(),
+            }),
         }
         let finite = state_finite(state);
         // Offboard loss (armed or not: PX4 leaves Offboard either way).

@@ -44,7 +44,9 @@
 //! d_needed(v) = max(1.5 v^2 s / a_c, sqrt(3 v^3 s / j))
 //! ```
 //!
-//! (`R` the acceptance radius). At the radius bound this gives `v_c^2 = 16 a_c R / (9 s^2)`:
+//! (`R` the acceptance radius). Inside the corner the velocity is the chord between the two
+//! leg velocities, so the speed dips to `v_c cos(alpha/2)` at the middle (where the
+//! acceleration peaks) and no component exceeds the legs' own. At the radius bound this gives `v_c^2 = 16 a_c R / (9 s^2)`:
 //! like PX4's `v = sqrt(MPC_XY_TRAJ_P a R tan(alpha'/2))` the corner speed follows from the
 //! acceptance radius, the turn angle and the acceleration limit, and it is the leg speed
 //! when the corner is gentle enough. Improvements over "use the whole radius": the blend is
@@ -68,7 +70,7 @@
 //! **Time**: every piece lasts a whole number of microseconds. Ramp durations are rounded up
 //! (limits still hold) and the ramp distances are computed from the rounded durations; a
 //! corner's half-length is re-derived from its rounded duration (`d = v_c T / 2`) so corners
-//! stay exact. Only a cruise's rounding remains: its end misses the next piece's start by at
+//! stay exact (the corner distance can grow by `v_c * 0.2 us` for it). Only a cruise's rounding remains: its end misses the next piece's start by at
 //! most `v * 0.5 us` (5 um at 10 m/s), below f32 resolution of positions a few tens of metres
 //! from the origin. Each piece is anchored at its planned point, so this never accumulates.
 //!
@@ -228,7 +230,8 @@ impl Piece {
     }
 }
 
-/// A planned path: pieces in fixed storage (no heap), plus per-point bookkeeping.
+/// A planned path: pieces in fixed storage (no heap), plus per-point bookkeeping (about
+/// 3.8 kB, plain `Copy` data).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Path {
     pieces: [Piece; MAX_PATH_PIECES],
@@ -469,8 +472,7 @@ impl Path {
             return Err(PathError::OutOfRange);
         }
         path.duration_us = t;
-        for k in 0..points.len() {
-            let j = vertex_of[k];
+        for (k, &j) in vertex_of.iter().enumerate().take(points.len()) {
             path.passed_us[k] = passed[j];
             path.corner_m[k] = if fly[j] { 0.375 * d[j] * sh[j] } else { 0.0 };
         }
@@ -599,9 +601,7 @@ fn blend_speed(d: f32, s: f32, a: f32, j: f32) -> f32 {
 
 /// Duration of a speed ramp by `dv` (>= 0), rounded up to whole microseconds.
 fn ramp_us(dv: f32, a: f32, j: f32) -> u64 {
-    if !(dv > 0.0) {
-        return 0;
-    }
+    // dv = 0 gives 0 (no ramp).
     ceil_us((1.5 * dv / a).max((6.0 * dv / j).sqrt()))
 }
 

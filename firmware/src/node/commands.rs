@@ -148,6 +148,7 @@ impl<const Q: usize> Node<Q> {
     fn run_command(&mut self, id: u16, p: &[f32; 7], f: &Frame) -> Result<(), CmdResult> {
         let now = self.now_us;
         let state = self.state;
+        self.sync_mission();
         match id {
             cmd::COMPONENT_ARM_DISARM => {
                 let arm = required(p[0])?;
@@ -292,6 +293,17 @@ impl<const Q: usize> Node<Q> {
         }
         let r = self.flight.set_mode(self.now_us, mode);
         self.flight_result(r)
+    }
+
+    /// Tells the flight manager which mission is in force (before a mission command).
+    pub(super) fn sync_mission(&mut self) {
+        let plan = &self.missions.plans().mission;
+        let input = crate::flight::MissionInput {
+            items: &plan.items,
+            opaque_id: plan.opaque_id,
+            origin: self.origin,
+        };
+        self.flight.sync_mission(&input);
     }
 
     /// AUTO.MISSION with the mission in force (refusals explained in a STATUSTEXT).

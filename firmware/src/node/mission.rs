@@ -128,6 +128,7 @@ impl<const Q: usize> Node<Q> {
                 if self.mission_for_us(p[2], p[3]) {
                     // No ack for the message: the next MISSION_CURRENT tells (MAVSDK waits for
                     // it); an out-of-range seq is refused with a STATUSTEXT.
+                    self.sync_mission();
                     if !self.flight.set_mission_current(u16_at(p, 0), false) {
                         self.status_text(
                             MavSeverity::MAV_SEVERITY_WARNING,
@@ -141,13 +142,19 @@ impl<const Q: usize> Node<Q> {
             _ => return false,
         };
         self.send_mission_replies(replies);
+        self.apply_plan_changes();
         true
     }
 
-    /// Once per tick: transfer timers, plan changes, execution feedback.
+    /// Once per tick: transfer timers.
     pub(super) fn mission_tick(&mut self) {
         let replies = self.missions.poll(self.link_now());
         self.send_mission_replies(replies);
+        self.apply_plan_changes();
+    }
+
+    /// A replaced or cleared fence or rally plan takes effect at once (before the next command).
+    fn apply_plan_changes(&mut self) {
         let changed = self.missions.take_changed();
         if changed[MissionType::Fence.index()] {
             self.rebuild_fence();
