@@ -103,6 +103,9 @@ struct Section {
     end: SectionEnd,
 }
 
+// A section (its path) is the large variant; there is no heap to box it, and one phase
+// exists per vehicle.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 enum Phase {
     /// Waiting to be flown (disarmed, paused or just entered).
@@ -747,12 +750,8 @@ impl MissionRun {
                         pos.z = pos.z.max(c.home.z + p.land_alt_tolerance_m * 2.0);
                     }
                     let hold_s = match it.command {
-                        cmd::NAV_WAYPOINT | cmd::NAV_LOITER_TIME => {
-                            if it.params[0].is_finite() {
-                                it.params[0].max(0.0)
-                            } else {
-                                0.0
-                            }
+                        cmd::NAV_WAYPOINT | cmd::NAV_LOITER_TIME if it.params[0].is_finite() => {
+                            it.params[0].max(0.0)
                         }
                         _ => 0.0,
                     };

@@ -227,12 +227,9 @@ impl<const Q: usize> Node<Q> {
             cmd::SMH_FLY_TRAJECTORY => self.fly_trajectory(p),
             cmd::MISSION_START => {
                 // p1: first item (NaN / -1: the current one); p2 (last item) is not used.
-                if let Some(first) = optional(p[0])? {
-                    if first >= 0.0 {
-                        if !is_whole(first) || !self.flight.set_mission_current(first as u16, false)
-                        {
-                            return Err(CmdResult::Denied);
-                        }
+                if let Some(first) = optional(p[0])?.filter(|f| *f >= 0.0) {
+                    if !is_whole(first) || !self.flight.set_mission_current(first as u16, false) {
+                        return Err(CmdResult::Denied);
                     }
                 }
                 self.start_mission()?;

@@ -1,12 +1,15 @@
-//! Telemetry streams: which messages go out how often, and their scheduling on the caller's
-//! clock. The message contents are built in [`super::Node`]; this module only keeps time.
+//! Telemetry: which messages go out how often, their scheduling on the caller's clock, and
+//! the builders of their contents from the node's state (all frame conversions through
+//! [`crate::frames`]).
 
+use super::{px4_custom_mode, Node, FLIGHT_SW_VERSION};
+use crate::flight::LandedState;
+use crate::frames;
+use crate::link::Priority;
 use crate::params::TelemetryRates;
-use smh_dialect::smh::{
-    ATTITUDE_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
-    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MISSION_CURRENT_DATA,
-    POSITION_TARGET_LOCAL_NED_DATA, SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA, SYS_STATUS_DATA,
-};
+use crate::trajectory::ReferenceSample;
+use nalgebra::Vector3;
+use smh_dialect::smh::*;
 use smh_dialect::MessageData;
 
 /// The periodic messages, in the order they are emitted within a tick.
@@ -165,5 +168,270 @@ impl Scheduler {
     /// Sends the stream again at the next opportunity (an extra HEARTBEAT after a mode change).
     pub fn expedite(&mut self, s: Stream, now_us: u64) {
         self.next_due_us[s.index()] = now_us;
+    }
+}
+
+/// The message builders of the streams (and of the one-shot replies that share them).
+impl<const Q: usize> Node<Q> {
+    pub(super) fn send_stream(&mut self, s: Stream, prio: Priority) {
+        match s {
+            Stream::Heartbeat => {
+                let m = self.heartbeat();
+                self.push_with(prio, &m);
+            }
+            Stream::SysStatus => {
+                let m = self.sys_status();
+                self.push_with(prio, &m);
+            }
+            Stream::ExtendedSysState => {
+                let landed = match self.last_flight.as_ref().map(|f| f.landed) {
+                    Some(LandedState::InAir) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                    Some(LandedState::Takeoff) => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+                    Some(LandedState::Landing) => MavLandedState::MAV_LANDED_STATE_LANDING,
+                    _ => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                };
+                let m = EXTENDED_SYS_STATE_DATA {
+                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                    landed_state: landed,
+                };
+                self.push_with(prio, &m);
+            }
+            Stream::Attitude => {
+                let a = frames::ned_attitude_from_paper(&self.state.eta, &self.state.eta_dot);
+                let m = ATTITUDE_DATA {
+                    time_boot_ms: self.time_boot_ms(),
+                    roll: a.roll,
+                    pitch: a.pitch,
+                    yaw: a.yaw,
+                    rollspeed: a.rollspeed,
+                    pitchspeed: a.pitchspeed,
+                    yawspeed: a.yawspeed,
+                };
+                self.push_with(prio, &m);
+            }
+            Stream::LocalPosition => {
+                let p = frames::ned_from_paper(&self.state.pos);
+                let v = frames::ned_from_paper(&self.state.vel);
+                let m = LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: self.time_boot_ms(),
+                    x: p.x,
+                    y: p.y,
+                    z: p.z,
+                    vx: v.x,
+                    vy: v.y,
+                    vz: v.z,
+                };
+                self.push_with(prio, &m);
+            }
+            Stream::GlobalPosition => {
+                let m = self.global_position();
+                self.push_with(prio, &m);
+            }
+            Stream::PositionTarget => {
+                let Some(r) = self.last_flight.as_ref().map(|f| f.reference) else {
+                    return;
+                };
+                let m = position_target(&r, self.time_boot_ms());
+                self.push_with(prio, &m);
+            }
+            Stream::HomePosition => {
+                let m = self.home_position();
+                self.push_with(prio, &m);
+            }
+            Stream::SmhActuators => {
+                let m = self.smh_actuators();
+                self.push_with(prio, &m);
+            }
+            Stream::SmhController => {
+                let m = self.smh_controller();
+                self.push_with(prio, &m);
+            }
+            Stream::MissionCurrent => self.send_mission_current(),
+        }
+    }
+
+    pub(super) fn heartbeat(&self) -> HEARTBEAT_DATA {
+        let (mode, armed, failsafe) = match &self.last_flight {
+            Some(f) => (f.mode, f.armed, f.failsafe),
+            None => (self.flight.mode(), self.flight.armed(), false),
+        };
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if armed {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        let status = match (armed, failsafe) {
+            (true, true) => MavState::MAV_STATE_CRITICAL,
+            (true, false) => MavState::MAV_STATE_ACTIVE,
+            _ => MavState::MAV_STATE_STANDBY,
+        };
+        HEARTBEAT_DATA {
+            custom_mode: px4_custom_mode(mode),
+            mavtype: MavType::MAV_TYPE_HELICOPTER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: base,
+            system_status: status,
+            mavlink_version: 3,
+        }
+    }
+
+    pub(super) fn sys_status(&self) -> SYS_STATUS_DATA {
+        // Simulated sensors, all healthy (mavlink-wire.md section 4).
+        let sensors = MavSysStatusSensor::from_bits_truncate(0x1220_002F);
+        let link = self.link_stats();
+        let drops = link.drops();
+        let total = link.frames_ok.saturating_add(drops).max(1);
+        SYS_STATUS_DATA {
+            onboard_control_sensors_present: sensors,
+            onboard_control_sensors_enabled: sensors,
+            onboard_control_sensors_health: sensors,
+            load: 100,
+            voltage_battery: 16_000,
+            current_battery: -1,
+            battery_remaining: 100,
+            // Percent * 100 of the frames received that were dropped.
+            drop_rate_comm: ((drops as u64 * 10_000) / total as u64).min(10_000) as u16,
+            errors_comm: drops.min(u16::MAX as u32) as u16,
+            ..Default::default()
+        }
+    }
+
+    pub(super) fn global_position(&self) -> GLOBAL_POSITION_INT_DATA {
+        let ned = frames::ned_from_paper(&self.state.pos);
+        let vel = frames::ned_from_paper(&self.state.vel);
+        let (lat, lon) = self.geo_offset(ned.x, ned.y);
+        let yaw = frames::ned_yaw_from_paper(self.state.eta.z).to_degrees();
+        let hdg = if yaw < 0.0 { yaw + 360.0 } else { yaw };
+        let cm = |v: f32| (v * 100.0).clamp(-32_000.0, 32_000.0) as i16;
+        GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            lat,
+            lon,
+            alt: self.origin.alt_mm.saturating_add((-ned.z * 1000.0) as i32),
+            relative_alt: (-ned.z * 1000.0) as i32,
+            vx: cm(vel.x),
+            vy: cm(vel.y),
+            vz: cm(vel.z),
+            hdg: ((hdg * 100.0) as u16).min(35_999),
+        }
+    }
+
+    /// Latitude/longitude [1e-7 deg] of a local NED offset.
+    pub(super) fn geo_offset(&self, north_m: f32, east_m: f32) -> (i32, i32) {
+        self.origin.global_from_ned(north_m, east_m)
+    }
+
+    pub(super) fn home_position(&self) -> HOME_POSITION_DATA {
+        let home = frames::ned_from_paper(&self.flight.home());
+        let (lat, lon) = self.geo_offset(home.x, home.y);
+        HOME_POSITION_DATA {
+            latitude: lat,
+            longitude: lon,
+            altitude: self.origin.alt_mm.saturating_add((-home.z * 1000.0) as i32),
+            x: home.x,
+            y: home.y,
+            z: home.z,
+            q: [1.0, 0.0, 0.0, 0.0],
+            // No approach vector (MAVLink allows NaN here; we publish no NaN anywhere).
+            approach_x: 0.0,
+            approach_y: 0.0,
+            approach_z: 0.0,
+            time_usec: self.now_us,
+        }
+    }
+
+    pub(super) fn autopilot_version(&self) -> AUTOPILOT_VERSION_DATA {
+        AUTOPILOT_VERSION_DATA {
+            capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+            // "SMH" in the top bytes, then the system id: unique per vehicle of a fleet.
+            uid: 0x534D_4800_0000_0000 | self.sysid as u64,
+            flight_sw_version: FLIGHT_SW_VERSION,
+            middleware_sw_version: FLIGHT_SW_VERSION,
+            product_id: 0x5348,
+            ..Default::default()
+        }
+    }
+
+    pub(super) fn smh_actuators(&self) -> SMH_ACTUATORS_DATA {
+        let o = &self.last_output;
+        let cmd = self.last_tick.map(|t| t.command).unwrap_or(o.command);
+        SMH_ACTUATORS_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            t1_cmd: cmd.thrust,
+            t1: o.command.thrust,
+            l_x_cmd: cmd.l_x,
+            l_x: self.state.servo.map(|s| s.x).unwrap_or(o.command.l_x),
+            l_y_cmd: cmd.l_y,
+            l_y: self.state.servo.map(|s| s.y).unwrap_or(o.command.l_y),
+            m_psi_cmd: cmd.m_psi,
+            m_psi: o.command.m_psi,
+            limits: SmhLimitFlags::from_bits_truncate(o.flags.0 as _),
+        }
+    }
+
+    pub(super) fn smh_controller(&self) -> SMH_CONTROLLER_DATA {
+        let (zeta, error, att) = match &self.last_tick {
+            Some(t) => (t.zeta, t.error, t.attitude_ref),
+            None => ([0.0; 6], [0.0; 6], Vector3::zeros()),
+        };
+        let (traj_id, traj_progress) = match self
+            .last_flight
+            .as_ref()
+            .and_then(|f| f.trajectory_progress)
+        {
+            Some((kind, p)) => (trajectory_id(kind), p),
+            None => (SmhTrajectory::SMH_TRAJECTORY_NONE, 0.0),
+        };
+        SMH_CONTROLLER_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            zeta,
+            error,
+            phi_ref: att.x,
+            theta_ref: att.y,
+            psi_ref: att.z,
+            traj_progress,
+            robust: self.settings.controller.robust as u8,
+            decoupling: match self.settings.controller.decoupling {
+                crate::control::Decoupling::Paper => SmhDecouplingMode::SMH_DECOUPLING_MODE_PAPER,
+                crate::control::Decoupling::Body => SmhDecouplingMode::SMH_DECOUPLING_MODE_BODY,
+            },
+            traj_id,
+        }
+    }
+}
+
+fn trajectory_id(kind: crate::flight::BuiltInKind) -> SmhTrajectory {
+    match kind {
+        crate::flight::BuiltInKind::Helix => SmhTrajectory::SMH_TRAJECTORY_HELIX,
+        crate::flight::BuiltInKind::RestToRest => SmhTrajectory::SMH_TRAJECTORY_REST_TO_REST,
+    }
+}
+
+/// POSITION_TARGET_LOCAL_NED echoing the reference the controller tracks.
+fn position_target(r: &ReferenceSample, time_boot_ms: u32) -> POSITION_TARGET_LOCAL_NED_DATA {
+    let p = frames::ned_from_paper(&r.pos);
+    let v = frames::ned_from_paper(&r.vel);
+    let a = frames::ned_from_paper(&r.acc);
+    POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: p.x,
+        y: p.y,
+        z: p.z,
+        vx: v.x,
+        vy: v.y,
+        vz: v.z,
+        afx: a.x,
+        afy: a.y,
+        afz: a.z,
+        yaw: frames::ned_yaw_from_paper(r.yaw),
+        yaw_rate: frames::ned_yaw_rate_from_paper(r.yaw_rate),
+        type_mask: PositionTargetTypemask::empty(),
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
     }
 }
