@@ -702,19 +702,37 @@ pub fn fly_helix(vehicle: &mut dyn Vehicle, segment_s: f64) -> Result<HelixFligh
     ))
 }
 
-/// The ground-station side of [`fly_helix`].
+/// The ground-station side of [`fly_helix`] and of the mission report
+/// ([`crate::mission_report`]): frames out, what came back.
 #[derive(Default)]
-struct Gcs {
+pub(crate) struct Gcs {
     seq: u8,
-    pending: Option<MavCmd>,
-    acks: Vec<(MavCmd, MavResult)>,
-    texts: Vec<String>,
+    pub(crate) pending: Option<MavCmd>,
+    pub(crate) acks: Vec<(MavCmd, MavResult)>,
+    pub(crate) texts: Vec<String>,
     /// Latest POSITION_TARGET_LOCAL_NED: (time_boot_ms, paper position).
-    reference: Option<(u32, Vector3<f64>)>,
+    pub(crate) reference: Option<(u32, Vector3<f64>)>,
+    /// Mission protocol: requested seqs, acks, the last MISSION_CURRENT (seq, state).
+    pub(crate) mission_requests: Vec<u16>,
+    pub(crate) mission_acks: Vec<MavMissionResult>,
+    pub(crate) mission_current: Option<(u16, u8)>,
 }
 
 impl Gcs {
-    fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Vec<u8> {
+    /// A frame of ours (sysid 245, compid 190, as a ground station).
+    pub(crate) fn encode(&mut self, msg: &MavMessage) -> Vec<u8> {
+        let header = MavHeader {
+            system_id: 245,
+            component_id: 190,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let mut wire = Vec::new();
+        write_v2_msg(&mut wire, header, msg).expect("encode");
+        wire
+    }
+
+    pub(crate) fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Vec<u8> {
         let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: p[0],
             param2: if command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[1] != 0.0 {
@@ -732,19 +750,11 @@ impl Gcs {
             target_component: 1,
             confirmation: 0,
         });
-        let header = MavHeader {
-            system_id: 245,
-            component_id: 190,
-            sequence: self.seq,
-        };
-        self.seq = self.seq.wrapping_add(1);
         self.pending = Some(command);
-        let mut wire = Vec::new();
-        write_v2_msg(&mut wire, header, &msg).expect("encode");
-        wire
+        self.encode(&msg)
     }
 
-    fn see(&mut self, bytes: &[u8]) {
+    pub(crate) fn see(&mut self, bytes: &[u8]) {
         let mut r = MavlinkReader::new(bytes);
         while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
             match m {
@@ -761,13 +771,18 @@ impl Gcs {
                         frames::paper_from_ned(&ned).map(|c| c as f64),
                     ));
                 }
+                MavMessage::MISSION_REQUEST_INT(r) => self.mission_requests.push(r.seq),
+                MavMessage::MISSION_ACK(a) => self.mission_acks.push(a.mavtype),
+                MavMessage::MISSION_CURRENT(c) => {
+                    self.mission_current = Some((c.seq, c.mission_state as u8))
+                }
                 _ => {}
             }
         }
     }
 
     /// Whether `cmd` was acknowledged ACCEPTED (a refusal is forgotten: the phase re-sends).
-    fn take_ack(&mut self, cmd: MavCmd) -> bool {
+    pub(crate) fn take_ack(&mut self, cmd: MavCmd) -> bool {
         let hit = self
             .acks
             .iter()

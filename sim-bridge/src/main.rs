@@ -40,6 +40,28 @@ enum Command {
     /// Hardware in the loop: the same session with the flight controller on a serial line (a
     /// board, or the Cortex-M4F image under QEMU); the plant stays here, in lockstep.
     Hil(HilArgs),
+    /// Fly a test mission closed loop over MAVLink (in-process firmware, lockstep plant) and
+    /// report the tracking RMSE and the closest approach to each waypoint.
+    Mission(MissionArgs),
+}
+
+#[derive(Args)]
+struct MissionArgs {
+    /// Which mission: a 20 m square or a zig-zag.
+    #[arg(value_enum)]
+    mission: sim_bridge::mission_report::MissionKind,
+    /// How: the smooth AUTO.MISSION path, the PX4-style chain of OFFBOARD steps, or both.
+    #[arg(long, value_enum)]
+    mode: Option<sim_bridge::mission_report::FlyMode>,
+    /// Plant: the paper's model or the rigid-body model with servo lag.
+    #[arg(long, value_enum, default_value = "paper")]
+    plant: PlantKind,
+    /// Acceptance radius of every waypoint [m] (how far a corner may be cut).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    acceptance_radius: f64,
+    /// Print one JSON object per flight instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -466,5 +488,57 @@ fn main() -> ExitCode {
         Command::Scenario(args) => run_scenario(args),
         Command::Sitl(args) => run_sitl(args),
         Command::Hil(args) => run_hil(args),
+        Command::Mission(args) => run_mission(args),
     }
+}
+
+fn run_mission(args: MissionArgs) -> ExitCode {
+    use sim_bridge::mission_report::{fly_mission, FlyMode};
+    let r = args.acceptance_radius;
+    if !(r.is_finite() && r > 0.0 && r <= 100.0) {
+        return usage_error(&format!(
+            "--acceptance-radius must be in (0, 100] m, got {r}"
+        ));
+    }
+    let modes = match args.mode {
+        Some(m) => vec![m],
+        None => vec![FlyMode::Smooth, FlyMode::Steps],
+    };
+    let mut settings = Settings::default();
+    if args.plant == PlantKind::Rigid {
+        settings.controller.decoupling = Decoupling::Body;
+    }
+    for mode in modes {
+        let mut vehicle = InProcess::new(1, GeoOrigin::default(), settings);
+        match fly_mission(&mut vehicle, args.mission, mode, args.plant, r) {
+            Ok(f) => {
+                if args.json {
+                    println!("{}", serde_json::to_string(&f).unwrap_or_default());
+                } else {
+                    println!(
+                        "{:?} {:?}: tracking RMSE N {:.4} E {:.4} D {:.4} m (max {:.4}), \
+                         largest waypoint distance {:.3} m, closest {:?}, {:.1} s, max speed {:.2} m/s",
+                        f.mission,
+                        f.mode,
+                        f.tracking_rmse_m[0],
+                        f.tracking_rmse_m[1],
+                        f.tracking_rmse_m[2],
+                        f.tracking_max_error_m,
+                        f.largest_waypoint_distance_m,
+                        f.closest_approach_m
+                            .iter()
+                            .map(|d| (d * 1000.0).round() / 1000.0)
+                            .collect::<Vec<_>>(),
+                        f.duration_s,
+                        f.max_speed_m_s
+                    );
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    }
+    ExitCode::SUCCESS
 }

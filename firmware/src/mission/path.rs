@@ -36,23 +36,25 @@
 //! ```
 //!
 //! so, with `a_c = min(h_acc, v_acc)` (the blend's acceleration turns, so the smaller limit
-//! is used for its magnitude) and the jerk limit `j`:
+//! is used for its magnitude), the jerk limit `j`, the acceptance radius `R` and the legs'
+//! speed limits `v_leg`:
 //!
 //! ```text
-//! v_c = min(v_leg_in, v_leg_out, sqrt(2 a_c d / (3 s)), cbrt(j d^2 / (3 s)))
-//! d   = min(0.4 L_in, 0.4 L_out, 8 R / (3 s), d_needed(v_c)),
-//! d_needed(v) = max(1.5 v^2 s / a_c, sqrt(3 v^3 s / j))
+//! d_needed(v) = max(1.5 v^2 s / a_c, sqrt(3 v^3 s / j))        half-length speed v needs
+//! d           = min(0.4 L_in, 0.4 L_out, 8 R / (3 s), d_needed(min(v_leg_in, v_leg_out)))
+//! v_c         = min(v_leg_in, v_leg_out, sqrt(2 a_c d / (3 s)), cbrt(j d^2 / (3 s)))
 //! ```
 //!
-//! (`R` the acceptance radius). Inside the corner the velocity is the chord between the two
-//! leg velocities, so the speed dips to `v_c cos(alpha/2)` at the middle (where the
-//! acceleration peaks) and no component exceeds the legs' own. At the radius bound this gives `v_c^2 = 16 a_c R / (9 s^2)`:
-//! like PX4's `v = sqrt(MPC_XY_TRAJ_P a R tan(alpha'/2))` the corner speed follows from the
-//! acceptance radius, the turn angle and the acceleration limit, and it is the leg speed
-//! when the corner is gentle enough. Improvements over "use the whole radius": the blend is
-//! only as long as its speed needs (`d_needed`), so the path stays as close to the waypoint as
-//! the limits allow; `d <= 0.4` of each leg keeps a fifth of every leg straight for speed
-//! changes. A turn of more than [`STOP_TURN_DEG`] (a reversal) is a stop at the point.
+//! then the passes below may lower `v_c`, and `d` finally shrinks to `d_needed(v_c)`. At the
+//! radius bound `v_c^2 = 16 a_c R / (9 s^2)`: like PX4's
+//! `v = sqrt(MPC_XY_TRAJ_P a R tan(alpha'/2))`, the corner speed follows from the acceptance
+//! radius, the turn angle and the acceleration limit, and it is the leg speed when the corner
+//! is gentle enough. Improvements over "use the whole radius": the blend is only as long as
+//! its speed needs, so the path stays as close to the waypoint as the limits allow; `d <= 0.4`
+//! of each leg keeps a fifth of every leg straight for speed changes. Inside the corner the
+//! velocity runs along the chord between the two leg velocities, so the speed dips to
+//! `v_c cos(alpha/2)` at the middle. A turn of more than [`STOP_TURN_DEG`] (a reversal) is a
+//! stop at the point.
 //!
 //! **Straight parts** (between blends or stops) run from `v0` to `v1` through a peak speed:
 //! ramp, cruise, ramp, each ramp over `T_r = max(1.5 |dv| / a, sqrt(6 |dv| / j))` (so its peak
@@ -70,9 +72,10 @@
 //! **Time**: every piece lasts a whole number of microseconds. Ramp durations are rounded up
 //! (limits still hold) and the ramp distances are computed from the rounded durations; a
 //! corner's half-length is re-derived from its rounded duration (`d = v_c T / 2`) so corners
-//! stay exact (the corner distance can grow by `v_c * 0.2 us` for it). Only a cruise's rounding remains: its end misses the next piece's start by at
-//! most `v * 0.5 us` (5 um at 10 m/s), below f32 resolution of positions a few tens of metres
-//! from the origin. Each piece is anchored at its planned point, so this never accumulates.
+//! stay exact (their distance may grow by `v_c * 0.2 us` for it). Only a cruise's rounding
+//! remains: its end misses the next piece's start by at most `v * 0.5 us` (5 um at 10 m/s),
+//! below f32 resolution of positions a few tens of metres from the origin. Each piece is
+//! anchored at its planned point, so this never accumulates.
 //!
 //! Hold times are not part of the path: a stop point is reached at rest and left at once;
 //! the caller holds (e.g. plans the next run after the hold).
@@ -217,9 +220,12 @@ impl Piece {
         let tau = (t / big_t).clamp(0.0, 1.0);
         let (tau2, tau3) = (tau * tau, tau * tau * tau);
         let dv = self.v1 - self.v0;
+        // The velocity as a convex combination (s clamped against rounding past 1): each
+        // component stays between its end values, so a ramp to rest never reverses.
+        let s = (3.0 * tau2 - 2.0 * tau3).clamp(0.0, 1.0);
         PathSample {
             pos: self.p0 + self.v0 * t + dv * (big_t * (tau3 - 0.5 * tau3 * tau)),
-            vel: self.v0 + dv * (3.0 * tau2 - 2.0 * tau3),
+            vel: self.v0 * (1.0 - s) + self.v1 * s,
             acc: dv * (6.0 * tau * (1.0 - tau) / big_t),
         }
     }

@@ -1,0 +1,368 @@
+//! `sim-bridge mission`: flies a mission closed loop (firmware node in process, the plant in
+//! lockstep with ground contact, everything over MAVLink bytes) and measures how precisely it
+//! is flown: the tracking RMSE against the firmware's own reference and the closest approach
+//! to every waypoint. Two ways of flying the same waypoints:
+//!
+//! - `smooth`: the mission uploaded with the mission protocol and flown in AUTO.MISSION, i.e.
+//!   one C² path through all waypoints ([`smh_firmware::mission::path`]);
+//! - `steps`: the PX4-style chain of steps, for comparison: a client streams each waypoint as
+//!   an OFFBOARD position setpoint (the jerk-limited shaper re-targeted) and moves on when the
+//!   vehicle is within the acceptance radius, as PX4's navigator does.
+
+use crate::ground::Grounded;
+use crate::hil::{Gcs, Vehicle};
+use crate::plant::{Actuation, Disturbance, Plant, TrueState};
+use crate::scenario::{make_plant, PlantKind, CONTROL_PERIOD_US};
+use nalgebra::Vector3;
+use smh_dialect::smh::*;
+use smh_firmware::frames::GeoOrigin;
+use smh_firmware::Params;
+
+/// A built-in test mission.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+pub enum MissionKind {
+    /// A 20 m square at 5 m, back to the start.
+    Square,
+    /// Six 10 m zig-zag legs (+-5 m across) at 5 m.
+    Zigzag,
+}
+
+/// How the waypoints are flown.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+pub enum FlyMode {
+    /// AUTO.MISSION: one smooth path.
+    Smooth,
+    /// A chain of OFFBOARD position steps switched at the acceptance radius (PX4-like).
+    Steps,
+}
+
+/// Waypoints (NED offsets from home [m], altitude above home [m]).
+pub fn waypoints(kind: MissionKind) -> Vec<Vector3<f64>> {
+    let h = 5.0;
+    match kind {
+        MissionKind::Square => vec![
+            Vector3::new(0.0, 0.0, h),
+            Vector3::new(20.0, 0.0, h),
+            Vector3::new(20.0, 20.0, h),
+            Vector3::new(0.0, 20.0, h),
+            Vector3::new(0.0, 0.0, h),
+        ],
+        MissionKind::Zigzag => (0..=6)
+            .map(|i| {
+                let e = if i % 2 == 0 { -5.0 } else { 5.0 };
+                Vector3::new(10.0 * i as f64, if i == 0 { 0.0 } else { e }, h)
+            })
+            .collect(),
+    }
+}
+
+/// What one flight measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct MissionFlight {
+    pub mission: MissionKind,
+    pub mode: FlyMode,
+    pub plant: PlantKind,
+    pub acceptance_radius_m: f64,
+    /// RMSE of the true position against the firmware's reference, per NED axis, from the
+    /// start of the first leg to the end [m].
+    pub tracking_rmse_m: [f64; 3],
+    pub tracking_max_error_m: f64,
+    /// Closest 3-D distance of the true position to each waypoint [m].
+    pub closest_approach_m: Vec<f64>,
+    /// The largest of those: how far the vehicle passed from its worst waypoint [m].
+    pub largest_waypoint_distance_m: f64,
+    /// From the start of the first leg (vehicle at the first waypoint) to the end [s].
+    pub duration_s: f64,
+    pub max_speed_m_s: f64,
+    pub wall_seconds: f64,
+}
+
+fn ned_to_paper(v: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(v.x, -v.y, -v.z)
+}
+
+fn mission_item(seq: u16, ll: (i32, i32), alt: f32, radius: f32) -> MavMessage {
+    MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        param1: 0.0,
+        param2: radius,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: ll.0,
+        y: ll.1,
+        z: alt,
+        seq,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        target_system: 1,
+        target_component: 1,
+        #[allow(deprecated)]
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        current: (seq == 0) as u8,
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    })
+}
+
+fn position_setpoint(ned: &Vector3<f64>) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x: ned.x as f32,
+        y: ned.y as f32,
+        z: ned.z as f32,
+        // Position only (yaw and rates ignored).
+        type_mask: PositionTargetTypemask::from_bits_truncate(0x0DF8),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    })
+}
+
+/// Flies `kind` on `vehicle` (a fresh node: on the ground at home, disarmed) in `mode`.
+pub fn fly_mission(
+    vehicle: &mut dyn Vehicle,
+    kind: MissionKind,
+    mode: FlyMode,
+    plant_kind: PlantKind,
+    acceptance_radius_m: f64,
+) -> Result<MissionFlight, String> {
+    let wall = std::time::Instant::now();
+    let params = Params::<f64>::paper();
+    let thrust_max = 2.0 * params.hover_thrust();
+    let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
+    let mut plant = Grounded::new(make_plant(plant_kind, &start), 0.0);
+    let substeps = 10u64;
+    let h = CONTROL_PERIOD_US as f64 * 1e-6 / substeps as f64;
+    let no_disturbance = |_t: f64| Disturbance::default();
+    let origin = GeoOrigin::default();
+    let wps = waypoints(kind);
+    // Waypoints as the vehicle stores them (1e-7 deg), and their local NED positions.
+    let items: Vec<((i32, i32), f32)> = wps
+        .iter()
+        .map(|w| (origin.global_from_ned(w.x as f32, w.y as f32), w.z as f32))
+        .collect();
+    let wp_ned: Vec<Vector3<f64>> = items
+        .iter()
+        .map(|((lat, lon), alt)| {
+            let (n, e) = origin.ned_from_global(*lat, *lon);
+            Vector3::new(n as f64, e as f64, -(*alt as f64))
+        })
+        .collect();
+    let mut gcs = Gcs::default();
+    let mut out = vec![0u8; 1500];
+
+    #[derive(PartialEq, Debug, Clone, Copy)]
+    enum Phase {
+        Setup,
+        Upload,
+        Start,
+        /// Steps mode: take off, then fly setpoints.
+        Arm,
+        Takeoff,
+        Climb,
+        Offboard,
+        /// Flying; the index of the waypoint being flown to (steps) or 0.
+        Flying(usize),
+        Done,
+    }
+    let mut phase = Phase::Setup;
+    let mut sent_at = 0u64;
+    let mut sq = Vector3::<f64>::zeros();
+    let mut n = 0u64;
+    let mut max_err = 0.0f64;
+    let mut closest = vec![f64::MAX; wps.len()];
+    let mut measure_from: Option<u64> = None;
+    let mut max_speed = 0.0f64;
+    let mut end_us = 0u64;
+    let max_ticks = 600 * 100u64;
+    for k in 0..max_ticks {
+        let now = k * CONTROL_PERIOD_US;
+        let truth = plant.state();
+        // The client's frames for this tick.
+        let mut frames: Vec<Vec<u8>> = Vec::new();
+        let resend = now >= sent_at + 1_000_000;
+        match phase {
+            Phase::Setup if gcs.pending.is_none() || resend => {
+                frames.push(gcs.command(
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [85.0, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                ));
+                sent_at = now;
+            }
+            Phase::Upload => {
+                if let Some(seq) = gcs.mission_requests.pop() {
+                    gcs.mission_requests.clear();
+                    let (ll, alt) = items[seq as usize];
+                    frames.push(gcs.encode(&mission_item(
+                        seq,
+                        ll,
+                        alt,
+                        acceptance_radius_m as f32,
+                    )));
+                } else if resend {
+                    frames.push(gcs.encode(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                        count: items.len() as u16,
+                        target_system: 1,
+                        target_component: 1,
+                        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                        opaque_id: 0,
+                    })));
+                    sent_at = now;
+                }
+            }
+            Phase::Start if gcs.pending.is_none() || resend => {
+                frames.push(gcs.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]));
+                sent_at = now;
+            }
+            Phase::Arm if gcs.pending.is_none() || resend => {
+                frames.push(gcs.command(
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                ));
+                sent_at = now;
+            }
+            Phase::Takeoff if gcs.pending.is_none() || resend => {
+                frames.push(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]));
+                sent_at = now;
+            }
+            Phase::Offboard => {
+                frames.push(gcs.encode(&position_setpoint(&wp_ned[0])));
+                if gcs.pending.is_none() || resend {
+                    frames.push(gcs.command(
+                        MavCmd::MAV_CMD_DO_SET_MODE,
+                        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    ));
+                    sent_at = now;
+                }
+            }
+            Phase::Flying(i) if mode == FlyMode::Steps => {
+                frames.push(gcs.encode(&position_setpoint(&wp_ned[i])));
+            }
+            _ => {}
+        }
+        for f in &frames {
+            vehicle.receive(0, f, now);
+        }
+        let measured = truth.to_vehicle_state(plant.measures_servo());
+        let output = vehicle.tick(now, &measured)?;
+        loop {
+            let m = vehicle.transmit(&mut out);
+            if m == 0 {
+                break;
+            }
+            gcs.see(&out[..m]);
+        }
+        if let Some(text) = gcs.texts.iter().find(|t| t.starts_with("PANIC")) {
+            return Err(format!("the firmware panicked: {text}"));
+        }
+        let ned = Vector3::new(truth.pos.x, -truth.pos.y, -truth.pos.z);
+        let at = |i: usize| (ned - wp_ned[i]).norm();
+        phase = match phase {
+            Phase::Setup if gcs.take_ack(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) => match mode {
+                FlyMode::Smooth => {
+                    sent_at = 0;
+                    Phase::Upload
+                }
+                FlyMode::Steps => Phase::Arm,
+            },
+            Phase::Upload
+                if gcs
+                    .mission_acks
+                    .contains(&MavMissionResult::MAV_MISSION_ACCEPTED) =>
+            {
+                Phase::Start
+            }
+            Phase::Upload if !gcs.mission_acks.is_empty() => {
+                return Err(format!("upload refused: {:?}", gcs.mission_acks));
+            }
+            Phase::Start if gcs.take_ack(MavCmd::MAV_CMD_MISSION_START) => Phase::Flying(0),
+            Phase::Arm if gcs.take_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) => Phase::Takeoff,
+            Phase::Takeoff if gcs.take_ack(MavCmd::MAV_CMD_NAV_TAKEOFF) => Phase::Climb,
+            Phase::Climb if gcs.texts.iter().any(|t| t.contains("Takeoff complete")) => {
+                Phase::Offboard
+            }
+            Phase::Offboard if gcs.take_ack(MavCmd::MAV_CMD_DO_SET_MODE) => Phase::Flying(0),
+            Phase::Flying(i) => {
+                // Measure from the first pass by the first waypoint on (the takeoffs differ
+                // between the modes).
+                if measure_from.is_none() && at(0) <= acceptance_radius_m {
+                    measure_from = Some(now);
+                }
+                match mode {
+                    FlyMode::Smooth => {
+                        if gcs.mission_current.is_some_and(|(_, s)| s == 5) {
+                            end_us = now;
+                            Phase::Done
+                        } else {
+                            phase
+                        }
+                    }
+                    FlyMode::Steps => {
+                        let last = wps.len() - 1;
+                        if i < last && at(i) <= acceptance_radius_m {
+                            Phase::Flying(i + 1)
+                        } else if i == last && at(i) < 0.05 && truth.vel.norm() < 0.05 {
+                            end_us = now;
+                            Phase::Done
+                        } else {
+                            phase
+                        }
+                    }
+                }
+            }
+            p => p,
+        };
+        if measure_from.is_some() {
+            for (i, c) in closest.iter_mut().enumerate() {
+                *c = c.min(at(i));
+            }
+            max_speed = max_speed.max(truth.vel.norm());
+            if let Some(r) = gcs.reference.filter(|(ms, _)| *ms == (now / 1000) as u32) {
+                let e = truth.pos - r.1;
+                let e_ned = Vector3::new(e.x, -e.y, -e.z);
+                sq += e_ned.component_mul(&e_ned);
+                n += 1;
+                max_err = max_err.max(e.norm());
+            }
+        }
+        if phase == Phase::Done {
+            break;
+        }
+        let applied = if output.motors_on {
+            Actuation::from_command(&output.command, &params, thrust_max)
+        } else {
+            Actuation {
+                thrust: 0.0,
+                l_x: 0.0,
+                l_y: 0.0,
+                m_psi: 0.0,
+            }
+        };
+        let t = now as f64 * 1e-6;
+        for s in 0..substeps {
+            plant.step(&applied, t + s as f64 * h, h, &no_disturbance);
+        }
+        if !plant.state().is_finite() {
+            return Err(format!("the plant diverged at t = {t:.2} s"));
+        }
+    }
+    if phase != Phase::Done {
+        return Err(format!(
+            "the mission did not finish (stuck in {phase:?}; messages: {:?})",
+            gcs.texts
+        ));
+    }
+    let rmse = (sq / n.max(1) as f64).map(f64::sqrt);
+    let _ = ned_to_paper;
+    Ok(MissionFlight {
+        mission: kind,
+        mode,
+        plant: plant_kind,
+        acceptance_radius_m,
+        tracking_rmse_m: rmse.into(),
+        tracking_max_error_m: max_err,
+        largest_waypoint_distance_m: closest.iter().cloned().fold(0.0, f64::max),
+        closest_approach_m: closest,
+        duration_s: end_us.saturating_sub(measure_from.unwrap_or(0)) as f64 * 1e-6,
+        max_speed_m_s: max_speed,
+        wall_seconds: wall.elapsed().as_secs_f64(),
+    })
+}
