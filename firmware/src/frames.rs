@@ -110,9 +110,9 @@ const DEG_E7_PER_M: f32 = 1e7 * 180.0 / (core::f32::consts::PI * 6_371_000.0);
 
 impl GeoOrigin {
     fn cos_lat(&self) -> f32 {
-        use nalgebra::ComplexField;
+        // The project's f32 kernel: libm's cosf computes in f64, soft-float on the M4F.
         let lat0_rad = (self.lat_e7 as f32 * 1e-7).to_radians();
-        ComplexField::cos(lat0_rad).abs().max(1e-3)
+        crate::trig::cos(lat0_rad).abs().max(1e-3)
     }
 
     /// Latitude/longitude [1e-7 deg] of a local NED offset (north, east) [m].

@@ -629,7 +629,16 @@ impl Splits {
     }
 
     fn sorted(&mut self) -> &[f32] {
-        self.ts.sort_unstable_by(f32::total_cmp);
+        // Insertion sort: a handful of crossings, and a fraction of the flash of
+        // `sort_unstable` (4 KB of quicksort on the M4F).
+        let ts = &mut self.ts;
+        for i in 1..ts.len() {
+            let mut j = i;
+            while j > 0 && ts[j - 1].total_cmp(&ts[j]).is_gt() {
+                ts.swap(j - 1, j);
+                j -= 1;
+            }
+        }
         &self.ts
     }
 }
