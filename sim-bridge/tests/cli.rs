@@ -188,3 +188,43 @@ fn bad_arguments_name_the_argument_and_exit_2() {
         assert!(out.stdout.is_empty(), "{args:?} printed on stdout");
     }
 }
+
+#[test]
+fn mission_report_flies_both_ways_and_reports_per_waypoint() {
+    for mission in ["square", "zigzag"] {
+        let out = sim(&["mission", mission, "--acceptance-radius", "0.5", "--json"]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8(out.stdout).unwrap();
+        let flights: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("JSON line"))
+            .collect();
+        assert_eq!(flights.len(), 2, "smooth and steps: {text}");
+        for f in &flights {
+            let closest = f["closest_approach_m"].as_array().unwrap();
+            assert_eq!(closest.len(), if mission == "square" { 5 } else { 7 });
+            // Every waypoint passed within the radius plus the tracking error.
+            let worst = f["largest_waypoint_distance_m"].as_f64().unwrap();
+            assert!(
+                worst <= 0.5 + f["tracking_max_error_m"].as_f64().unwrap(),
+                "{f}"
+            );
+            for axis in f["tracking_rmse_m"].as_array().unwrap() {
+                assert!(axis.as_f64().unwrap() < 0.1, "{f}");
+            }
+        }
+        assert_eq!(flights[0]["mode"], "Smooth");
+        assert_eq!(flights[1]["mode"], "Steps");
+    }
+}
+
+#[test]
+fn mission_report_refuses_a_bad_radius_naming_it() {
+    let out = sim(&["mission", "square", "--acceptance-radius", "-1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--acceptance-radius"));
+}
