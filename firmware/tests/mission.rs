@@ -786,8 +786,19 @@ fn a_predicted_fence_breach_stops_inside_and_holds() {
     g.ticks(800);
     // A position setpoint outside is refused.
     let before = g.node.stats().setpoints_rejected;
+    g.inbox.clear();
     g.setpoint_ned(15.0, 0.0, -2.5, 0.0);
     assert_eq!(g.node.stats().setpoints_rejected, before + 1);
+    let refused = g.messages(|m| match m {
+        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
+        _ => None,
+    });
+    assert_eq!(
+        refused,
+        vec!["Setpoint refused: outside the geofence".to_string()]
+    );
+    // ... and it is no proof of life for OFFBOARD.
+    assert_eq!(g.set_mode(6, 0), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
     let vel = |g: &mut Gcs| {
         g.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
             SET_POSITION_TARGET_LOCAL_NED_DATA {

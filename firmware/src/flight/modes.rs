@@ -817,6 +817,12 @@ impl FlightManager {
     pub fn offboard_setpoint(&mut self, now_us: u64, sp: OffboardSetpoint) -> Result<(), Refusal> {
         if let Err(e) = self.check_setpoint(&sp) {
             self.rejected = self.rejected.saturating_add(1);
+            if e == Refusal::OutsideFence {
+                // The client now wants to go outside: the setpoint it sent before must not be
+                // taken as proof of life (entering OFFBOARD needs a new valid one; in OFFBOARD
+                // the loss failsafe follows).
+                self.last_setpoint = None;
+            }
             return Err(e);
         }
         self.last_setpoint = Some((sp, now_us, self.link_now_us));

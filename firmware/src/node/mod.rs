@@ -14,9 +14,7 @@ mod setpoint;
 pub mod telemetry;
 
 use crate::control::{Command, Controller, SatFlags, TickOutput, VehicleState};
-use crate::flight::{
-    FenceAction, FlightEvent, FlightManager, FlightMode, FlightOutput,
-};
+use crate::flight::{FenceAction, FlightEvent, FlightManager, FlightMode, FlightOutput};
 use crate::link::{Encoder, Frame, OutQueue, Parser, ParserStats, Priority};
 use crate::mission::fence::Fence;
 use crate::mission::protocol::MissionService;
@@ -104,6 +102,8 @@ pub struct Node<const Q: usize = 32> {
     link_now_us: Option<u64>,
     /// Mission, fence and rally plans and their transfers.
     missions: MissionService,
+    /// When a refused setpoint was last reported (STATUSTEXT at most 1 Hz).
+    last_refusal_text_us: Option<u64>,
 }
 
 impl Node {
@@ -152,6 +152,7 @@ impl<const Q: usize> Node<Q> {
             hil_state: None,
             link_now_us: None,
             missions: MissionService::new(),
+            last_refusal_text_us: None,
         }
     }
 

@@ -83,12 +83,23 @@ impl<const Q: usize> Node<Q> {
         if !self.for_us(p[50], p[51]) {
             return;
         }
-        let accepted = match decode(p) {
-            Ok((_, _, sp)) => self.flight.offboard_setpoint(self.now_us, sp).is_ok(),
-            Err(_) => false,
+        let result = match decode(p) {
+            Ok((_, _, sp)) => self.flight.offboard_setpoint(self.now_us, sp),
+            Err(_) => Err(crate::flight::Refusal::InvalidSetpoint),
         };
-        if !accepted {
+        if let Err(e) = result {
             self.stats.setpoints_rejected = self.stats.setpoints_rejected.wrapping_add(1);
+            // A stream of refused setpoints says so once a second, not at the stream's rate.
+            let quiet = self
+                .last_refusal_text_us
+                .is_some_and(|t| self.now_us.saturating_sub(t) < 1_000_000);
+            if e == crate::flight::Refusal::OutsideFence && !quiet {
+                self.last_refusal_text_us = Some(self.now_us);
+                self.status_text(
+                    smh_dialect::smh::MavSeverity::MAV_SEVERITY_WARNING,
+                    "Setpoint refused: outside the geofence",
+                );
+            }
         }
     }
 }
