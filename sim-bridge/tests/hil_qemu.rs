@@ -274,3 +274,47 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop() {
     );
     assert!(report.ticks > 0 && report.datagrams_in > 0 && report.datagrams_out > 0);
 }
+
+#[test]
+fn a_mission_flown_on_the_board_matches_sitl() {
+    use sim_bridge::mission_report::{fly_mission, FlyMode, MissionKind};
+    use sim_bridge::scenario::PlantKind;
+    let _one = serial_test();
+    let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
+    let s = fly_mission(
+        &mut sitl,
+        MissionKind::Zigzag,
+        FlyMode::Smooth,
+        PlantKind::Paper,
+        1.0,
+    )
+    .expect("SITL mission");
+    let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    let h = fly_mission(
+        &mut hil,
+        MissionKind::Zigzag,
+        FlyMode::Smooth,
+        PlantKind::Paper,
+        1.0,
+    )
+    .unwrap_or_else(|e| panic!("HIL mission: {e}"));
+    eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
+    assert!(
+        (h.duration_s - s.duration_s).abs() <= 0.011,
+        "{h:?} vs {s:?}"
+    );
+    for axis in 0..3 {
+        let (a, b) = (h.tracking_rmse_m[axis], s.tracking_rmse_m[axis]);
+        assert!(
+            (a - b).abs() <= 0.05 * b.max(1e-3),
+            "axis {axis}: HIL {a} vs SITL {b}"
+        );
+    }
+    for (a, b) in h.closest_approach_m.iter().zip(&s.closest_approach_m) {
+        assert!(
+            (a - b).abs() <= 0.01,
+            "closest approach HIL {a} vs SITL {b}"
+        );
+    }
+}

@@ -260,6 +260,18 @@ fn bench_sin_cos(cal: &Calibration) -> (u64, u64) {
     )
 }
 
+/// Builds the node into its static slot. Not inlined: the value is built on the stack and
+/// copied (about 23 KB), and in `main`, which never returns, that temporary would hold its
+/// stack for good; here it is freed when the call returns.
+#[inline(never)]
+fn init_node(slot: &'static mut core::mem::MaybeUninit<BoardNode>) -> &'static mut BoardNode {
+    slot.write(BoardNode::with_queue(
+        SYSID,
+        GeoOrigin::default(),
+        Settings::default(),
+    ))
+}
+
 #[entry]
 fn main() -> ! {
     paint_stack();
@@ -289,15 +301,8 @@ fn main() -> ! {
     named(&mut uart, &mut enc, 0, b"LIBM_SC", libm_sc);
     named(&mut uart, &mut enc, 0, b"TRIG_SC", trig_sc);
 
-    // SAFETY: `main` runs once and never returns: this is the only reference to NODE. The node
-    // is written in place into static RAM.
-    let node: &'static mut BoardNode = unsafe {
-        (*core::ptr::addr_of_mut!(NODE)).write(BoardNode::with_queue(
-            SYSID,
-            GeoOrigin::default(),
-            Settings::default(),
-        ))
-    };
+    // SAFETY: `main` runs once and never returns: this is the only reference to NODE.
+    let node: &'static mut BoardNode = unsafe { init_node(&mut *core::ptr::addr_of_mut!(NODE)) };
     named(
         &mut uart,
         &mut enc,

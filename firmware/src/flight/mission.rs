@@ -103,16 +103,14 @@ struct Section {
     end: SectionEnd,
 }
 
-// A section (its path) is the large variant; there is no heap to box it, and one phase
-// exists per vehicle.
-#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 enum Phase {
     /// Waiting to be flown (disarmed, paused or just entered).
     Idle,
     /// Braking to rest before planning from the reference.
     Brake,
-    Section(Section),
+    /// Flying [`MissionRun::section`].
+    Section,
     /// Holding until the time (None: until told), then item `next`.
     Hold {
         until_us: Option<u64>,
@@ -126,9 +124,7 @@ enum Phase {
         seq: u16,
     },
     /// Descending to land (item `seq`).
-    Landing {
-        seq: u16,
-    },
+    Landing { seq: u16 },
     /// Complete (holding) or handed over.
     Done,
 }
@@ -136,6 +132,9 @@ enum Phase {
 /// The mission's execution state, kept by the flight manager.
 #[derive(Clone, Debug)]
 pub struct MissionRun {
+    /// The section being flown (in `Phase::Section`). Kept here and planned in place: a path
+    /// is 3.6 KB, and the board's stack is small.
+    section: Section,
     current: u16,
     state: MissionState,
     phase: Phase,
@@ -151,6 +150,13 @@ pub struct MissionRun {
 impl Default for MissionRun {
     fn default() -> Self {
         MissionRun {
+            section: Section {
+                path: Path::EMPTY,
+                start_us: 0,
+                events: Vec::new(),
+                fired: 0,
+                end: SectionEnd::Complete,
+            },
             current: 0,
             state: MissionState::NoMission,
             phase: Phase::Idle,
@@ -420,7 +426,8 @@ impl MissionRun {
                     c.shaper.step();
                     return None;
                 }
-                Phase::Section(s) => {
+                Phase::Section => {
+                    let s = &mut self.section;
                     let elapsed = c.now_us.saturating_sub(s.start_us);
                     let duration = s.path.duration_us();
                     let t = elapsed.min(duration);
@@ -604,14 +611,14 @@ impl MissionRun {
                     acceptance_radius_m: c.params.acceptance_radius_m,
                     speed_m_s: c.params.cruise_m_s,
                 };
-                if let Ok(path) = Path::plan(here, &[point], &self.limits(c.params)) {
-                    self.phase = Phase::Section(Section {
-                        path,
-                        start_us: c.now_us,
-                        events: Vec::new(),
-                        fired: 0,
-                        end: SectionEnd::Continue(self.current),
-                    });
+                let limits = self.limits(c.params);
+                let s = &mut self.section;
+                if s.path.plan_into(here, &[point], &limits).is_ok() {
+                    s.start_us = c.now_us;
+                    s.events.clear();
+                    s.fired = 0;
+                    s.end = SectionEnd::Continue(self.current);
+                    self.phase = Phase::Section;
                     return None;
                 }
             }
@@ -672,8 +679,8 @@ impl MissionRun {
             }
             _ => {
                 match self.plan_section(c, input, here) {
-                    Some(s) => self.phase = Phase::Section(s),
-                    None => {
+                    true => self.phase = Phase::Section,
+                    false => {
                         // Nothing to fly from here (should not happen: items are validated).
                         self.reach(seq);
                         self.set_current(seq + 1);
@@ -686,14 +693,16 @@ impl MissionRun {
     }
 
     /// Walks the items from `current` and plans the section's path (see the module doc).
-    fn plan_section(&self, c: &Ctx, input: &MissionInput, start: Vector3<f32>) -> Option<Section> {
+    fn plan_section(&mut self, c: &Ctx, input: &MissionInput, start: Vector3<f32>) -> bool {
         let items = input.items;
         let p = c.params;
         let mut k = self.current as usize;
         let mut jumps = self.jumps;
         let mut cruise = self.cruise;
         let mut points: Vec<PathPoint, MAX_PATH_POINTS> = Vec::new();
-        let mut events: Vec<(Anchor, SectionEvent), 48> = Vec::new();
+        let limits = self.limits(p);
+        let events = &mut self.section.events;
+        events.clear();
         let mut end = SectionEnd::Complete;
         let mut last = start;
         for _ in 0..(4 * MISSION_CAPACITY) {
@@ -823,13 +832,10 @@ impl MissionRun {
                 speed_m_s: p.cruise_m_s,
             });
         }
-        let path = Path::plan(start, &points, &self.limits(p)).ok()?;
-        Some(Section {
-            path,
-            start_us: c.now_us,
-            events,
-            fired: 0,
-            end,
-        })
+        let s = &mut self.section;
+        s.start_us = c.now_us;
+        s.fired = 0;
+        s.end = end;
+        s.path.plan_into(start, &points, &limits).is_ok()
     }
 }

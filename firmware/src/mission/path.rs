@@ -214,6 +214,14 @@ struct Piece {
 }
 
 impl Piece {
+    const ZERO: Piece = Piece {
+        t0_us: 0,
+        dur_us: 0,
+        p0: Vector3::new(0.0, 0.0, 0.0),
+        v0: Vector3::new(0.0, 0.0, 0.0),
+        v1: Vector3::new(0.0, 0.0, 0.0),
+    };
+
     fn sample(&self, elapsed_us: u64) -> PathSample {
         let big_t = us_to_s(self.dur_us);
         let t = us_to_s(elapsed_us.min(self.dur_us));
@@ -269,12 +277,58 @@ struct Leg {
 }
 
 impl Path {
+    /// A path of no pieces: rest at the origin.
+    pub const EMPTY: Path = Path {
+        pieces: [Piece::ZERO; MAX_PATH_PIECES],
+        n_pieces: 0,
+        passed_us: [0; MAX_PATH_POINTS],
+        corner_m: [0.0; MAX_PATH_POINTS],
+        n_points: 0,
+        end: Vector3::new(0.0, 0.0, 0.0),
+        duration_us: 0,
+    };
+
     /// Plans from rest at `start` through `points` (ending at rest at the last one).
     pub fn plan(
         start: Vector3<f32>,
         points: &[PathPoint],
         limits: &PathLimits,
     ) -> Result<Path, PathError> {
+        let mut path = Path::EMPTY;
+        path.plan_into(start, points, limits)?;
+        Ok(path)
+    }
+
+    /// [`Path::plan`] written in place (a path is 3.6 KB: the flight controller plans into its
+    /// own slot rather than through copies on a small stack). On an error `self` is left
+    /// empty.
+    #[inline(never)]
+    pub fn plan_into(
+        &mut self,
+        start: Vector3<f32>,
+        points: &[PathPoint],
+        limits: &PathLimits,
+    ) -> Result<(), PathError> {
+        self.n_pieces = 0;
+        self.n_points = 0;
+        self.duration_us = 0;
+        self.end = start;
+        let r = self.plan_checked(start, points, limits);
+        if r.is_err() {
+            self.n_pieces = 0;
+            self.n_points = 0;
+            self.duration_us = 0;
+            self.end = start;
+        }
+        r
+    }
+
+    fn plan_checked(
+        &mut self,
+        start: Vector3<f32>,
+        points: &[PathPoint],
+        limits: &PathLimits,
+    ) -> Result<(), PathError> {
         if points.is_empty() {
             return Err(PathError::Empty);
         }
@@ -429,15 +483,13 @@ impl Path {
         }
 
         // Pieces.
-        let mut path = Path {
-            pieces: [Piece::default(); MAX_PATH_PIECES],
-            n_pieces: 0,
-            passed_us: [0; MAX_PATH_POINTS],
-            corner_m: [0.0; MAX_PATH_POINTS],
-            n_points: points.len(),
-            end: vx[nv - 1].pos,
-            duration_us: 0,
-        };
+        let path = self;
+        path.n_pieces = 0;
+        path.passed_us = [0; MAX_PATH_POINTS];
+        path.corner_m = [0.0; MAX_PATH_POINTS];
+        path.n_points = points.len();
+        path.end = vx[nv - 1].pos;
+        path.duration_us = 0;
         let mut passed = [0u64; NV_MAX];
         let mut t = 0u64;
         for j in 1..nv {
@@ -482,7 +534,7 @@ impl Path {
             path.passed_us[k] = passed[j];
             path.corner_m[k] = if fly[j] { 0.375 * d[j] * sh[j] } else { 0.0 };
         }
-        Ok(path)
+        Ok(())
     }
 
     /// Appends a piece unless it lasts no time.

@@ -227,8 +227,16 @@ impl<const Q: usize> Node<Q> {
             cmd::SMH_FLY_TRAJECTORY => self.fly_trajectory(p),
             cmd::MISSION_START => {
                 // p1: first item (NaN / -1: the current one); p2 (last item) is not used.
+                if self.missions.plans().mission.is_empty() {
+                    // Refused with its reason ("no valid mission") before p1 is looked at.
+                    return self.start_mission();
+                }
                 if let Some(first) = optional(p[0])?.filter(|f| *f >= 0.0) {
                     if !is_whole(first) || !self.flight.set_mission_current(first as u16, false) {
+                        self.status_text(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            "Denied: mission item out of range",
+                        );
                         return Err(CmdResult::Denied);
                     }
                 }
