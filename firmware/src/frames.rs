@@ -9,13 +9,18 @@ use crate::control::wrap_pi;
 use crate::model::{self, Trig};
 use nalgebra::Vector3;
 
-/// A position or velocity: paper (x, y, z) -> NED (x, -y, -z). Its own inverse.
-pub fn ned_from_paper(v: &Vector3<f32>) -> Vector3<f32> {
+/// A position or velocity: paper (x, y, z) -> NED (x, -y, -z). Its own inverse. Generic so
+/// the f64 simulator side converts through the same function as the f32 vehicle.
+pub fn ned_from_paper<T: nalgebra::Scalar + Copy + core::ops::Neg<Output = T>>(
+    v: &Vector3<T>,
+) -> Vector3<T> {
     Vector3::new(v.x, -v.y, -v.z)
 }
 
 /// A position or velocity: NED -> paper. The same map as [`ned_from_paper`].
-pub fn paper_from_ned(v: &Vector3<f32>) -> Vector3<f32> {
+pub fn paper_from_ned<T: nalgebra::Scalar + Copy + core::ops::Neg<Output = T>>(
+    v: &Vector3<T>,
+) -> Vector3<T> {
     ned_from_paper(v)
 }
 

@@ -319,10 +319,7 @@ fn a_missing_item_is_requested_again_every_250_ms_then_abandoned_after_5_s() {
     g.ticks(400);
     assert_eq!(acks(&g).len(), 1);
     assert_eq!(acks(&g)[0].mavtype, MavMissionResult::MAV_MISSION_ERROR);
-    let texts = g.messages(|m| match m {
-        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
-        _ => None,
-    });
+    let texts = texts(&g);
     assert!(texts.iter().any(|t| t.contains("timeout")), "{texts:?}");
     // The old plan is in force and downloadable.
     assert_eq!(g.node.missions().plans().mission.opaque_id, old);
@@ -487,6 +484,13 @@ fn capacity_count_zero_busy_and_repeated_last_item() {
     }));
     assert_eq!(acks(&g)[0].mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
     assert!(g.node.missions().plans().rally.is_empty());
+}
+
+fn texts(g: &Gcs) -> Vec<String> {
+    g.messages(|m| match m {
+        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
+        _ => None,
+    })
 }
 
 fn mission_current(g: &Gcs) -> Vec<MISSION_CURRENT_DATA> {
@@ -789,10 +793,7 @@ fn a_predicted_fence_breach_stops_inside_and_holds() {
     g.inbox.clear();
     g.setpoint_ned(15.0, 0.0, -2.5, 0.0);
     assert_eq!(g.node.stats().setpoints_rejected, before + 1);
-    let refused = g.messages(|m| match m {
-        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
-        _ => None,
-    });
+    let refused = texts(&g);
     assert_eq!(
         refused,
         vec!["Setpoint refused: outside the geofence".to_string()]
@@ -824,10 +825,7 @@ fn a_predicted_fence_breach_stops_inside_and_holds() {
     }
     assert!(max_north <= 10.0, "stopped inside the fence: {max_north}");
     assert!(max_north > 8.0, "but not far from it: {max_north}");
-    let texts = g.messages(|m| match m {
-        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
-        _ => None,
-    });
+    let texts = texts(&g);
     assert!(
         texts.iter().any(|t| t.starts_with("Geofence breach")),
         "{texts:?}"
@@ -861,10 +859,7 @@ fn link_loss_takes_nav_dll_act_after_com_dl_loss_t() {
     assert_eq!(g.custom_mode(), MODE_HOLD, "heartbeats: no failsafe");
     g.inbox.clear();
     g.ticks(250);
-    let texts = g.messages(|m| match m {
-        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
-        _ => None,
-    });
+    let texts = texts(&g);
     assert!(
         texts.iter().any(|t| t.contains("data link lost")),
         "{texts:?}"

@@ -678,16 +678,7 @@ pub fn fly_helix(vehicle: &mut dyn Vehicle, segment_s: f64) -> Result<HelixFligh
                 });
             }
         }
-        let applied = if output.motors_on {
-            Actuation::from_command(&output.command, &params, thrust_max)
-        } else {
-            Actuation {
-                thrust: 0.0,
-                l_x: 0.0,
-                l_y: 0.0,
-                m_psi: 0.0,
-            }
-        };
+        let applied = Actuation::from_output(&output, &params, thrust_max);
         let t = now as f64 * 1e-6;
         for s in 0..substeps {
             plant.step(&applied, t + s as f64 * h, h, &no_disturbance);

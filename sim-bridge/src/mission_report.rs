@@ -15,7 +15,7 @@ use crate::plant::{Actuation, Disturbance, Plant, TrueState};
 use crate::scenario::{make_plant, PlantKind, CONTROL_PERIOD_US};
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
-use smh_firmware::frames::GeoOrigin;
+use smh_firmware::frames::{self, GeoOrigin};
 use smh_firmware::Params;
 
 /// A built-in test mission.
@@ -75,10 +75,6 @@ pub struct MissionFlight {
     pub duration_s: f64,
     pub max_speed_m_s: f64,
     pub wall_seconds: f64,
-}
-
-fn ned_to_paper(v: &Vector3<f64>) -> Vector3<f64> {
-    Vector3::new(v.x, -v.y, -v.z)
 }
 
 fn mission_item(seq: u16, ll: (i32, i32), alt: f32, radius: f32) -> MavMessage {
@@ -253,7 +249,7 @@ pub fn fly_mission(
         if let Some(text) = gcs.texts.iter().find(|t| t.starts_with("PANIC")) {
             return Err(format!("the firmware panicked: {text}"));
         }
-        let ned = Vector3::new(truth.pos.x, -truth.pos.y, -truth.pos.z);
+        let ned = frames::ned_from_paper(&truth.pos);
         let at = |i: usize| (ned - wp_ned[i]).norm();
         phase = match phase {
             Phase::Setup if gcs.take_ack(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) => match mode {
@@ -317,7 +313,7 @@ pub fn fly_mission(
             max_speed = max_speed.max(truth.vel.norm());
             if let Some(r) = gcs.reference.filter(|(ms, _)| *ms == (now / 1000) as u32) {
                 let e = truth.pos - r.1;
-                let e_ned = Vector3::new(e.x, -e.y, -e.z);
+                let e_ned = frames::ned_from_paper(&e);
                 sq += e_ned.component_mul(&e_ned);
                 n += 1;
                 max_err = max_err.max(e.norm());
@@ -326,16 +322,7 @@ pub fn fly_mission(
         if phase == Phase::Done {
             break;
         }
-        let applied = if output.motors_on {
-            Actuation::from_command(&output.command, &params, thrust_max)
-        } else {
-            Actuation {
-                thrust: 0.0,
-                l_x: 0.0,
-                l_y: 0.0,
-                m_psi: 0.0,
-            }
-        };
+        let applied = Actuation::from_output(&output, &params, thrust_max);
         let t = now as f64 * 1e-6;
         for s in 0..substeps {
             plant.step(&applied, t + s as f64 * h, h, &no_disturbance);
@@ -351,7 +338,6 @@ pub fn fly_mission(
         ));
     }
     let rmse = (sq / n.max(1) as f64).map(f64::sqrt);
-    let _ = ned_to_paper;
     Ok(MissionFlight {
         mission: kind,
         mode,

@@ -41,6 +41,24 @@ impl Actuation {
             m_psi: cmd.m_psi as f64,
         }
     }
+    /// What the plant gets from the vehicle's output: the command while the motors run, the
+    /// rotor off and the masses centred otherwise.
+    pub fn from_output(
+        out: &smh_firmware::node::ActuatorOutput,
+        params: &Params<f64>,
+        thrust_max: f64,
+    ) -> Self {
+        if out.motors_on {
+            Actuation::from_command(&out.command, params, thrust_max)
+        } else {
+            Actuation {
+                thrust: 0.0,
+                l_x: 0.0,
+                l_y: 0.0,
+                m_psi: 0.0,
+            }
+        }
+    }
 }
 
 /// True state in the paper frame (z up): what the logs and metrics use.

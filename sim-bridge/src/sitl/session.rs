@@ -211,16 +211,7 @@ pub fn run(
             &mut watch,
             &mut report,
         );
-        let applied = if output.motors_on {
-            Actuation::from_command(&output.command, &params, thrust_max)
-        } else {
-            Actuation {
-                thrust: 0.0,
-                l_x: 0.0,
-                l_y: 0.0,
-                m_psi: 0.0,
-            }
-        };
+        let applied = Actuation::from_output(&output, &params, thrust_max);
         let record = tick_record(
             now_us,
             truth,
