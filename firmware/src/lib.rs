@@ -10,16 +10,16 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
-pub mod control;
 pub mod flight;
 pub mod frames;
 pub mod link;
-pub mod mission;
-pub mod model;
+/// The control core and the mission service are crates of their own, so a board can build the
+/// per-tick maths for speed and the rest for size.
+pub use smh_control::{control, model, trajectory, trig};
+/// The mission service (plan stores, protocol, paths, geofence).
+pub use smh_mission as mission;
 pub mod node;
 pub mod params;
-pub mod trajectory;
-pub mod trig;
 
 pub use control::{
     Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags, TickOutput,

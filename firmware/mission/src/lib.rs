@@ -1,12 +1,15 @@
 //! The mission service: plans (mission, geofence, rally points) held in fixed-capacity stores,
 //! the MAVLink mission protocol that uploads and downloads them ([`protocol`]), and the pieces
 //! the flight manager uses to fly them: smooth paths through waypoints ([`path`]) and fence checks
-//! ([`fence`]); the sequencer that flies a mission is [`crate::flight::mission`].
+//! ([`fence`]); the sequencer that flies a mission is `smh_firmware::flight::mission`, and the
+//! core re-exports this crate as `smh_firmware::mission`.
 //!
 //! What the clients send and expect: `shared/design/mission-protocol.md`. Items are stored as
 //! the wire carried them (so a download returns exactly what was uploaded) and validated once,
 //! when they arrive ([`check_item`]); a plan is checked whole before it replaces the old one
 //! ([`check_plan`]).
+#![no_std]
+#![forbid(unsafe_code)]
 
 pub mod fence;
 pub mod path;
@@ -299,8 +302,9 @@ fn optional(v: f32, e: MissionResult) -> Result<Option<f32>, MissionResult> {
     }
 }
 
+/// A finite value without a fractional part (no_std has no `f32::fract`).
 fn whole(v: f32) -> bool {
-    crate::params::is_whole(v)
+    v.is_finite() && v.abs() < 9.0e15 && v == (v as i64) as f32
 }
 
 /// Checks latitude/longitude [1e-7 deg] and the altitude of a position item.
