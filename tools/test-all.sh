@@ -33,6 +33,7 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 "$venv/bin/python" -m pytest -q tests/python
 
-echo "== python tests against HIL (the pymavlink flow and the mission tests, unchanged, against the M4F image in QEMU)"
+echo "== python tests against HIL (the pymavlink flow and the mission tests of pymavlink, MAVSDK and MAVProxy, unchanged, against the M4F image in QEMU)"
 SMH_VEHICLE=hil "$venv/bin/python" -m pytest -q tests/python/test_sitl_pymavlink.py \
-    tests/python/test_mission_pymavlink.py
+    tests/python/test_mission_pymavlink.py tests/python/test_mission_mavsdk.py \
+    tests/python/test_mission_mavproxy.py
