@@ -160,20 +160,6 @@ impl MissionService {
         core::mem::take(&mut self.changed)
     }
 
-    /// Installs a plan directly (persistent storage, tests); checked like an upload.
-    pub fn install(&mut self, t: MissionType, items: &[Item]) -> Result<(), MissionResult> {
-        if items.len() > t.capacity() {
-            return Err(MissionResult::NoSpace);
-        }
-        for it in items {
-            check_item(t, it)?;
-        }
-        check_plan(t, items)?;
-        self.plans.replace(t, items);
-        self.changed[t.index()] = true;
-        Ok(())
-    }
-
     fn ack(t_raw: u8, result: MissionResult, opaque_id: u32, to: Partner) -> Out {
         Out::Ack {
             t_raw,

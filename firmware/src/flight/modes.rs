@@ -516,14 +516,26 @@ impl FlightManager {
     /// that bug), and a client pacing itself on the vehicle's clock must not either.
     fn offboard_fresh(&self, now_us: u64) -> bool {
         let limit = self.params.offboard_loss_timeout_us;
-        self.last_setpoint.is_some_and(|(_, t, link_t)| {
-            let on_flight_clock = now_us.saturating_sub(t) <= limit;
-            let on_link_clock = match (self.link_now_us, link_t) {
-                (Some(now), Some(t)) => now.saturating_sub(t) <= limit,
-                _ => false,
-            };
-            on_flight_clock || on_link_clock
-        })
+        self.last_setpoint
+            .is_some_and(|(_, t, link_t)| self.fresh_on_either_clock(now_us, t, link_t, limit))
+    }
+
+    /// Whether something received at `t_us` on the flight clock (and `link_t_us` on the link
+    /// clock) is at most `limit_us` old on either clock: the rule of the offboard and the GCS
+    /// link watchdogs.
+    fn fresh_on_either_clock(
+        &self,
+        now_us: u64,
+        t_us: u64,
+        link_t_us: Option<u64>,
+        limit_us: u64,
+    ) -> bool {
+        let on_flight_clock = now_us.saturating_sub(t_us) <= limit_us;
+        let on_link_clock = match (self.link_now_us, link_t_us) {
+            (Some(now), Some(t)) => now.saturating_sub(t) <= limit_us,
+            _ => false,
+        };
+        on_flight_clock || on_link_clock
     }
 
     /// Sets the link clock [us, monotonic]: the clock the clients' setpoint streams run on, when
@@ -908,6 +920,8 @@ impl FlightManager {
     /// from the current item (taking off first on the ground).
     pub fn start_mission(&mut self, now_us: u64, input: &MissionInput) -> Result<(), Refusal> {
         let _ = now_us;
+        // Only note the plan: a new plan here must not pass through Hold as the tick's sync
+        // does (the mode is about to be set anyway).
         self.mission
             .sync_plan(input.opaque_id, input.items.len() as u16);
         mission::feasible(input, &self.home, &self.params, &self.fence).map_err(|e| match e {
@@ -1172,13 +1186,7 @@ impl FlightManager {
         if self.link_lost || self.params.link_loss_action == LinkLossAction::Off {
             return;
         }
-        let limit = self.params.link_loss_timeout_us;
-        let fresh_flight = now_us.saturating_sub(t) <= limit;
-        let fresh_link = match (self.link_now_us, link_t) {
-            (Some(now), Some(t)) => now.saturating_sub(t) <= limit,
-            _ => false,
-        };
-        if fresh_flight || fresh_link {
+        if self.fresh_on_either_clock(now_us, t, link_t, self.params.link_loss_timeout_us) {
             return;
         }
         self.link_lost = true;

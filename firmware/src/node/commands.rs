@@ -302,23 +302,13 @@ impl<const Q: usize> Node<Q> {
 
     /// Tells the flight manager which mission is in force (before a mission command).
     pub(super) fn sync_mission(&mut self) {
-        let plan = &self.missions.plans().mission;
-        let input = crate::flight::MissionInput {
-            items: &plan.items,
-            opaque_id: plan.opaque_id,
-            origin: self.origin,
-        };
+        let input = Self::mission_input(&self.missions, self.origin);
         self.flight.sync_mission(&input);
     }
 
     /// AUTO.MISSION with the mission in force (refusals explained in a STATUSTEXT).
     fn start_mission(&mut self) -> Result<(), CmdResult> {
-        let plan = &self.missions.plans().mission;
-        let input = crate::flight::MissionInput {
-            items: &plan.items,
-            opaque_id: plan.opaque_id,
-            origin: self.origin,
-        };
+        let input = Self::mission_input(&self.missions, self.origin);
         let r = self.flight.start_mission(self.now_us, &input);
         self.flight_result(r)
     }

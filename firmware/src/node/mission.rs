@@ -7,8 +7,11 @@
 #![allow(deprecated)]
 
 use super::{f32_at, Node, COMP_ID};
+use crate::flight::MissionInput;
+use crate::frames::GeoOrigin;
 use crate::link::{Frame, Priority, MAX_FRAME_LEN};
 use crate::mission::fence::{self, Fence, ZoneKind};
+use crate::mission::protocol::MissionService;
 use crate::mission::protocol::{Out, Partner, Replies};
 use crate::mission::{cmd, frame, Item, MissionType};
 use nalgebra::{Vector2, Vector3};
@@ -231,6 +234,20 @@ impl<const Q: usize> Node<Q> {
             let _ = points.push(Vector3::new(x, y, z));
         }
         self.flight.set_rally_points(&points);
+    }
+
+    /// The mission in force as the flight manager takes it. A free function of the two fields
+    /// (not a method) so the caller can lend it while it borrows the flight manager mutably.
+    pub(super) fn mission_input<'a>(
+        missions: &'a MissionService,
+        origin: GeoOrigin,
+    ) -> MissionInput<'a> {
+        let plan = &missions.plans().mission;
+        MissionInput {
+            items: &plan.items,
+            opaque_id: plan.opaque_id,
+            origin,
+        }
     }
 
     /// After the flight manager's tick: MISSION_ITEM_REACHED for each reached item,

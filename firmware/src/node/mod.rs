@@ -287,12 +287,7 @@ impl<const Q: usize> Node<Q> {
         let now = self.now_us;
         self.state = *state;
         self.mission_tick();
-        let plan = &self.missions.plans().mission;
-        let input = crate::flight::MissionInput {
-            items: &plan.items,
-            opaque_id: plan.opaque_id,
-            origin: self.origin,
-        };
+        let input = Self::mission_input(&self.missions, self.origin);
         let out = self.flight.update_with(now, state, Some(&input));
         for e in out.events.iter() {
             self.report_event(e);
