@@ -11,14 +11,14 @@ fail=0
 #    mutable statics. (`forbid(unsafe_code)` in lib.rs backs the unsafe rule up.)
 pattern='cortex_m|cortex-m|panic_|#\[entry\]|#\[exception\]|#\[interrupt\]|#\[panic_handler\]|\bunsafe\b|static mut|embedded_hal|smh_board'
 # Comment lines (docs may say "no `unsafe`") do not count.
-if hits=$(grep -rnE "$pattern" firmware/src firmware/control/src firmware/mission/src | grep -vE '^[^:]+:[0-9]+:[[:space:]]*//'); then
+if hits=$(grep -rnE "$pattern" firmware/src firmware/control/src firmware/estimator/src firmware/mission/src | grep -vE '^[^:]+:[0-9]+:[[:space:]]*//'); then
     echo "check-boundary: board-specific code in firmware/src:"
     echo "$hits"
     fail=1
 fi
 
 # 2. Manifest: the core's own dependencies.
-if grep -nE '^(cortex-m|cortex-m-rt|panic-|embedded-hal|smh-board)' firmware/Cargo.toml firmware/control/Cargo.toml firmware/mission/Cargo.toml; then
+if grep -nE '^(cortex-m|cortex-m-rt|panic-|embedded-hal|smh-board)' firmware/Cargo.toml firmware/control/Cargo.toml firmware/estimator/Cargo.toml firmware/mission/Cargo.toml; then
     echo "check-boundary: firmware/Cargo.toml depends on a board crate"
     fail=1
 fi

@@ -149,3 +149,40 @@ impl GeoOrigin {
         alt_m - self.alt_mm as f32 * 1e-3
     }
 }
+
+/// A body vector (angular rate, specific force, magnetic field): FRD (HIL_SENSOR) -> the
+/// paper's FLU body, `(x, -y, -z)`. Its own inverse.
+pub fn flu_from_frd<T: nalgebra::Scalar + Copy + core::ops::Neg<Output = T>>(
+    v: &Vector3<T>,
+) -> Vector3<T> {
+    Vector3::new(v.x, -v.y, -v.z)
+}
+
+/// A body vector: FLU -> FRD. The same map as [`flu_from_frd`].
+pub fn frd_from_flu<T: nalgebra::Scalar + Copy + core::ops::Neg<Output = T>>(
+    v: &Vector3<T>,
+) -> Vector3<T> {
+    flu_from_frd(v)
+}
+
+/// The NED/FRD attitude quaternion `(w, x, y, z)` (ATT_POS_MOCAP, ODOMETRY) of paper Euler
+/// angles: ZYX with roll = phi, pitch = -theta, yaw = -psi.
+pub fn ned_quat_from_paper(eta: &Vector3<f32>) -> [f32; 4] {
+    let half = |a: f32| (crate::trig::sin(0.5 * a), crate::trig::cos(0.5 * a));
+    let (sr, cr) = half(eta.x);
+    let (sp, cp) = half(-eta.y);
+    let (sy, cy) = half(-eta.z);
+    [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+}
+
+/// The paper yaw `psi` of an NED/FRD attitude quaternion `(w, x, y, z)`.
+pub fn paper_yaw_from_ned_quat(q: &[f32; 4]) -> f32 {
+    let [w, x, y, z] = *q;
+    let yaw_ned = nalgebra::RealField::atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z));
+    paper_yaw_from_ned(yaw_ned)
+}

@@ -16,6 +16,8 @@ pub mod link;
 /// The control core and the mission service are crates of their own, so a board can build the
 /// per-tick maths for speed and the rest for size.
 pub use smh_control::{control, model, trajectory, trig};
+/// The state estimator (IMU, motion capture, GNSS, barometer, magnetometer).
+pub use smh_estimator as estimator;
 /// The mission service (plan stores, protocol, paths, geofence).
 pub use smh_mission as mission;
 pub mod node;

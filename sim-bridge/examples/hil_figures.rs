@@ -1,64 +1,42 @@
-//! Flies the MAVLink-driven helix (20 s of it by default) in SITL and in HIL under QEMU and
-//! prints both tracking figures and the board's own figures (instructions per controller and
+//! Flies the MAVLink-driven helix (20 s of it by default) in SITL and in HIL under QEMU, on
+//! the truth and then on the estimator (same sensor seed), and prints the tracking figures and the board's own figures (instructions per controller and
 //! node tick, stack high-water mark). Used by tools/firmware-report.sh.
 //!
 //! `cargo run -p sim-bridge --example hil_figures -- [IMAGE] [SEGMENT_S]`
 
-use sim_bridge::hil::{fly_helix, HilVehicle, InProcess};
+use sim_bridge::closed_loop::StateSource;
+use sim_bridge::harness::fly_helix_with;
+use sim_bridge::hil::{HilVehicle, InProcess};
+use sim_bridge::sensors::SensorProfile;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-fn main() -> ExitCode {
-    let mut args = std::env::args().skip(1);
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let image = args
-        .next()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| HilVehicle::default_image(&repo));
-    let segment: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(20.0);
-    let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
-    let s = match fly_helix(&mut sitl, segment) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("SITL flight: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let mut hil = match HilVehicle::qemu(&image) {
-        Ok(h) => h,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let h = match fly_helix(&mut hil, segment) {
-        Ok(h) => h,
-        Err(e) => {
-            eprintln!("HIL flight: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
+/// One helix flight in SITL and on the board, on the truth or on the estimator (same sensor
+/// seed); prints both figures and returns the HIL vehicle (for its figures).
+fn compare(image: &Path, segment: f64, source: StateSource) -> Result<HilVehicle, String> {
+    let sensors = (source == StateSource::Estimated).then(|| (SensorProfile::mocap(), 1));
+    let mut sitl = InProcess::with_state(1, GeoOrigin::default(), Settings::default(), source);
+    let s = fly_helix_with(&mut sitl, segment, sensors.clone())
+        .map_err(|e| format!("SITL flight: {e}"))?;
+    let mut hil = HilVehicle::qemu(image)?;
+    hil.set_state_source(source, GeoOrigin::default());
+    let h = fly_helix_with(&mut hil, segment, sensors).map_err(|e| format!("HIL flight: {e}"))?;
     let total = |r: &[f64; 3]| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
     println!(
-        "helix, {segment} s after MAV_CMD_SMH_FLY_TRAJECTORY (started at {:.2} s)",
+        "helix on the {source:?} state, {segment} s after MAV_CMD_SMH_FLY_TRAJECTORY (started at {:.2} s)",
         h.helix_start_s
     );
-    println!(
-        "  RMSE x/y/z [m]  SITL {:.6} {:.6} {:.6} (3-D {:.6})",
-        s.rmse[0],
-        s.rmse[1],
-        s.rmse[2],
-        total(&s.rmse)
-    );
-    println!(
-        "                  HIL  {:.6} {:.6} {:.6} (3-D {:.6})",
-        h.rmse[0],
-        h.rmse[1],
-        h.rmse[2],
-        total(&h.rmse)
-    );
+    for (name, r) in [("SITL", &s.rmse), ("HIL ", &h.rmse)] {
+        println!(
+            "  RMSE x/y/z [m]  {name} {:.6} {:.6} {:.6} (3-D {:.6})",
+            r[0],
+            r[1],
+            r[2],
+            total(r)
+        );
+    }
     println!(
         "  HIL/SITL 3-D RMSE ratio {:.6}",
         total(&h.rmse) / total(&s.rmse)
@@ -69,6 +47,28 @@ fn main() -> ExitCode {
         h.wall_seconds,
         hil.round_trip_time.as_secs_f64() * 1e3 / hil.round_trips.max(1) as f64
     );
+    Ok(hil)
+}
+
+fn main() -> ExitCode {
+    let mut args = std::env::args().skip(1);
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let image = args
+        .next()
+        .map(PathBuf::from)
+        .unwrap_or_else(|| HilVehicle::default_image(&repo));
+    let segment: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(20.0);
+    if let Err(e) = compare(&image, segment, StateSource::Truth) {
+        eprintln!("{e}");
+        return ExitCode::FAILURE;
+    }
+    let hil = match compare(&image, segment, StateSource::Estimated) {
+        Ok(h) => h,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let f = |n: &str| hil.figures.get(n).copied().unwrap_or(-1);
     println!("board (QEMU mps2-an386, -icount shift=0; instructions exact to 40):");
     println!(
@@ -77,7 +77,19 @@ fn main() -> ExitCode {
         f("CTL_MAX")
     );
     println!(
-        "  node tick:       mean {} max {} instructions (this flight)",
+        "  estimator tick:  mean {} max {} instructions (boot bench, 200 ticks: 5 IMU samples, \
+         one mocap fix, the update)",
+        f("EST_INS"),
+        f("EST_MAX")
+    );
+    println!(
+        "  estimator + controller: mean {} max {} instructions per 10 ms tick",
+        f("EST_INS") + f("CTL_INS"),
+        f("EST_MAX") + f("CTL_MAX")
+    );
+    println!(
+        "  node tick:       mean {} max {} instructions (the estimated flight: estimator update, \
+         flight modes, controller, telemetry; IMU pushes not included)",
         f("NODE_INS"),
         f("NODE_MAX")
     );

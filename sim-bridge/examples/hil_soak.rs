@@ -28,7 +28,10 @@ fn main() -> ExitCode {
     let mut errors_comm = 0u16;
     for k in 0..ticks {
         let t0 = std::time::Instant::now();
-        if let Err(e) = hil.tick(k * 10_000, &state) {
+        if let Err(e) = hil.tick(&sim_bridge::closed_loop::VehicleInput::of_state(
+            k * 10_000,
+            state,
+        )) {
             eprintln!(
                 "tick {k}: {e}\nboard said: {:?}\nfigures: {:?}",
                 hil.status_texts, hil.figures

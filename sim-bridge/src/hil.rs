@@ -29,16 +29,15 @@
 //! [`fly_helix`] is one MAVLink-driven flight (arm, take off, fly the built-in helix) over any
 //! [`Vehicle`]: the same flight and code path in SITL ([`InProcess`]) and in HIL.
 
-use crate::ground::Grounded;
-use crate::plant::{Actuation, Disturbance, Plant, TrueState};
-use crate::scenario::{make_plant, PlantKind};
+use crate::closed_loop::{StateSource, VehicleInput};
+use crate::sensors::Reading;
 pub use crate::sitl::vehicle::{InProcess, Vehicle};
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
-use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion, Message, MessageData};
+use smh_dialect::{MavlinkVersion, Message, MessageData};
 use smh_firmware::link::Encoder;
-use smh_firmware::node::{ActuatorOutput, FORCE_MAGIC};
-use smh_firmware::{frames, Command, Params, SatFlags, VehicleState};
+use smh_firmware::node::{ActuatorOutput, GeoOrigin};
+use smh_firmware::{frames, Command, SatFlags};
 use std::collections::{BTreeMap, VecDeque};
 use std::io::{ErrorKind, Read, Write};
 use std::net::TcpListener;
@@ -107,6 +106,10 @@ pub struct HilVehicle {
     /// Replies that carried another tick's time (ignored), and the last such time [ms].
     pub stale_replies: u64,
     last_stale_ms: Option<u32>,
+    /// Truth: SMH_HIL_STATE each tick. Estimated: the sensors' HIL messages.
+    source: StateSource,
+    /// The geodetic origin the board uses (HIL_GPS carries latitude and longitude).
+    origin: GeoOrigin,
 }
 
 /// The board's image built by `tools/build-board.sh` (relative to the repository root).
@@ -339,11 +342,61 @@ impl HilVehicle {
             round_trip_time: Duration::ZERO,
             stale_replies: 0,
             last_stale_ms: None,
+            source: StateSource::Truth,
+            origin: GeoOrigin::default(),
         }
     }
 
     pub fn set_reply_timeout(&mut self, t: Duration) {
         self.reply_timeout = t;
+    }
+
+    /// What the board flies on: the truth (SMH_HIL_STATE, the default) or its estimator on the
+    /// sensors' HIL messages; `origin` must be the board's (the default one: PX4's Zurich).
+    pub fn set_state_source(&mut self, source: StateSource, origin: GeoOrigin) {
+        self.source = source;
+        self.origin = origin;
+    }
+
+    /// Writes the tick's input: the state, or the sensor readings (arrival order, the IMU
+    /// sample stamped with the tick's time last: it starts the board's tick).
+    fn write_input(&mut self, input: &VehicleInput) -> Result<(), String> {
+        let mut bytes = Vec::with_capacity(1024);
+        let mut frame = [0u8; 300];
+        let mut put = |enc: &mut Encoder, msg: &dyn EncodeInto| {
+            let n = msg.encode_into(enc, &mut frame);
+            bytes.extend_from_slice(&frame[..n]);
+        };
+        match self.source {
+            StateSource::Truth => {
+                let st = &input.truth;
+                let msg = SMH_HIL_STATE_DATA {
+                    time_usec: input.now_us,
+                    pos: st.pos.into(),
+                    vel: st.vel.into(),
+                    eta: st.eta.into(),
+                    eta_dot: st.eta_dot.into(),
+                    servo: st.servo.map(|s| [s.x, s.y]).unwrap_or([f32::NAN; 2]),
+                };
+                put(&mut self.encoder, &msg);
+            }
+            StateSource::Estimated => {
+                let is_tick = |r: &Reading| matches!(r, Reading::Imu(s) if s.t_us == input.now_us);
+                let ordered = input
+                    .readings
+                    .iter()
+                    .filter(|r| !is_tick(r))
+                    .chain(input.readings.iter().filter(|r| is_tick(r)));
+                for r in ordered {
+                    match hil_message(r, &self.origin) {
+                        HilMessage::Sensor(m) => put(&mut self.encoder, &m),
+                        HilMessage::Mocap(m) => put(&mut self.encoder, &m),
+                        HilMessage::Gps(m) => put(&mut self.encoder, &m),
+                    }
+                }
+            }
+        }
+        self.write(&bytes)
     }
 
     /// Why the link may have failed: QEMU's exit status if it has exited.
@@ -431,19 +484,10 @@ impl Vehicle for HilVehicle {
         let _ = self.write(datagram);
     }
 
-    fn tick(&mut self, now_us: u64, state: &VehicleState) -> Result<ActuatorOutput, String> {
+    fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
         let started = Instant::now();
-        let msg = SMH_HIL_STATE_DATA {
-            time_usec: now_us,
-            pos: state.pos.into(),
-            vel: state.vel.into(),
-            eta: state.eta.into(),
-            eta_dot: state.eta_dot.into(),
-            servo: state.servo.map(|s| [s.x, s.y]).unwrap_or([f32::NAN; 2]),
-        };
-        let mut frame = [0u8; 300];
-        let n = self.encoder.encode(&msg, &mut frame).expect("fits");
-        self.write(&frame[..n])?;
+        let now_us = input.now_us;
+        self.write_input(input)?;
         let want_ms = (now_us / 1000) as u32;
         let deadline = started + self.reply_timeout;
         loop {
@@ -497,6 +541,127 @@ impl Vehicle for HilVehicle {
     }
 }
 
+/// A message the bridge encodes (any of the HIL messages).
+trait EncodeInto {
+    fn encode_into(&self, enc: &mut Encoder, out: &mut [u8]) -> usize;
+}
+
+impl<M: MessageData> EncodeInto for M {
+    fn encode_into(&self, enc: &mut Encoder, out: &mut [u8]) -> usize {
+        enc.encode(self, out).unwrap_or(0)
+    }
+}
+
+/// A sensor reading as the standard HIL message a PX4 simulator sends.
+enum HilMessage {
+    Sensor(HIL_SENSOR_DATA),
+    Mocap(ATT_POS_MOCAP_DATA),
+    Gps(HIL_GPS_DATA),
+}
+
+/// HIL_SENSOR_UPDATED_FLAGS bits: accelerometer and gyro (0-5), magnetometer (6-8),
+/// pressure altitude (11).
+const HIL_IMU_BITS: u32 = 0x3F;
+const HIL_MAG_BITS: u32 = 0x7 << 6;
+const HIL_BARO_BITS: u32 = 1 << 11;
+
+/// One reading in the vehicle's (NED, FRD) frames. Motion capture measures position and yaw
+/// here (the quaternion carries the yaw; roll and pitch zero, their variance NaN: unmeasured).
+fn hil_message(r: &Reading, origin: &GeoOrigin) -> HilMessage {
+    let v = |x: &Vector3<f64>| x.map(|c| c as f32);
+    let sensor = |t_us: u64, bits: u32| HIL_SENSOR_DATA {
+        time_usec: t_us,
+        fields_updated: HilSensorUpdatedFlags::from_bits_truncate(bits),
+        ..Default::default()
+    };
+    match r {
+        Reading::Imu(s) => {
+            let a = frames::frd_from_flu(&v(&s.accel));
+            let g = frames::frd_from_flu(&v(&s.gyro));
+            HilMessage::Sensor(HIL_SENSOR_DATA {
+                xacc: a.x,
+                yacc: a.y,
+                zacc: a.z,
+                xgyro: g.x,
+                ygyro: g.y,
+                zgyro: g.z,
+                ..sensor(s.t_us, HIL_IMU_BITS)
+            })
+        }
+        Reading::Mag { t_us, field } => {
+            let m = frames::frd_from_flu(&v(field));
+            HilMessage::Sensor(HIL_SENSOR_DATA {
+                xmag: m.x,
+                ymag: m.y,
+                zmag: m.z,
+                ..sensor(*t_us, HIL_MAG_BITS)
+            })
+        }
+        Reading::Baro { t_us, height, .. } => HilMessage::Sensor(HIL_SENSOR_DATA {
+            pressure_alt: (origin.alt_mm as f64 * 1e-3 + height) as f32,
+            ..sensor(*t_us, HIL_BARO_BITS)
+        }),
+        Reading::Mocap {
+            t_us,
+            pos,
+            yaw,
+            pos_sigma,
+            yaw_sigma,
+        } => {
+            let ned = frames::ned_from_paper(&v(pos));
+            let mut covariance = [0.0f32; 21];
+            let pv = (*pos_sigma * *pos_sigma) as f32;
+            covariance[0] = pv;
+            covariance[6] = pv;
+            covariance[11] = pv;
+            covariance[15] = f32::NAN;
+            covariance[18] = f32::NAN;
+            covariance[20] = (*yaw_sigma * *yaw_sigma) as f32;
+            HilMessage::Mocap(ATT_POS_MOCAP_DATA {
+                time_usec: *t_us,
+                q: frames::ned_quat_from_paper(&Vector3::new(0.0, 0.0, *yaw as f32)),
+                x: ned.x,
+                y: ned.y,
+                z: ned.z,
+                covariance,
+            })
+        }
+        Reading::Gps {
+            t_us,
+            pos,
+            vel,
+            h_sigma,
+            v_sigma,
+            ..
+        } => {
+            let ned = frames::ned_from_paper(&v(pos));
+            let (lat, lon) = origin.global_from_ned(ned.x, ned.y);
+            let vn = frames::ned_from_paper(&v(vel));
+            let cm = |x: f32| (x * 100.0).round().clamp(-32_000.0, 32_000.0) as i16;
+            HilMessage::Gps(HIL_GPS_DATA {
+                time_usec: *t_us,
+                fix_type: 3,
+                lat,
+                lon,
+                alt: origin
+                    .alt_mm
+                    .saturating_add((-ned.z * 1000.0).round() as i32),
+                // The 1-sigma errors [cm] (the field is a DOP * 100 elsewhere; the bridge and
+                // the firmware agree on this use).
+                eph: (h_sigma * 100.0).round().clamp(1.0, 65_534.0) as u16,
+                epv: (v_sigma * 100.0).round().clamp(1.0, 65_534.0) as u16,
+                vel: (vn.xy().norm() * 100.0).round().min(65_534.0) as u16,
+                vn: cm(vn.x),
+                ve: cm(vn.y),
+                vd: cm(vn.z),
+                cog: 65_535,
+                satellites_visible: 12,
+                ..Default::default()
+            })
+        }
+    }
+}
+
 /// Message id of a MAVLink 2 frame.
 fn frame_id(f: &[u8]) -> u32 {
     u32::from_le_bytes([f[7], f[8], f[9], 0])
@@ -546,249 +711,10 @@ fn take_frame(buf: &mut Vec<u8>) -> Option<Vec<u8>> {
     }
 }
 
-/// What [`fly_helix`] measured.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct HelixFlight {
-    /// RMSE of the position against the firmware's own reference (POSITION_TARGET_LOCAL_NED
-    /// at 100 Hz), per paper axis, over the measured segment [m].
-    pub rmse: [f64; 3],
-    pub max_error_m: f64,
-    /// Simulated time at which the helix was accepted [s].
-    pub helix_start_s: f64,
-    /// Length of the measured segment [s].
-    pub segment_s: f64,
-    pub ticks: u64,
-    pub wall_seconds: f64,
-    /// Final position (paper frame) [m].
-    pub final_position: [f64; 3],
-}
-
-/// The flight: on the ground at the origin with scenario B's yaw, it asks for the reference
-/// at 100 Hz, arms, takes off, waits for the hover to settle, starts the built-in helix
-/// (MAV_CMD_SMH_FLY_TRAJECTORY) and measures `segment_s` seconds of it. All through MAVLink,
-/// ticks in lockstep on the paper plant with ground contact.
-pub fn fly_helix(vehicle: &mut dyn Vehicle, segment_s: f64) -> Result<HelixFlight, String> {
-    let wall = Instant::now();
-    let params = Params::<f64>::paper();
-    let thrust_max = 2.0 * params.hover_thrust();
-    let start = TrueState::at_rest(
-        Vector3::zeros(),
-        Vector3::new(0.0, 0.0, core::f64::consts::FRAC_PI_3),
-    );
-    let mut plant = Grounded::new(make_plant(PlantKind::Paper, &start), 0.0);
-    let period_us = crate::scenario::CONTROL_PERIOD_US;
-    let substeps = 10u64;
-    let h = period_us as f64 * 1e-6 / substeps as f64;
-    let no_disturbance = |_t: f64| Disturbance::default();
-    let mut gcs = Gcs::default();
-    let mut out = vec![0u8; 1500];
-
-    #[derive(PartialEq, Debug)]
-    enum Phase {
-        Interval,
-        Arm,
-        Takeoff,
-        Climbing,
-        Settling(u64),
-        Helix,
-        Measuring(u64),
-    }
-    let mut phase = Phase::Interval;
-    let mut sent_at = 0u64;
-    let mut sq = Vector3::<f64>::zeros();
-    let mut n = 0u64;
-    let mut max_err = 0.0f64;
-    let mut helix_start = 0u64;
-    let max_ticks = ((segment_s + 60.0) * 1e6 / period_us as f64) as u64;
-    for k in 0..max_ticks {
-        let now = k * period_us;
-        // Commands go out between ticks, when a phase wants them (re-sent after 1 s).
-        let want = match phase {
-            Phase::Interval => Some((
-                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [85.0, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            )),
-            Phase::Arm => Some((
-                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            )),
-            Phase::Takeoff => Some((
-                MavCmd::MAV_CMD_NAV_TAKEOFF,
-                [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
-            )),
-            Phase::Helix => Some((
-                MavCmd::MAV_CMD_SMH_FLY_TRAJECTORY,
-                [1.0, 0.0, f32::NAN, f32::NAN, 0.0, 0.0, 0.0],
-            )),
-            _ => None,
-        };
-        if let Some((cmd, p)) = want {
-            if gcs.pending != Some(cmd) || now >= sent_at + 1_000_000 {
-                let f = gcs.command(cmd, p);
-                vehicle.receive(0, &f, now);
-                sent_at = now;
-            }
-        }
-        let truth = plant.state();
-        let measured = truth.to_vehicle_state(plant.measures_servo());
-        let output = vehicle.tick(now, &measured)?;
-        loop {
-            let m = vehicle.transmit(&mut out);
-            if m == 0 {
-                break;
-            }
-            gcs.see(&out[..m]);
-        }
-        let acked = |gcs: &mut Gcs, cmd: MavCmd| gcs.take_ack(cmd);
-        phase = match phase {
-            Phase::Interval if acked(&mut gcs, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) => Phase::Arm,
-            Phase::Arm if acked(&mut gcs, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) => Phase::Takeoff,
-            Phase::Takeoff if acked(&mut gcs, MavCmd::MAV_CMD_NAV_TAKEOFF) => Phase::Climbing,
-            Phase::Climbing if gcs.texts.iter().any(|t| t.contains("Takeoff complete")) => {
-                Phase::Settling(now)
-            }
-            Phase::Settling(t0) if now >= t0 + 2_000_000 && truth.vel.norm() < 0.02 => Phase::Helix,
-            Phase::Helix if acked(&mut gcs, MavCmd::MAV_CMD_SMH_FLY_TRAJECTORY) => {
-                helix_start = now;
-                Phase::Measuring(now)
-            }
-            p => p,
-        };
-        if let Some(text) = gcs.texts.iter().find(|t| t.starts_with("PANIC")) {
-            return Err(format!("the firmware panicked: {text}"));
-        }
-        if let Phase::Measuring(t0) = phase {
-            // The reference of this very tick (streamed at 100 Hz).
-            if let Some(r) = gcs.reference.filter(|(ms, _)| *ms == (now / 1000) as u32) {
-                let e = truth.pos - r.1;
-                sq += e.component_mul(&e);
-                n += 1;
-                max_err = max_err.max(e.norm());
-            }
-            if now >= t0 + (segment_s * 1e6) as u64 {
-                let rmse = (sq / n.max(1) as f64).map(f64::sqrt);
-                return Ok(HelixFlight {
-                    rmse: rmse.into(),
-                    max_error_m: max_err,
-                    helix_start_s: helix_start as f64 * 1e-6,
-                    segment_s,
-                    ticks: n,
-                    wall_seconds: wall.elapsed().as_secs_f64(),
-                    final_position: truth.pos.into(),
-                });
-            }
-        }
-        let applied = Actuation::from_output(&output, &params, thrust_max);
-        let t = now as f64 * 1e-6;
-        for s in 0..substeps {
-            plant.step(&applied, t + s as f64 * h, h, &no_disturbance);
-        }
-        if !plant.state().is_finite() {
-            return Err(format!("the plant diverged at t = {t:.2} s"));
-        }
-    }
-    Err(format!(
-        "the flight did not reach the measured segment (stuck in {phase:?}; messages: {:?})",
-        gcs.texts
-    ))
-}
-
-/// The ground-station side of [`fly_helix`] and of the mission report
-/// ([`crate::mission_report`]): frames out, what came back.
-#[derive(Default)]
-pub(crate) struct Gcs {
-    seq: u8,
-    pub(crate) pending: Option<MavCmd>,
-    pub(crate) acks: Vec<(MavCmd, MavResult)>,
-    pub(crate) texts: Vec<String>,
-    /// Latest POSITION_TARGET_LOCAL_NED: (time_boot_ms, paper position).
-    pub(crate) reference: Option<(u32, Vector3<f64>)>,
-    /// Mission protocol: requested seqs, acks, the last MISSION_CURRENT (seq, state).
-    pub(crate) mission_requests: Vec<u16>,
-    pub(crate) mission_acks: Vec<MavMissionResult>,
-    pub(crate) mission_current: Option<(u16, u8)>,
-}
-
-impl Gcs {
-    /// A frame of ours (sysid 245, compid 190, as a ground station).
-    pub(crate) fn encode(&mut self, msg: &MavMessage) -> Vec<u8> {
-        let header = MavHeader {
-            system_id: 245,
-            component_id: 190,
-            sequence: self.seq,
-        };
-        self.seq = self.seq.wrapping_add(1);
-        let mut wire = Vec::new();
-        write_v2_msg(&mut wire, header, msg).expect("encode");
-        wire
-    }
-
-    pub(crate) fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Vec<u8> {
-        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: if command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[1] != 0.0 {
-                FORCE_MAGIC
-            } else {
-                p[1]
-            },
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        });
-        self.pending = Some(command);
-        self.encode(&msg)
-    }
-
-    pub(crate) fn see(&mut self, bytes: &[u8]) {
-        let mut r = MavlinkReader::new(bytes);
-        while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
-            match m {
-                MavMessage::COMMAND_ACK(a) => self.acks.push((a.command, a.result)),
-                MavMessage::STATUSTEXT(t) => self.texts.push(
-                    String::from_utf8_lossy(&t.text[..])
-                        .trim_end_matches('\0')
-                        .to_string(),
-                ),
-                MavMessage::POSITION_TARGET_LOCAL_NED(p) => {
-                    let ned = Vector3::new(p.x, p.y, p.z);
-                    self.reference = Some((
-                        p.time_boot_ms,
-                        frames::paper_from_ned(&ned).map(|c| c as f64),
-                    ));
-                }
-                MavMessage::MISSION_REQUEST_INT(r) => self.mission_requests.push(r.seq),
-                MavMessage::MISSION_ACK(a) => self.mission_acks.push(a.mavtype),
-                MavMessage::MISSION_CURRENT(c) => {
-                    self.mission_current = Some((c.seq, c.mission_state as u8))
-                }
-                _ => {}
-            }
-        }
-    }
-
-    /// Whether `cmd` was acknowledged ACCEPTED (a refusal is forgotten: the phase re-sends).
-    pub(crate) fn take_ack(&mut self, cmd: MavCmd) -> bool {
-        let hit = self
-            .acks
-            .iter()
-            .any(|(c, r)| *c == cmd && *r == MavResult::MAV_RESULT_ACCEPTED);
-        self.acks.retain(|(c, _)| *c != cmd);
-        if hit {
-            self.pending = None;
-        }
-        hit
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use smh_dialect::{write_v2_msg, MavHeader};
 
     fn frame_bytes(msg: &MavMessage) -> Vec<u8> {
         let mut w = Vec::new();

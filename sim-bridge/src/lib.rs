@@ -1,8 +1,11 @@
 //! SMH simulator library: plants, closed-loop scenario runner, logs and plots.
+pub mod closed_loop;
 pub mod ground;
+pub mod harness;
 pub mod hil;
 pub mod mission_report;
 pub mod plant;
 pub mod report;
 pub mod scenario;
+pub mod sensors;
 pub mod sitl;

@@ -1,12 +1,14 @@
 //! `sim-bridge`: the SMH simulator's command line.
 
 use clap::{Args, Parser, Subcommand};
+use sim_bridge::closed_loop::{SensorsKind, StateSource};
 use sim_bridge::hil::{HilTarget, HilVehicle};
 use sim_bridge::report;
 use sim_bridge::scenario::{
     self, ControllerKind, DecouplingKind, DisturbanceStep, PlantKind, RunSpec, ScenarioKind,
     SensorNoise,
 };
+use sim_bridge::sensors::SensorProfile;
 use sim_bridge::sitl::links::{self, LinkSpec};
 use sim_bridge::sitl::pacing::Speed;
 use sim_bridge::sitl::session::{self, Console, SitlOptions};
@@ -45,6 +47,52 @@ enum Command {
     Mission(MissionArgs),
 }
 
+/// What the flight controller flies on, and the simulated sensors.
+#[derive(Args, Clone)]
+struct SensingArgs {
+    /// State source: the on-board estimator on simulated sensors, or the plant's truth
+    /// [default: estimated for sitl and hil, truth for scenario and mission].
+    #[arg(long, value_enum)]
+    state: Option<StateSource>,
+    /// Sensor profile (with --state estimated): motion capture or GNSS + baro + magnetometer.
+    #[arg(long, value_enum, default_value = "mocap")]
+    sensors: SensorsKind,
+    /// A sensor profile file (TOML) replacing --sensors (see tools/sensors/).
+    #[arg(long, value_name = "FILE.toml")]
+    sensor_file: Option<PathBuf>,
+    /// Override one sensor parameter, KEY=VALUE (repeatable), e.g. mocap.latency_us=20000,
+    /// imu.gyro_noise_density=1e-4, faults.dropout=20:1 (START_S:DURATION_S).
+    #[arg(long = "sensor", value_name = "KEY=VALUE")]
+    sensor_overrides: Vec<String>,
+    /// Seed of the simulated sensors.
+    #[arg(long, default_value_t = 1)]
+    sensor_seed: u64,
+}
+
+impl SensingArgs {
+    fn source(&self, default: StateSource) -> StateSource {
+        self.state.unwrap_or(default)
+    }
+
+    /// The sensor profile the arguments describe; the error names the argument.
+    fn profile(&self) -> Result<SensorProfile, String> {
+        let mut p = match &self.sensor_file {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| format!("--sensor-file {}: {e}", path.display()))?;
+                SensorProfile::from_toml_str(&text)
+                    .map_err(|e| format!("--sensor-file {}: {e}", path.display()))?
+            }
+            None => self.sensors.profile(),
+        };
+        for kv in &self.sensor_overrides {
+            p.set(kv).map_err(|e| format!("--sensor {kv}: {e}"))?;
+        }
+        p.validate().map_err(|e| format!("sensor profile: {e}"))?;
+        Ok(p)
+    }
+}
+
 #[derive(Args)]
 struct MissionArgs {
     /// Which mission: a 20 m square or a zig-zag.
@@ -62,6 +110,8 @@ struct MissionArgs {
     /// Print one JSON object per flight instead of the table.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    sensing: SensingArgs,
 }
 
 #[derive(Args)]
@@ -130,6 +180,8 @@ struct SitlArgs {
     /// Print a JSON report at exit (speed reached, datagram counts).
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    sensing: SensingArgs,
 }
 
 fn parse_home(s: &str) -> Result<GeoOrigin, String> {
@@ -161,8 +213,11 @@ fn parse_home(s: &str) -> Result<GeoOrigin, String> {
 
 fn run_sitl(args: SitlArgs) -> ExitCode {
     let (sysid, home) = (args.sysid, args.home.unwrap_or_default());
-    run_session(args, |settings| {
-        Ok(Box::new(InProcess::new(sysid, home, settings)))
+    let source = args.sensing.source(StateSource::Estimated);
+    run_session(args, move |settings| {
+        Ok(Box::new(InProcess::with_state(
+            sysid, home, settings, source,
+        )))
     })
 }
 
@@ -180,9 +235,16 @@ fn run_hil(args: HilArgs) -> ExitCode {
     // The board keeps its own parameters (set them over MAVLink, e.g. SMH_DECOUPLING = 1 for
     // the rigid plant); the bridge's settings are for the in-process controller only.
     let timeout = std::time::Duration::from_millis(args.reply_timeout);
+    let source = args.session.sensing.source(StateSource::Estimated);
+    if args.session.home.is_some() && source == StateSource::Estimated {
+        return usage_error(
+            "--home with hil: the board keeps its own (default) home; HIL_GPS would disagree",
+        );
+    }
     run_session(args.session, move |_| {
         HilVehicle::open(&target).map(|mut v| {
             v.set_reply_timeout(timeout);
+            v.set_state_source(source, GeoOrigin::default());
             Box::new(v) as Box<dyn Vehicle>
         })
     })
@@ -231,7 +293,15 @@ fn run_session(
         PlantKind::Paper => Decoupling::Paper,
         PlantKind::Rigid => Decoupling::Body,
     };
+    let state = args.sensing.source(StateSource::Estimated);
+    let sensors = match args.sensing.profile() {
+        Ok(p) => p,
+        Err(e) => return usage_error(&e),
+    };
     let opts = SitlOptions {
+        state,
+        sensors,
+        sensor_seed: args.sensing.sensor_seed,
         plant: args.plant,
         speed: args.speed,
         links: specs,
@@ -343,6 +413,8 @@ struct ScenarioArgs {
     /// Run both controllers and print Table 1's layout with the paper's numbers beside ours.
     #[arg(long)]
     compare: bool,
+    #[command(flatten)]
+    sensing: SensingArgs,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -374,8 +446,14 @@ fn parse_disturbance(s: &str) -> Result<Disturbance, String> {
     Ok(Disturbance::Step(DisturbanceStep { value, start_s }))
 }
 
-fn spec_from(args: &ScenarioArgs, controller: ControllerKind) -> RunSpec {
+fn spec_from(args: &ScenarioArgs, controller: ControllerKind) -> Result<RunSpec, String> {
     let mut spec = RunSpec::paper(args.scenario);
+    spec.state = args.sensing.source(StateSource::Truth);
+    spec.sensors = args.sensing.profile()?;
+    spec.sensor_seed = args.sensing.sensor_seed;
+    if spec.state == StateSource::Estimated && args.noise != 0.0 {
+        return Err("--noise adds noise to the truth; with --state estimated use --sensor".into());
+    }
     spec.controller = controller;
     spec.plant = args.plant;
     spec.decoupling = args.decoupling.unwrap_or(args.plant.matching_decoupling());
@@ -395,7 +473,7 @@ fn spec_from(args: &ScenarioArgs, controller: ControllerKind) -> RunSpec {
         rate_rad_s: args.noise * 0.1,
         seed: args.seed,
     };
-    spec
+    Ok(spec)
 }
 
 fn usage_error(msg: &str) -> ExitCode {
@@ -417,7 +495,10 @@ fn run_scenario(args: ScenarioArgs) -> ExitCode {
     };
     let mut summaries = Vec::new();
     for &c in controllers {
-        let spec = spec_from(&args, c);
+        let spec = match spec_from(&args, c) {
+            Ok(s) => s,
+            Err(e) => return usage_error(&e),
+        };
         if let Err(e) = spec.validate() {
             return usage_error(&e);
         }
@@ -508,9 +589,21 @@ fn run_mission(args: MissionArgs) -> ExitCode {
     if args.plant == PlantKind::Rigid {
         settings.controller.decoupling = Decoupling::Body;
     }
+    let source = args.sensing.source(StateSource::Truth);
+    let sensors = match args.sensing.profile() {
+        Ok(p) => (source == StateSource::Estimated).then_some((p, args.sensing.sensor_seed)),
+        Err(e) => return usage_error(&e),
+    };
     for mode in modes {
-        let mut vehicle = InProcess::new(1, GeoOrigin::default(), settings);
-        match fly_mission(&mut vehicle, args.mission, mode, args.plant, r) {
+        let mut vehicle = InProcess::with_state(1, GeoOrigin::default(), settings, source);
+        match fly_mission(
+            &mut vehicle,
+            args.mission,
+            mode,
+            args.plant,
+            r,
+            sensors.clone(),
+        ) {
             Ok(f) => {
                 if args.json {
                     println!("{}", serde_json::to_string(&f).unwrap_or_default());

@@ -9,14 +9,15 @@
 //!   an OFFBOARD position setpoint (the jerk-limited shaper re-targeted) and moves on when the
 //!   vehicle is within the acceptance radius, as PX4's navigator does.
 
-use crate::ground::Grounded;
-use crate::hil::{Gcs, Vehicle};
-use crate::plant::{Actuation, Disturbance, Plant, TrueState};
-use crate::scenario::{make_plant, PlantKind, CONTROL_PERIOD_US};
+use crate::closed_loop::{ClosedLoop, LoopConfig};
+use crate::harness::Gcs;
+use crate::plant::TrueState;
+use crate::scenario::{PlantKind, CONTROL_PERIOD_US};
+use crate::sensors::SensorProfile;
+use crate::sitl::vehicle::Vehicle;
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
 use smh_firmware::frames::{self, GeoOrigin};
-use smh_firmware::Params;
 
 /// A built-in test mission.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -119,15 +120,19 @@ pub fn fly_mission(
     mode: FlyMode,
     plant_kind: PlantKind,
     acceptance_radius_m: f64,
+    sensors: Option<(SensorProfile, u64)>,
 ) -> Result<MissionFlight, String> {
     let wall = std::time::Instant::now();
-    let params = Params::<f64>::paper();
-    let thrust_max = 2.0 * params.hover_thrust();
     let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
-    let mut plant = Grounded::new(make_plant(plant_kind, &start), 0.0);
-    let substeps = 10u64;
-    let h = CONTROL_PERIOD_US as f64 * 1e-6 / substeps as f64;
-    let no_disturbance = |_t: f64| Disturbance::default();
+    let mut sim = ClosedLoop::new(&LoopConfig {
+        plant: plant_kind,
+        initial: start,
+        ground_z: Some(0.0),
+        plant_dt_s: 0.001,
+        tick_us: CONTROL_PERIOD_US,
+        disturbance: None,
+        sensors,
+    })?;
     let origin = GeoOrigin::default();
     let wps = waypoints(kind);
     // Waypoints as the vehicle stores them (1e-7 deg), and their local NED positions.
@@ -171,7 +176,7 @@ pub fn fly_mission(
     let max_ticks = 600 * 100u64;
     for k in 0..max_ticks {
         let now = k * CONTROL_PERIOD_US;
-        let truth = plant.state();
+        let truth = sim.truth();
         // The client's frames for this tick.
         let mut frames: Vec<Vec<u8>> = Vec::new();
         let resend = now >= sent_at + 1_000_000;
@@ -237,8 +242,8 @@ pub fn fly_mission(
         for f in &frames {
             vehicle.receive(0, f, now);
         }
-        let measured = truth.to_vehicle_state(plant.measures_servo());
-        let output = vehicle.tick(now, &measured)?;
+        let input = sim.input();
+        let output = vehicle.tick(&input)?;
         loop {
             let m = vehicle.transmit(&mut out);
             if m == 0 {
@@ -322,12 +327,10 @@ pub fn fly_mission(
         if phase == Phase::Done {
             break;
         }
-        let applied = Actuation::from_output(&output, &params, thrust_max);
+        let applied = sim.actuation(&output);
         let t = now as f64 * 1e-6;
-        for s in 0..substeps {
-            plant.step(&applied, t + s as f64 * h, h, &no_disturbance);
-        }
-        if !plant.state().is_finite() {
+        sim.advance(&applied);
+        if !sim.truth().is_finite() {
             return Err(format!("the plant diverged at t = {t:.2} s"));
         }
     }

@@ -1,14 +1,16 @@
 //! The paper's two scenarios (spec 6) run closed loop: plant at 1 kHz (RK4, f64), controller
 //! at 100 Hz (f32) with a zero-order hold, matched disturbance schedule, optional sensor noise.
 
-use crate::plant::{Actuation, Disturbance, PaperPlant, Plant, RigidPlant, TrueState};
+use crate::closed_loop::{ClosedLoop, LoopConfig, StateSource, VehicleInput};
+use crate::plant::{Actuation, PaperPlant, Plant, RigidPlant, TrueState};
+use crate::sensors::SensorProfile;
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use smh_firmware::trajectory::{Helix, Quintic};
 use smh_firmware::{
     Controller, ControllerConfig, Decoupling, Gains, Params, ReferenceSample, TickOutput,
-    Trajectory, YawMode,
+    Trajectory, VehicleState, YawMode,
 };
 
 /// Controller period [us]: 100 Hz.
@@ -85,7 +87,7 @@ pub struct SensorNoise {
 }
 
 /// Everything that defines one closed-loop run.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct RunSpec {
     pub scenario: ScenarioKind,
     pub controller: ControllerKind,
@@ -96,6 +98,11 @@ pub struct RunSpec {
     /// Plant integration step [s]; must divide the 10 ms controller period.
     pub plant_dt_s: f64,
     pub noise: SensorNoise,
+    /// Truth (the paper's setting) or the on-board estimator on `sensors`.
+    pub state: StateSource,
+    /// The simulated sensors and their seed (used with [`StateSource::Estimated`]).
+    pub sensors: SensorProfile,
+    pub sensor_seed: u64,
 }
 
 impl RunSpec {
@@ -121,6 +128,9 @@ impl RunSpec {
             duration_s,
             plant_dt_s: 0.001,
             noise: SensorNoise::default(),
+            state: StateSource::Truth,
+            sensors: SensorProfile::mocap(),
+            sensor_seed: 1,
         }
     }
 
@@ -174,6 +184,14 @@ impl RunSpec {
                 );
             }
         }
+        if self.state == StateSource::Estimated {
+            crate::closed_loop::check_sensor_timing(
+                &self.sensors,
+                CONTROL_PERIOD_US,
+                self.plant_dt_s,
+            )
+            .map_err(|e| format!("sensors: {e}"))?;
+        }
         Ok(())
     }
 }
@@ -187,6 +205,8 @@ pub struct TickRecord {
     pub output: TickOutput,
     /// The command as the plant applied it.
     pub applied: Actuation,
+    /// What the controller flew on, when it was not the truth (the estimate).
+    pub estimate: Option<VehicleState>,
 }
 
 /// Figures of one scenario run: what was flown, and how well.
@@ -221,6 +241,27 @@ pub struct FlightStats {
     pub sim_seconds: f64,
     pub wall_seconds: f64,
     pub real_time_factor: f64,
+    /// The estimate against the truth, when the controller flew on the estimate.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<EstimatorStats>,
+}
+
+/// How close the on-board estimate stayed to the truth, over the controller ticks.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct EstimatorStats {
+    pub position_rmse_m: f64,
+    pub velocity_rmse_m_s: f64,
+    /// RMS of the rotation angle between estimated and true attitude.
+    pub attitude_rmse_deg: f64,
+    pub position_max_error_m: f64,
+    pub attitude_max_error_deg: f64,
+    /// Per-axis position RMSE (paper frame).
+    pub position_rmse_xyz_m: [f64; 3],
+    /// Ticks on which the estimator flagged dead reckoning, and its failsafe.
+    pub dead_reckoning_ticks: u64,
+    pub failsafe_ticks: u64,
+    /// The estimator's own counters at the end (fixes fused, rejected, refused samples).
+    pub counters: serde_json::Value,
 }
 
 #[derive(Clone, Copy, Debug, serde::Serialize)]
@@ -246,7 +287,7 @@ fn divergence(s: &TrueState) -> Option<&'static str> {
 }
 
 /// A closed-loop flight in general terms: any controller configuration, trajectory, start.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct Flight {
     pub controller: ControllerConfig,
     pub plant: PlantKind,
@@ -257,6 +298,8 @@ pub struct Flight {
     /// Plant integration step [s]; must divide the 10 ms controller period.
     pub plant_dt_s: f64,
     pub noise: SensorNoise,
+    /// `Some`: the controller flies on the on-board estimator fed by these sensors (seed).
+    pub sensors: Option<(SensorProfile, u64)>,
 }
 
 impl RunSpec {
@@ -270,6 +313,8 @@ impl RunSpec {
             duration_s: self.duration_s,
             plant_dt_s: self.plant_dt_s,
             noise: self.noise,
+            sensors: (self.state == StateSource::Estimated)
+                .then(|| (self.sensors.clone(), self.sensor_seed)),
         }
     }
 }
@@ -293,61 +338,196 @@ pub fn run(spec: &RunSpec, on_tick: impl FnMut(&TickRecord)) -> RunSummary {
     }
 }
 
-/// Flies `flight` closed loop: at each 10 ms tick the controller reads the (optionally noisy)
-/// state, its command is held while the plant takes RK4 steps of `plant_dt_s`.
+/// How long the estimator aligns before the flight, the vehicle held at its initial state (on
+/// a stand) [us]: its tilt from the accelerometer, yaw and position from the first fixes.
+pub const ALIGN_US: u64 = 2_000_000;
+
+/// The controller's side of a scenario: the controller, and the estimator when it flies on one.
+struct OnBoard {
+    controller: Controller,
+    estimator: Option<smh_firmware::estimator::Estimator>,
+    noise: NoiseSource,
+    measurements: Vec<smh_firmware::node::sensors::Measurement>,
+}
+
+impl OnBoard {
+    /// Feeds the tick's readings to the estimator and runs its update; the state the
+    /// controller gets (the estimate, or the possibly noisy truth).
+    fn state(&mut self, input: &VehicleInput) -> Option<VehicleState> {
+        match self.estimator.as_mut() {
+            None => {
+                let mut m = input.truth;
+                self.noise.apply(&mut m);
+                Some(m)
+            }
+            Some(est) => {
+                for r in &input.readings {
+                    self.measurements.clear();
+                    crate::sitl::vehicle::measurements_of(r, &mut self.measurements);
+                    for m in &self.measurements {
+                        smh_firmware::node::sensors::push_to(est, m);
+                    }
+                }
+                est.update(input.now_us);
+                est.estimate().map(|e| VehicleState {
+                    pos: e.pos,
+                    vel: e.vel,
+                    eta: e.eta,
+                    eta_dot: e.eta_dot,
+                    servo: input.truth.servo,
+                })
+            }
+        }
+    }
+}
+
+/// Flies `flight` closed loop through [`ClosedLoop`]: at each 10 ms tick the controller reads
+/// the (optionally noisy) truth or the estimate, its command is held while the plant takes RK4
+/// steps of `plant_dt_s`. With sensors the estimator first aligns for [`ALIGN_US`] with the
+/// vehicle held at its initial state; the flight's t = 0 follows.
 pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats {
     let wall = std::time::Instant::now();
-    let params = Params::<f64>::paper();
     let thrust_max = flight.controller.limits.thrust_max as f64;
-    let mut controller = Controller::new(flight.controller);
-    let mut plant = make_plant(flight.plant, &flight.initial);
     // The controller's own period sets the tick (100 Hz for every preset).
     let period_us = ((flight.controller.ts as f64) * 1e6).round().max(1.0) as u64;
-    let substeps = ((period_us as f64 * 1e-6) / flight.plant_dt_s)
-        .round()
-        .max(1.0) as u64;
-    let h = period_us as f64 * 1e-6 / substeps as f64;
-    let n_ticks = (flight.duration_s * 1e6 / period_us as f64).round() as u64;
-    let mut noise = NoiseSource::new(&flight.noise);
-    let step = flight.disturbance;
-    let disturbance = move |t: f64| match step {
-        Some(d) if t >= d.start_s => Disturbance::uniform(d.value),
-        _ => Disturbance::default(),
+    let mut sim = ClosedLoop::new(&LoopConfig {
+        plant: flight.plant,
+        initial: flight.initial,
+        ground_z: None,
+        plant_dt_s: flight.plant_dt_s,
+        tick_us: period_us,
+        disturbance: flight.disturbance,
+        sensors: flight.sensors.clone(),
+    })
+    .expect("RunSpec::validate checks the sensor timing");
+    sim.set_thrust_max(thrust_max);
+    let mut onboard = OnBoard {
+        controller: Controller::new(flight.controller),
+        estimator: flight
+            .sensors
+            .as_ref()
+            .map(|_| smh_firmware::estimator::Estimator::new(Default::default())),
+        noise: NoiseSource::new(&flight.noise),
+        measurements: Vec::new(),
     };
+    if onboard.estimator.is_some() {
+        while sim.now_us() < ALIGN_US {
+            let input = sim.input();
+            let _ = onboard.state(&input);
+            sim.hold();
+        }
+    }
+    sim.start_flight();
+    let n_ticks = (flight.duration_s * 1e6 / period_us as f64).round() as u64;
 
     let mut acc = Metrics::new(flight.duration_s, period_us);
+    let mut est_acc = onboard
+        .estimator
+        .as_ref()
+        .map(|_| EstimatorMetrics::default());
     let mut diverged = None;
     for k in 0..=n_ticks {
         let t_us = k * period_us;
         let t = t_us as f64 * 1e-6;
-        let state = plant.state();
+        let state = sim.truth();
         if let Some(why) = divergence(&state) {
             diverged = Some(format!("{why} at t = {t:.2} s"));
             break;
         }
         let reference = flight.trajectory.sample(t_us);
-        let mut measured = state.to_vehicle_state(plant.measures_servo());
-        noise.apply(&mut measured);
-        let output = controller.tick(&measured, &reference);
-        let applied = Actuation::from_command(&output.command, &params, thrust_max);
+        let input = sim.input();
+        let Some(measured) = onboard.state(&input) else {
+            diverged = Some(format!("no state estimate at t = {t:.2} s"));
+            break;
+        };
+        let output = onboard.controller.tick(&measured, &reference);
+        let applied = sim.actuation_of(&output.command);
+        let estimate = onboard.estimator.as_ref().map(|_| measured);
+        if let (Some(m), Some(est)) = (est_acc.as_mut(), onboard.estimator.as_ref()) {
+            m.add(&state, &measured, est);
+        }
         let record = TickRecord {
             t_us,
             state,
             reference,
             output,
             applied,
+            estimate,
         };
         acc.add(&record);
         on_tick(&record);
         if k == n_ticks {
             break;
         }
-        for s in 0..substeps {
-            plant.step(&applied, t + s as f64 * h, h, &disturbance);
-        }
+        sim.advance(&applied);
     }
     let wall_seconds = wall.elapsed().as_secs_f64();
-    acc.finish(diverged, wall_seconds, plant.state())
+    let mut stats = acc.finish(diverged, wall_seconds, sim.truth());
+    if let (Some(m), Some(est)) = (est_acc, onboard.estimator.as_ref()) {
+        stats.estimator = Some(m.finish(est));
+    }
+    stats
+}
+
+/// Running sums behind [`EstimatorStats`].
+#[derive(Default)]
+struct EstimatorMetrics {
+    n: u64,
+    pos_sq: Vector3<f64>,
+    vel_sq: f64,
+    att_sq: f64,
+    pos_max: f64,
+    att_max: f64,
+    dead_reckoning: u64,
+    failsafe: u64,
+}
+
+/// The rotation angle between two ZYX attitudes [rad].
+pub fn attitude_error_rad(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    use smh_firmware::model::{rotation, Trig};
+    let ra = rotation(&Trig::new(a));
+    let rb = rotation(&Trig::new(b));
+    let c = ((ra.transpose() * rb).trace() - 1.0) * 0.5;
+    c.clamp(-1.0, 1.0).acos()
+}
+
+impl EstimatorMetrics {
+    fn add(
+        &mut self,
+        truth: &TrueState,
+        est: &VehicleState,
+        estimator: &smh_firmware::estimator::Estimator,
+    ) {
+        let f = |v: &Vector3<f32>| v.map(|c| c as f64);
+        let ep = f(&est.pos) - truth.pos;
+        let ev = f(&est.vel) - truth.vel;
+        let ea = attitude_error_rad(&f(&est.eta), &truth.eta);
+        self.n += 1;
+        self.pos_sq += ep.component_mul(&ep);
+        self.vel_sq += ev.norm_squared();
+        self.att_sq += ea * ea;
+        self.pos_max = self.pos_max.max(ep.norm());
+        self.att_max = self.att_max.max(ea);
+        let h = estimator.health();
+        self.dead_reckoning += h.dead_reckoning as u64;
+        self.failsafe += estimator.failsafe() as u64;
+    }
+
+    fn finish(self, estimator: &smh_firmware::estimator::Estimator) -> EstimatorStats {
+        let n = self.n.max(1) as f64;
+        let xyz = (self.pos_sq / n).map(f64::sqrt);
+        EstimatorStats {
+            position_rmse_m: (self.pos_sq.sum() / n).sqrt(),
+            velocity_rmse_m_s: (self.vel_sq / n).sqrt(),
+            attitude_rmse_deg: (self.att_sq / n).sqrt().to_degrees(),
+            position_max_error_m: self.pos_max,
+            attitude_max_error_deg: self.att_max.to_degrees(),
+            position_rmse_xyz_m: xyz.into(),
+            dead_reckoning_ticks: self.dead_reckoning,
+            failsafe_ticks: self.failsafe,
+            counters: crate::sitl::vehicle::estimator_counters(estimator),
+        }
+    }
 }
 
 /// Seeded additive Gaussian noise on the controller's measurement.
@@ -469,6 +649,7 @@ impl Metrics {
             diverged: divergence.is_some(),
             divergence,
             sim_seconds,
+            estimator: None,
             wall_seconds: wall,
             real_time_factor: if wall > 0.0 {
                 sim_seconds / wall

@@ -166,6 +166,7 @@ fn hold_flight(
         duration_s,
         plant_dt_s: 0.001,
         noise: SensorNoise::default(),
+        sensors: None,
     }
 }
 

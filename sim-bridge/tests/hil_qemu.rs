@@ -4,7 +4,10 @@
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target: the test builds the image
 //! itself (tools/build-board.sh does the same) and FAILS when either is missing.
 
-use sim_bridge::hil::{fly_helix, HilVehicle, InProcess};
+use sim_bridge::closed_loop::StateSource;
+use sim_bridge::harness::fly_helix;
+use sim_bridge::hil::{HilVehicle, InProcess};
+use sim_bridge::sensors::SensorProfile;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use std::path::{Path, PathBuf};
@@ -123,7 +126,8 @@ fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
     assert!(e.contains("main.rs:"), "names the place: {e}");
     // It keeps answering in lockstep, with the safe outputs: masses centred, rotor cut.
     let s = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, 1.0), 0.0);
-    let out = sim_bridge::hil::Vehicle::tick(&mut hil, 10_000_000, &s).expect("safe reply");
+    let input = sim_bridge::closed_loop::VehicleInput::of_state(10_000_000, s);
+    let out = sim_bridge::hil::Vehicle::tick(&mut hil, &input).expect("safe reply");
     assert!(!out.motors_on);
     assert_eq!(
         (
@@ -212,6 +216,9 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop() {
         console: Console::Quiet,
         duration_s: Some(30.0),
         plant_dt_s: 0.001,
+        state: StateSource::Truth,
+        sensors: SensorProfile::mocap(),
+        sensor_seed: 1,
     };
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let img = image();
@@ -287,6 +294,7 @@ fn a_mission_flown_on_the_board_matches_sitl() {
         FlyMode::Smooth,
         PlantKind::Paper,
         1.0,
+        None,
     )
     .expect("SITL mission");
     let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
@@ -297,6 +305,7 @@ fn a_mission_flown_on_the_board_matches_sitl() {
         FlyMode::Smooth,
         PlantKind::Paper,
         1.0,
+        None,
     )
     .unwrap_or_else(|e| panic!("HIL mission: {e}"));
     eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);

@@ -239,6 +239,55 @@ fn bench_controller(cal: &Calibration) -> (u64, u64) {
     (sum / BENCH_TICKS as u64, max)
 }
 
+/// Guest instructions of the estimator's work in one 10 ms tick, mean and max over
+/// [`BENCH_TICKS`] ticks after alignment: the tick's five 500 Hz IMU samples pushed
+/// (integrated), one motion-capture fix (position and yaw, 8 ms old) pushed, and the update
+/// (covariance predict, the delayed fusion with its re-propagation). Turning and tilting, as in
+/// flight. The node's estimator is used (no second one in RAM) and reset afterwards.
+fn bench_estimator(est: &mut smh_firmware::estimator::Estimator, cal: &Calibration) -> (u64, u64) {
+    use smh_firmware::estimator::{ImuSample, PositionFix, YawFix};
+    let (mut sum, mut max) = (0u64, 0u64);
+    let g = 9.80665f32;
+    // 1 s at rest to align, then the measured ticks.
+    let align = 100u32;
+    for k in 0..align + BENCH_TICKS {
+        let kf = k as f32;
+        let moving = k >= align;
+        let c0 = cycles();
+        for i in 1..=5u64 {
+            let t = k as u64 * 10_000 + i * 2_000;
+            let w = if moving { 0.05 + 0.001 * kf } else { 0.0 };
+            let s = ImuSample {
+                t_us: t,
+                gyro: Vector3::new(w, -0.5 * w, 0.2 * w),
+                accel: Vector3::new(0.01 * w, -0.02 * w, g + 0.001 * (i as f32)),
+            };
+            core::hint::black_box(est.push_imu(&s));
+        }
+        let t_fix = (k as u64 * 10_000 + 10_000).saturating_sub(8_000);
+        let p = Vector3::new(0.001 * kf, -0.0005 * kf, 1.0);
+        core::hint::black_box(est.push_position(&PositionFix {
+            t_us: t_fix,
+            pos: p,
+            sigma: Vector3::repeat(0.001),
+        }));
+        core::hint::black_box(est.push_yaw(&YawFix {
+            t_us: t_fix,
+            psi: 0.3,
+            sigma: 0.01,
+        }));
+        est.update(k as u64 * 10_000 + 10_000);
+        let dc = cycles() - c0;
+        if moving {
+            let ins = cal.instructions(dc);
+            sum += ins;
+            max = max.max(ins);
+        }
+    }
+    core::hint::black_box(est.estimate());
+    (sum / BENCH_TICKS as u64, max)
+}
+
 /// Mean guest instructions of one `sin_cos` over 100 angles in [-0.5, 0.5) rad (attitudes in
 /// flight): `libm`'s (through nalgebra; its f32 kernels compute in f64, soft-float on this
 /// FPU) and the core's f32 [`smh_firmware::trig::sin_cos`], which the controller uses.
@@ -310,6 +359,10 @@ fn main() -> ! {
         b"STACK_BOOT",
         stack_high_water().0 as u64,
     );
+    let (est_mean, est_max) = bench_estimator(node.estimator_mut(), &cal);
+    node.estimator_mut().reset();
+    named(&mut uart, &mut enc, 0, b"EST_INS", est_mean);
+    named(&mut uart, &mut enc, 0, b"EST_MAX", est_max);
 
     let mut rx = [0u8; 64];
     let mut tx = [0u8; 300];
@@ -339,11 +392,20 @@ fn main() -> ! {
             };
             node.receive_stream(LINK_UART, &rx[..n], next);
         }
-        if let Some((t, state)) = node.take_hil_state() {
+        // A lockstep tick: SMH_HIL_STATE (the truth) or the IMU sample that ends the tick
+        // (HIL_SENSOR stamped on a tick boundary: the estimator flies).
+        let tick = match node.take_hil_state() {
+            Some((t, state)) => Some((t, Some(state))),
+            None => node.take_hil_sensor_tick().map(|t| (t, None)),
+        };
+        if let Some((t, state)) = tick {
             now_us = t;
             TICK_IN_PROGRESS_MS.store((t / 1000) as u32, Ordering::Relaxed);
             let c0 = cycles();
-            let out = node.tick(t, &state);
+            let out = match state {
+                Some(s) => node.tick(t, &s),
+                None => node.tick_estimated(t, None),
+            };
             let dc = cycles() - c0;
             apply_outputs(&out);
             let ins = cal.instructions(dc);

@@ -128,6 +128,11 @@ pub enum FlightEvent {
     DataLinkLost,
     /// GCS HEARTBEATs again after a loss.
     DataLinkRegained,
+    /// The state estimate stopped being usable (position source lost beyond the dead-reckoning
+    /// limit, IMU lost); the vehicle lands.
+    NavigationLost,
+    /// The state estimate is usable again.
+    NavigationRegained,
 }
 
 /// Why a command was refused.
@@ -168,6 +173,8 @@ pub enum Refusal {
     UseStartMission,
     /// A setpoint, a mission item or a mission leg outside the geofence.
     OutsideFence,
+    /// The state estimate is not valid (not aligned, position source lost).
+    NoNavigation,
 }
 
 impl Refusal {
@@ -183,6 +190,7 @@ impl Refusal {
                 | Refusal::Failsafe
                 | Refusal::NoOffboardSignal
                 | Refusal::NonFiniteState
+                | Refusal::NoNavigation
         )
     }
 
@@ -206,6 +214,7 @@ impl Refusal {
             Refusal::MissionInfeasible => "Denied: mission item too far or invalid",
             Refusal::UseStartMission => "Denied: start a mission",
             Refusal::OutsideFence => "Denied: outside the geofence",
+            Refusal::NoNavigation => "Denied: no valid state estimate",
         }
     }
 }
@@ -303,6 +312,8 @@ pub struct FlightManager {
     /// The last GCS HEARTBEAT on the flight clock and on the link clock.
     last_gcs: Option<(u64, Option<u64>)>,
     link_lost: bool,
+    /// Whether the state estimate is usable (always, when the vehicle flies on the truth).
+    nav_ok: bool,
 }
 
 fn finite3(v: &Vector3<f32>) -> bool {
@@ -355,6 +366,7 @@ impl FlightManager {
             rally: Vec::new(),
             last_gcs: None,
             link_lost: false,
+            nav_ok: true,
         })
     }
 
@@ -564,6 +576,9 @@ impl FlightManager {
             }
             if self.failsafe {
                 return Err(Refusal::Failsafe);
+            }
+            if !self.nav_ok {
+                return Err(Refusal::NoNavigation);
             }
             if matches!(self.mode, FlightMode::Land | FlightMode::Rtl) {
                 return Err(Refusal::ModeNotArmable);
@@ -1214,6 +1229,30 @@ impl FlightManager {
             }
         }
         self.failsafe = true;
+    }
+
+    /// The estimator's verdict, every tick: whether its estimate can be flown on. Losing it in
+    /// the air lands (PX4's navigation failsafe with no position: descend); arming waits for it.
+    pub fn set_navigation(&mut self, now_us: u64, ok: bool) {
+        if ok == self.nav_ok {
+            return;
+        }
+        self.nav_ok = ok;
+        if ok {
+            self.push(FlightEvent::NavigationRegained);
+            return;
+        }
+        self.push(FlightEvent::NavigationLost);
+        if self.armed && !self.on_ground && self.mode != FlightMode::Land {
+            self.enter(FlightMode::Land);
+            self.start_descent(now_us);
+            self.failsafe = true;
+        }
+    }
+
+    /// Whether the state estimate is usable ([`FlightManager::set_navigation`]).
+    pub fn navigation_ok(&self) -> bool {
+        self.nav_ok
     }
 
     /// Land detector (see [`super`]).

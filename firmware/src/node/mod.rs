@@ -10,6 +10,7 @@
 
 mod commands;
 mod mission;
+pub mod sensors;
 mod setpoint;
 pub mod telemetry;
 
@@ -47,6 +48,9 @@ pub const FLIGHT_SW_VERSION: u32 = {
         | (num(env!("CARGO_PKG_VERSION_MINOR")) << 16)
         | (num(env!("CARGO_PKG_VERSION_PATCH")) << 8)
 };
+/// The controller tick [us] (100 Hz): HIL_SENSOR samples stamped on a multiple of it end a
+/// lockstep tick.
+pub const TICK_US: u64 = 10_000;
 /// PARAM_VALUE messages sent per tick while answering PARAM_REQUEST_LIST.
 const PARAMS_PER_TICK: usize = 8;
 
@@ -104,6 +108,14 @@ pub struct Node<const Q: usize = 32> {
     missions: MissionService,
     /// When a refused setpoint was last reported (STATUSTEXT at most 1 Hz).
     last_refusal_text_us: Option<u64>,
+    /// The on-board state estimator ([`Node::tick_estimated`]).
+    estimator: sensors::Estimator,
+    /// Whether the last tick flew on the estimate.
+    estimated: bool,
+    /// HIL with sensors: the tick time a HIL_SENSOR completed, not yet taken.
+    hil_sensor_tick: Option<u64>,
+    /// When a refused sensor sample was last reported (STATUSTEXT at most 1 Hz).
+    last_sensor_text_us: Option<u64>,
 }
 
 impl Node {
@@ -153,6 +165,10 @@ impl<const Q: usize> Node<Q> {
             link_now_us: None,
             missions: MissionService::new(),
             last_refusal_text_us: None,
+            estimator: sensors::Estimator::new(Default::default()),
+            estimated: false,
+            hil_sensor_tick: None,
+            last_sensor_text_us: None,
         }
     }
 
@@ -189,6 +205,10 @@ impl<const Q: usize> Node<Q> {
     }
     pub fn last_tick(&self) -> Option<&TickOutput> {
         self.last_tick.as_ref()
+    }
+    /// The state the last tick flew on (given, or the estimate).
+    pub fn last_state(&self) -> &VehicleState {
+        &self.state
     }
 
     /// Sets the clock the links run on [us], when it is not the flight clock (SITL faster or
@@ -381,6 +401,11 @@ impl<const Q: usize> Node<Q> {
             ),
             FlightEvent::DataLinkLost => (MAV_SEVERITY_CRITICAL, "Failsafe: GCS data link lost"),
             FlightEvent::DataLinkRegained => (MAV_SEVERITY_INFO, "GCS data link regained"),
+            FlightEvent::NavigationLost => (
+                MAV_SEVERITY_CRITICAL,
+                "Failsafe: no valid position estimate, landing",
+            ),
+            FlightEvent::NavigationRegained => (MAV_SEVERITY_INFO, "Position estimate valid"),
         };
         self.status_text(sev, text);
         if matches!(
@@ -395,7 +420,7 @@ impl<const Q: usize> Node<Q> {
     #[allow(deprecated)]
     fn handle_frame(&mut self, f: &Frame) {
         self.stats.frames_in = self.stats.frames_in.wrapping_add(1);
-        if self.handle_mission_frame(f) {
+        if self.handle_mission_frame(f) || self.handle_sensor_frame(f) {
             return;
         }
         match f.msg_id {

@@ -27,9 +27,11 @@ pub enum Stream {
     SmhController,
     /// MISSION_CURRENT, 1 Hz (and on every change).
     MissionCurrent,
+    /// ESTIMATOR_STATUS, 1 Hz while the vehicle flies on its estimator.
+    EstimatorStatus,
 }
 
-pub const STREAMS: [Stream; 11] = [
+pub const STREAMS: [Stream; 12] = [
     Stream::Heartbeat,
     Stream::SysStatus,
     Stream::ExtendedSysState,
@@ -41,6 +43,7 @@ pub const STREAMS: [Stream; 11] = [
     Stream::SmhActuators,
     Stream::SmhController,
     Stream::MissionCurrent,
+    Stream::EstimatorStatus,
 ];
 
 impl Stream {
@@ -57,6 +60,7 @@ impl Stream {
             Stream::SmhActuators => SMH_ACTUATORS_DATA::ID,
             Stream::SmhController => SMH_CONTROLLER_DATA::ID,
             Stream::MissionCurrent => MISSION_CURRENT_DATA::ID,
+            Stream::EstimatorStatus => ESTIMATOR_STATUS_DATA::ID,
         }
     }
 
@@ -71,7 +75,7 @@ impl Stream {
     /// Default interval [us] from the rate parameters (HEARTBEAT is fixed at 1 Hz).
     pub fn default_interval_us(self, rates: &TelemetryRates) -> Option<u64> {
         let hz = match self {
-            Stream::Heartbeat | Stream::MissionCurrent => 1.0,
+            Stream::Heartbeat | Stream::MissionCurrent | Stream::EstimatorStatus => 1.0,
             Stream::SysStatus => rates.sys_status_hz,
             Stream::ExtendedSysState => rates.extended_sys_state_hz,
             Stream::Attitude => rates.attitude_hz,
@@ -247,6 +251,48 @@ impl<const Q: usize> Node<Q> {
                 self.push_with(prio, &m);
             }
             Stream::MissionCurrent => self.send_mission_current(),
+            Stream::EstimatorStatus => {
+                if self.estimated {
+                    let m = self.estimator_status();
+                    self.push_with(prio, &m);
+                }
+            }
+        }
+    }
+
+    /// ESTIMATOR_STATUS from the estimator's health and innovation test ratios (PX4's
+    /// meaning: a ratio above 1 is a rejected fix).
+    pub(super) fn estimator_status(&self) -> ESTIMATOR_STATUS_DATA {
+        use EstimatorStatusFlags as F;
+        let h = self.estimator.health();
+        let st = self.estimator.status();
+        let mut flags = F::empty();
+        let mut set = |ok: bool, f: F| {
+            if ok {
+                flags |= f;
+            }
+        };
+        set(h.attitude_valid, F::ESTIMATOR_ATTITUDE);
+        set(h.velocity_valid, F::ESTIMATOR_VELOCITY_HORIZ);
+        set(h.velocity_valid, F::ESTIMATOR_VELOCITY_VERT);
+        set(h.position_valid, F::ESTIMATOR_POS_HORIZ_REL);
+        set(h.position_valid, F::ESTIMATOR_POS_HORIZ_ABS);
+        set(h.position_valid, F::ESTIMATOR_POS_VERT_ABS);
+        set(h.position_valid, F::ESTIMATOR_PRED_POS_HORIZ_REL);
+        set(h.position_valid, F::ESTIMATOR_PRED_POS_HORIZ_ABS);
+        set(h.imu_stuck, F::ESTIMATOR_ACCEL_ERROR);
+        let r = st.test_ratio;
+        ESTIMATOR_STATUS_DATA {
+            time_usec: self.now_us,
+            vel_ratio: r.vel,
+            pos_horiz_ratio: r.pos_horiz,
+            pos_vert_ratio: r.pos_vert.max(r.height),
+            mag_ratio: r.yaw.max(r.mag),
+            hagl_ratio: 0.0,
+            tas_ratio: 0.0,
+            pos_horiz_accuracy: st.pos_sigma.x.max(st.pos_sigma.y),
+            pos_vert_accuracy: st.pos_sigma.z,
+            flags,
         }
     }
 
@@ -275,15 +321,21 @@ impl<const Q: usize> Node<Q> {
     }
 
     pub(super) fn sys_status(&self) -> SYS_STATUS_DATA {
-        // Simulated sensors, all healthy (mavlink-wire.md section 4).
+        // GYRO|ACCEL|MAG|ABS_PRESSURE|GPS|AHRS|BATTERY|PREARM_CHECK (mavlink-wire.md section
+        // 4): on the truth all healthy; on the estimate, health from the estimator's.
         let sensors = MavSysStatusSensor::from_bits_truncate(0x1220_002F);
+        let health = if self.estimated {
+            self.estimator_health_bits(sensors)
+        } else {
+            sensors
+        };
         let link = self.link_stats();
         let drops = link.drops();
         let total = link.frames_ok.saturating_add(drops).max(1);
         SYS_STATUS_DATA {
             onboard_control_sensors_present: sensors,
             onboard_control_sensors_enabled: sensors,
-            onboard_control_sensors_health: sensors,
+            onboard_control_sensors_health: health,
             load: 100,
             voltage_battery: 16_000,
             current_battery: -1,
@@ -293,6 +345,27 @@ impl<const Q: usize> Node<Q> {
             errors_comm: drops.min(u16::MAX as u32) as u16,
             ..Default::default()
         }
+    }
+
+    /// SYS_STATUS health bits from the estimator: IMU (gyro, accel), attitude (AHRS, mag),
+    /// position (GPS: clients read it as "global position ok"), pre-arm (a valid estimate).
+    fn estimator_health_bits(&self, present: MavSysStatusSensor) -> MavSysStatusSensor {
+        use MavSysStatusSensor as S;
+        let h = self.estimator.health();
+        let mut bits = present;
+        let mut clear = |ok: bool, b: S| {
+            if !ok {
+                bits.remove(b);
+            }
+        };
+        let imu_ok = !h.imu_lost && !h.imu_stuck;
+        clear(imu_ok, S::MAV_SYS_STATUS_SENSOR_3D_GYRO);
+        clear(imu_ok, S::MAV_SYS_STATUS_SENSOR_3D_ACCEL);
+        clear(h.attitude_valid, S::MAV_SYS_STATUS_AHRS);
+        clear(h.attitude_valid, S::MAV_SYS_STATUS_SENSOR_3D_MAG);
+        clear(h.position_valid, S::MAV_SYS_STATUS_SENSOR_GPS);
+        clear(self.flight.navigation_ok(), S::MAV_SYS_STATUS_PREARM_CHECK);
+        bits
     }
 
     pub(super) fn global_position(&self) -> GLOBAL_POSITION_INT_DATA {

@@ -15,16 +15,17 @@ use super::links::{LinkSpec, UdpLinks};
 use super::pacing::{Pacer, SimClock, Speed};
 use super::tlog::TlogWriter;
 use super::vehicle::Vehicle;
-use crate::ground::Grounded;
-use crate::plant::{Actuation, Disturbance, Plant, TrueState};
+use crate::closed_loop::{ClosedLoop, LoopConfig, StateSource};
+use crate::plant::{Actuation, TrueState};
 use crate::report::{CsvLog, RunLog};
-use crate::scenario::{make_plant, PlantKind, TickRecord};
+use crate::scenario::{PlantKind, TickRecord};
+use crate::sensors::SensorProfile;
 use nalgebra::Vector3;
 use smh_dialect::smh::{MavMessage, MavModeFlag, SMH_CONTROLLER_DATA};
 use smh_dialect::{MavlinkReader, MavlinkVersion};
 use smh_firmware::control::{Command, SatFlags, TickOutput};
 use smh_firmware::frames;
-use smh_firmware::{Params, ReferenceSample};
+use smh_firmware::ReferenceSample;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -54,6 +55,10 @@ pub struct SitlOptions {
     pub duration_s: Option<f64>,
     /// Plant integration step [s]; divides the 10 ms tick.
     pub plant_dt_s: f64,
+    /// What the vehicle flies on; with `Estimated` the loop simulates `sensors`.
+    pub state: StateSource,
+    pub sensors: SensorProfile,
+    pub sensor_seed: u64,
 }
 
 /// What a session did, for the exit report and the benchmarks.
@@ -128,15 +133,18 @@ pub fn run(
     stop: &AtomicBool,
 ) -> Result<SitlReport, String> {
     let mut links = UdpLinks::open(&opts.links).map_err(|e| e.to_string())?;
-    let params = Params::<f64>::paper();
-    let thrust_max = 2.0 * params.hover_thrust();
-    let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
-    let mut plant = Grounded::new(make_plant(opts.plant, &start), 0.0);
     let mut clock = SimClock::default();
+    let mut sim = ClosedLoop::new(&LoopConfig {
+        plant: opts.plant,
+        initial: TrueState::at_rest(Vector3::zeros(), Vector3::zeros()),
+        ground_z: Some(0.0),
+        plant_dt_s: opts.plant_dt_s,
+        tick_us: clock.tick_us(),
+        disturbance: None,
+        sensors: (opts.state == StateSource::Estimated)
+            .then(|| (opts.sensors.clone(), opts.sensor_seed)),
+    })?;
     let mut pacer = Pacer::new(opts.speed);
-    let tick_s = clock.tick_us() as f64 * 1e-6;
-    let substeps = (tick_s / opts.plant_dt_s).round().max(1.0) as u64;
-    let h = tick_s / substeps as f64;
     let end_us = opts.duration_s.map(|d| (d * 1e6) as u64);
 
     let (mut tlog, mut csv) = match &opts.log_dir {
@@ -157,7 +165,6 @@ pub fn run(
     let wall_start = Instant::now();
     let mut next_status = wall_start;
     let mut last_mode = (0u32, false);
-    let no_disturbance = |_t: f64| Disturbance::default();
 
     // Serves the links once: datagrams in to the vehicle, everything it has to send out.
     let mut serve = |links: &mut UdpLinks,
@@ -200,9 +207,10 @@ pub fn run(
             &mut watch,
             &mut report,
         );
-        let truth = plant.state();
-        let measured = truth.to_vehicle_state(plant.measures_servo());
-        let output = vehicle.tick(now_us, &measured)?;
+        let truth = sim.truth();
+        let input = sim.input();
+        debug_assert_eq!(input.now_us, now_us);
+        let output = vehicle.tick(&input)?;
         serve(
             &mut links,
             vehicle,
@@ -211,7 +219,7 @@ pub fn run(
             &mut watch,
             &mut report,
         );
-        let applied = Actuation::from_output(&output, &params, thrust_max);
+        let applied = sim.actuation(&output);
         let record = tick_record(
             now_us,
             truth,
@@ -228,10 +236,7 @@ pub fn run(
         if opts.plot.is_some() && report.ticks % 5 == 0 {
             plot_log.push(&record);
         }
-        let t = now_us as f64 * 1e-6;
-        for s in 0..substeps {
-            plant.step(&applied, t + s as f64 * h, h, &no_disturbance);
-        }
+        sim.advance(&applied);
         clock.tick();
         report.ticks += 1;
 
@@ -261,14 +266,14 @@ pub fn run(
                 next_status = now + Duration::from_millis(200);
                 print!(
                     "\r{}\x1b[K",
-                    status_line(clock.now_us(), &plant.state(), &watch, &links)
+                    status_line(clock.now_us(), &sim.truth(), &watch, &links)
                 );
                 let _ = std::io::stdout().flush();
             } else if !interactive && mode != last_mode {
                 println!(
                     "[{:9.2} s] {}",
                     clock.now_s(),
-                    status_line(clock.now_us(), &plant.state(), &watch, &links)
+                    status_line(clock.now_us(), &sim.truth(), &watch, &links)
                 );
             }
             last_mode = mode;
@@ -332,6 +337,7 @@ fn tick_record(
         reference,
         output,
         applied,
+        estimate: None,
     }
 }
 

@@ -2,16 +2,22 @@
 //! (HIL, `crate::hil`). Either way it is the firmware's node: MAVLink bytes in and out, one
 //! lockstep tick per 10 ms of simulated time.
 
+use crate::closed_loop::{StateSource, VehicleInput};
+use crate::sensors::Reading;
+use nalgebra::Vector3;
+use smh_firmware::estimator::Estimator;
+use smh_firmware::node::sensors::Measurement;
 use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node};
 use smh_firmware::params::Settings;
-use smh_firmware::{ReferenceSample, TickOutput, VehicleState};
+use smh_firmware::{estimator, ReferenceSample, TickOutput};
 use std::time::Instant;
 
 pub trait Vehicle {
     /// A datagram from a ground-station link (index into the UDP links).
     fn receive(&mut self, link: usize, datagram: &[u8], now_us: u64);
-    /// One lockstep controller tick at simulated time `now_us` with the true state (paper frame).
-    fn tick(&mut self, now_us: u64, state: &VehicleState) -> Result<ActuatorOutput, String>;
+    /// One lockstep controller tick at `input.now_us`: the vehicle flies on the truth or on
+    /// its estimator fed with `input.readings`, as it was built to.
+    fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String>;
     /// Moves outgoing MAVLink bytes (whole frames) into `out`; returns the bytes written
     /// (0 = nothing pending). `out` is at least 1500 bytes.
     fn transmit(&mut self, out: &mut [u8]) -> usize;
@@ -30,13 +36,28 @@ pub trait Vehicle {
 pub struct InProcess {
     pub node: Node,
     wall_start: Instant,
+    source: StateSource,
+    measurements: Vec<Measurement>,
 }
 
 impl InProcess {
+    /// A vehicle flying on the truth.
     pub fn new(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
+        Self::with_state(sysid, origin, settings, StateSource::Truth)
+    }
+
+    /// A vehicle flying on the truth or on its estimator.
+    pub fn with_state(
+        sysid: u8,
+        origin: GeoOrigin,
+        settings: Settings,
+        source: StateSource,
+    ) -> Self {
         InProcess {
             node: Node::new(sysid, origin, settings),
             wall_start: Instant::now(),
+            source,
+            measurements: Vec::new(),
         }
     }
 
@@ -52,9 +73,21 @@ impl Vehicle for InProcess {
         self.node.receive_datagram(link, datagram, now_us);
     }
 
-    fn tick(&mut self, now_us: u64, state: &VehicleState) -> Result<ActuatorOutput, String> {
+    fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
         self.link_clock();
-        Ok(self.node.tick(now_us, state))
+        match self.source {
+            StateSource::Truth => Ok(self.node.tick(input.now_us, &input.truth)),
+            StateSource::Estimated => {
+                for r in &input.readings {
+                    self.measurements.clear();
+                    measurements_of(r, &mut self.measurements);
+                    for m in &self.measurements {
+                        self.node.push_measurement(m);
+                    }
+                }
+                Ok(self.node.tick_estimated(input.now_us, input.truth.servo))
+            }
+        }
     }
 
     fn transmit(&mut self, out: &mut [u8]) -> usize {
@@ -65,4 +98,100 @@ impl Vehicle for InProcess {
         let f = self.node.last_flight_output()?;
         Some((f.reference, *self.node.last_tick()?))
     }
+}
+
+/// A simulated sensor reading as the vehicle's drivers deliver it to the estimator (f32,
+/// paper frame, stamped when taken): one reading may be several samples (motion capture:
+/// position and yaw; GNSS: position and velocity).
+pub fn measurements_of(r: &Reading, out: &mut Vec<Measurement>) {
+    let v = |x: &Vector3<f64>| x.map(|c| c as f32);
+    match r {
+        Reading::Imu(s) => out.push(Measurement::Imu(estimator::ImuSample {
+            t_us: s.t_us,
+            gyro: v(&s.gyro),
+            accel: v(&s.accel),
+        })),
+        Reading::Mocap {
+            t_us,
+            pos,
+            yaw,
+            pos_sigma,
+            yaw_sigma,
+        } => {
+            out.push(Measurement::Position(estimator::PositionFix {
+                t_us: *t_us,
+                pos: v(pos),
+                sigma: Vector3::repeat(*pos_sigma as f32),
+            }));
+            out.push(Measurement::Yaw(estimator::YawFix {
+                t_us: *t_us,
+                psi: *yaw as f32,
+                sigma: *yaw_sigma as f32,
+            }));
+        }
+        Reading::Gps {
+            t_us,
+            pos,
+            vel,
+            h_sigma,
+            v_sigma,
+            vel_sigma,
+        } => {
+            let (h, vs) = (*h_sigma as f32, *v_sigma as f32);
+            out.push(Measurement::Position(estimator::PositionFix {
+                t_us: *t_us,
+                pos: v(pos),
+                sigma: Vector3::new(h, h, vs),
+            }));
+            out.push(Measurement::Velocity(estimator::VelocityFix {
+                t_us: *t_us,
+                vel: v(vel),
+                sigma: Vector3::repeat(*vel_sigma as f32),
+            }));
+        }
+        Reading::Baro {
+            t_us,
+            height,
+            sigma,
+        } => out.push(Measurement::Height(estimator::HeightFix {
+            t_us: *t_us,
+            z: *height as f32,
+            sigma: *sigma as f32,
+        })),
+        Reading::Mag { t_us, field } => out.push(Measurement::Mag(estimator::MagSample {
+            t_us: *t_us,
+            field: v(field),
+        })),
+    }
+}
+
+/// The estimator's counters as JSON (reports, `--json`).
+pub fn estimator_counters(e: &Estimator) -> serde_json::Value {
+    let s = e.status();
+    let fix = |c: &estimator::FixCounters| {
+        serde_json::json!({
+            "accepted": c.accepted, "refused": c.refused, "dropped": c.dropped,
+            "fused": c.fused, "rejected": c.rejected, "resets": c.resets,
+        })
+    };
+    let v3 = |v: &Vector3<f32>| [v.x as f64, v.y as f64, v.z as f64];
+    serde_json::json!({
+        "imu": {
+            "accepted": s.imu.accepted,
+            "refused_non_finite": s.imu.refused_non_finite,
+            "refused_time_order": s.imu.refused_time_order,
+            "refused_frozen": s.imu.refused_frozen,
+            "gaps": s.imu.gaps,
+            "clipped": s.imu.clipped,
+        },
+        "position": fix(&s.pos),
+        "velocity": fix(&s.vel),
+        "yaw": fix(&s.yaw),
+        "height": fix(&s.height),
+        "mag": fix(&s.mag),
+        "numerical_resets": s.numerical_resets,
+        "alignments": s.alignments,
+        "gyro_bias_rad_s": v3(&s.gyro_bias),
+        "accel_bias_m_s2": v3(&s.accel_bias),
+    })
 }

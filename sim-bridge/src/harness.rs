@@ -1,0 +1,265 @@
+//! The scripted ground station and flight that the HIL tests, the mission report and the
+//! HIL-against-SITL comparison drive over any [`Vehicle`] (in process or on a board): MAVLink
+//! frames out, the replies decoded, the plant in lockstep through [`ClosedLoop`].
+
+use crate::closed_loop::{ClosedLoop, LoopConfig};
+use crate::plant::TrueState;
+use crate::scenario::PlantKind;
+use crate::sensors::SensorProfile;
+use crate::sitl::vehicle::Vehicle;
+use nalgebra::Vector3;
+use smh_dialect::smh::*;
+use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use smh_firmware::frames;
+use smh_firmware::node::FORCE_MAGIC;
+use std::time::Instant;
+
+/// What [`fly_helix`] measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct HelixFlight {
+    /// RMSE of the position against the firmware's own reference (POSITION_TARGET_LOCAL_NED
+    /// at 100 Hz), per paper axis, over the measured segment [m].
+    pub rmse: [f64; 3],
+    pub max_error_m: f64,
+    /// Simulated time at which the helix was accepted [s].
+    pub helix_start_s: f64,
+    /// Length of the measured segment [s].
+    pub segment_s: f64,
+    pub ticks: u64,
+    pub wall_seconds: f64,
+    /// Final position (paper frame) [m].
+    pub final_position: [f64; 3],
+}
+
+/// The flight: on the ground at the origin with scenario B's yaw, it asks for the reference
+/// at 100 Hz, arms, takes off, waits for the hover to settle, starts the built-in helix
+/// (MAV_CMD_SMH_FLY_TRAJECTORY) and measures `segment_s` seconds of it. All through MAVLink,
+/// ticks in lockstep on the paper plant with ground contact.
+pub fn fly_helix(vehicle: &mut dyn Vehicle, segment_s: f64) -> Result<HelixFlight, String> {
+    fly_helix_with(vehicle, segment_s, None)
+}
+
+/// [`fly_helix`] with simulated sensors (seeded) for a vehicle that flies on its estimator.
+pub fn fly_helix_with(
+    vehicle: &mut dyn Vehicle,
+    segment_s: f64,
+    sensors: Option<(SensorProfile, u64)>,
+) -> Result<HelixFlight, String> {
+    let wall = Instant::now();
+    let start = TrueState::at_rest(
+        Vector3::zeros(),
+        Vector3::new(0.0, 0.0, core::f64::consts::FRAC_PI_3),
+    );
+    let period_us = crate::scenario::CONTROL_PERIOD_US;
+    let mut sim = ClosedLoop::new(&LoopConfig {
+        plant: PlantKind::Paper,
+        initial: start,
+        ground_z: Some(0.0),
+        plant_dt_s: 0.001,
+        tick_us: period_us,
+        disturbance: None,
+        sensors,
+    })?;
+    let mut gcs = Gcs::default();
+    let mut out = vec![0u8; 1500];
+
+    #[derive(PartialEq, Debug)]
+    enum Phase {
+        Interval,
+        Arm,
+        Takeoff,
+        Climbing,
+        Settling(u64),
+        Helix,
+        Measuring(u64),
+    }
+    let mut phase = Phase::Interval;
+    let mut sent_at = 0u64;
+    let mut sq = Vector3::<f64>::zeros();
+    let mut n = 0u64;
+    let mut max_err = 0.0f64;
+    let mut helix_start = 0u64;
+    let max_ticks = ((segment_s + 60.0) * 1e6 / period_us as f64) as u64;
+    for k in 0..max_ticks {
+        let now = k * period_us;
+        // Commands go out between ticks, when a phase wants them (re-sent after 1 s).
+        let want = match phase {
+            Phase::Interval => Some((
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [85.0, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )),
+            Phase::Arm => Some((
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )),
+            Phase::Takeoff => Some((
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            )),
+            Phase::Helix => Some((
+                MavCmd::MAV_CMD_SMH_FLY_TRAJECTORY,
+                [1.0, 0.0, f32::NAN, f32::NAN, 0.0, 0.0, 0.0],
+            )),
+            _ => None,
+        };
+        if let Some((cmd, p)) = want {
+            if gcs.pending != Some(cmd) || now >= sent_at + 1_000_000 {
+                let f = gcs.command(cmd, p);
+                vehicle.receive(0, &f, now);
+                sent_at = now;
+            }
+        }
+        let truth = sim.truth();
+        let input = sim.input();
+        let output = vehicle.tick(&input)?;
+        loop {
+            let m = vehicle.transmit(&mut out);
+            if m == 0 {
+                break;
+            }
+            gcs.see(&out[..m]);
+        }
+        let acked = |gcs: &mut Gcs, cmd: MavCmd| gcs.take_ack(cmd);
+        phase = match phase {
+            Phase::Interval if acked(&mut gcs, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) => Phase::Arm,
+            Phase::Arm if acked(&mut gcs, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) => Phase::Takeoff,
+            Phase::Takeoff if acked(&mut gcs, MavCmd::MAV_CMD_NAV_TAKEOFF) => Phase::Climbing,
+            Phase::Climbing if gcs.texts.iter().any(|t| t.contains("Takeoff complete")) => {
+                Phase::Settling(now)
+            }
+            Phase::Settling(t0) if now >= t0 + 2_000_000 && truth.vel.norm() < 0.02 => Phase::Helix,
+            Phase::Helix if acked(&mut gcs, MavCmd::MAV_CMD_SMH_FLY_TRAJECTORY) => {
+                helix_start = now;
+                Phase::Measuring(now)
+            }
+            p => p,
+        };
+        if let Some(text) = gcs.texts.iter().find(|t| t.starts_with("PANIC")) {
+            return Err(format!("the firmware panicked: {text}"));
+        }
+        if let Phase::Measuring(t0) = phase {
+            // The reference of this very tick (streamed at 100 Hz).
+            if let Some(r) = gcs.reference.filter(|(ms, _)| *ms == (now / 1000) as u32) {
+                let e = truth.pos - r.1;
+                sq += e.component_mul(&e);
+                n += 1;
+                max_err = max_err.max(e.norm());
+            }
+            if now >= t0 + (segment_s * 1e6) as u64 {
+                let rmse = (sq / n.max(1) as f64).map(f64::sqrt);
+                return Ok(HelixFlight {
+                    rmse: rmse.into(),
+                    max_error_m: max_err,
+                    helix_start_s: helix_start as f64 * 1e-6,
+                    segment_s,
+                    ticks: n,
+                    wall_seconds: wall.elapsed().as_secs_f64(),
+                    final_position: truth.pos.into(),
+                });
+            }
+        }
+        let applied = sim.actuation(&output);
+        let t = now as f64 * 1e-6;
+        sim.advance(&applied);
+        if !sim.truth().is_finite() {
+            return Err(format!("the plant diverged at t = {t:.2} s"));
+        }
+    }
+    Err(format!(
+        "the flight did not reach the measured segment (stuck in {phase:?}; messages: {:?})",
+        gcs.texts
+    ))
+}
+
+/// The ground-station side of [`fly_helix`] and of the mission report
+/// ([`crate::mission_report`]): frames out, what came back.
+#[derive(Default)]
+pub(crate) struct Gcs {
+    seq: u8,
+    pub(crate) pending: Option<MavCmd>,
+    pub(crate) acks: Vec<(MavCmd, MavResult)>,
+    pub(crate) texts: Vec<String>,
+    /// Latest POSITION_TARGET_LOCAL_NED: (time_boot_ms, paper position).
+    pub(crate) reference: Option<(u32, Vector3<f64>)>,
+    /// Mission protocol: requested seqs, acks, the last MISSION_CURRENT (seq, state).
+    pub(crate) mission_requests: Vec<u16>,
+    pub(crate) mission_acks: Vec<MavMissionResult>,
+    pub(crate) mission_current: Option<(u16, u8)>,
+}
+
+impl Gcs {
+    /// A frame of ours (sysid 245, compid 190, as a ground station).
+    pub(crate) fn encode(&mut self, msg: &MavMessage) -> Vec<u8> {
+        let header = MavHeader {
+            system_id: 245,
+            component_id: 190,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let mut wire = Vec::new();
+        write_v2_msg(&mut wire, header, msg).expect("encode");
+        wire
+    }
+
+    pub(crate) fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Vec<u8> {
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: if command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[1] != 0.0 {
+                FORCE_MAGIC
+            } else {
+                p[1]
+            },
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        self.pending = Some(command);
+        self.encode(&msg)
+    }
+
+    pub(crate) fn see(&mut self, bytes: &[u8]) {
+        let mut r = MavlinkReader::new(bytes);
+        while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+            match m {
+                MavMessage::COMMAND_ACK(a) => self.acks.push((a.command, a.result)),
+                MavMessage::STATUSTEXT(t) => self.texts.push(
+                    String::from_utf8_lossy(&t.text[..])
+                        .trim_end_matches('\0')
+                        .to_string(),
+                ),
+                MavMessage::POSITION_TARGET_LOCAL_NED(p) => {
+                    let ned = Vector3::new(p.x, p.y, p.z);
+                    self.reference = Some((
+                        p.time_boot_ms,
+                        frames::paper_from_ned(&ned).map(|c| c as f64),
+                    ));
+                }
+                MavMessage::MISSION_REQUEST_INT(r) => self.mission_requests.push(r.seq),
+                MavMessage::MISSION_ACK(a) => self.mission_acks.push(a.mavtype),
+                MavMessage::MISSION_CURRENT(c) => {
+                    self.mission_current = Some((c.seq, c.mission_state as u8))
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Whether `cmd` was acknowledged ACCEPTED (a refusal is forgotten: the phase re-sends).
+    pub(crate) fn take_ack(&mut self, cmd: MavCmd) -> bool {
+        let hit = self
+            .acks
+            .iter()
+            .any(|(c, r)| *c == cmd && *r == MavResult::MAV_RESULT_ACCEPTED);
+        self.acks.retain(|(c, _)| *c != cmd);
+        if hit {
+            self.pending = None;
+        }
+        hit
+    }
+}
