@@ -171,6 +171,142 @@ pub fn fly_helix_with(
     ))
 }
 
+/// What [`fly_hover`] saw.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct HoverFlight {
+    /// RMS distance from the hover point over the hover, measured on the truth [m].
+    pub hover_rmse_m: f64,
+    pub hover_max_error_m: f64,
+    /// Every STATUSTEXT the vehicle sent, in order.
+    pub texts: Vec<String>,
+    /// Whether every actuator command was finite.
+    pub commands_finite: bool,
+    /// When the hover began [s] and when the flight ended [s].
+    pub hover_start_s: f64,
+    pub end_s: f64,
+    /// The vehicle was on the ground, disarmed, at the end.
+    pub landed_and_disarmed: bool,
+    pub final_position: [f64; 3],
+}
+
+/// Arms, takes off (MIS_TAKEOFF_ALT) and hovers for `hover_s`, then keeps flying (and
+/// recording) until `end_s` of simulated time, or until the vehicle landed and disarmed by
+/// itself (a failsafe). Over MAVLink, the plant in lockstep with ground contact.
+pub fn fly_hover(
+    vehicle: &mut dyn Vehicle,
+    hover_s: f64,
+    end_s: f64,
+    sensors: Option<(SensorProfile, u64)>,
+) -> Result<HoverFlight, String> {
+    let period_us = crate::scenario::CONTROL_PERIOD_US;
+    let mut sim = ClosedLoop::new(&LoopConfig {
+        plant: PlantKind::Paper,
+        initial: TrueState::at_rest(Vector3::zeros(), Vector3::zeros()),
+        ground_z: Some(0.0),
+        plant_dt_s: 0.001,
+        tick_us: period_us,
+        disturbance: None,
+        sensors,
+    })?;
+    let mut gcs = Gcs::default();
+    let mut out = vec![0u8; 1500];
+    #[derive(PartialEq, Debug)]
+    enum Phase {
+        Arm,
+        Takeoff,
+        Climbing,
+        Hover(u64, Vector3<f64>),
+        After,
+    }
+    let mut phase = Phase::Arm;
+    let mut sent_at = 0u64;
+    let (mut sq, mut n, mut max_err) = (0.0f64, 0u64, 0.0f64);
+    let mut finite = true;
+    let mut hover_start = 0u64;
+    let mut armed_seen = false;
+    let mut motors_on = false;
+    let end_us = (end_s * 1e6) as u64;
+    let mut now = 0;
+    while now <= end_us {
+        now = sim.now_us();
+        let want = match phase {
+            Phase::Arm => Some((
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )),
+            Phase::Takeoff => Some((
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            )),
+            _ => None,
+        };
+        if let Some((cmd, p)) = want {
+            if gcs.pending != Some(cmd) || now >= sent_at + 1_000_000 {
+                let f = gcs.command(cmd, p);
+                vehicle.receive(0, &f, now);
+                sent_at = now;
+            }
+        }
+        let truth = sim.truth();
+        let input = sim.input();
+        let output = vehicle.tick(&input)?;
+        let c = &output.command;
+        finite &= [c.thrust, c.l_x, c.l_y, c.m_psi]
+            .iter()
+            .all(|v| v.is_finite());
+        loop {
+            let m = vehicle.transmit(&mut out);
+            if m == 0 {
+                break;
+            }
+            gcs.see(&out[..m]);
+        }
+        armed_seen |= output.motors_on;
+        motors_on = output.motors_on;
+        phase = match phase {
+            Phase::Arm if gcs.take_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) => Phase::Takeoff,
+            Phase::Takeoff if gcs.take_ack(MavCmd::MAV_CMD_NAV_TAKEOFF) => Phase::Climbing,
+            Phase::Climbing if gcs.texts.iter().any(|t| t.contains("Takeoff complete")) => {
+                hover_start = now;
+                Phase::Hover(now, truth.pos)
+            }
+            Phase::Hover(t0, p) => {
+                let e = (truth.pos - p).norm();
+                sq += e * e;
+                n += 1;
+                max_err = max_err.max(e);
+                if now >= t0 + (hover_s * 1e6) as u64 {
+                    Phase::After
+                } else {
+                    Phase::Hover(t0, p)
+                }
+            }
+            p => p,
+        };
+        if phase == Phase::After && armed_seen && !output.motors_on && sim.on_ground() {
+            break;
+        }
+        sim.advance(&sim.actuation(&output));
+        if !sim.truth().is_finite() {
+            return Err(format!(
+                "the plant diverged at t = {:.2} s",
+                now as f64 * 1e-6
+            ));
+        }
+    }
+    let last = sim.truth();
+    Ok(HoverFlight {
+        hover_rmse_m: (sq / n.max(1) as f64).sqrt(),
+        hover_max_error_m: max_err,
+        texts: gcs.texts.clone(),
+        commands_finite: finite,
+        hover_start_s: hover_start as f64 * 1e-6,
+        end_s: sim.now_us() as f64 * 1e-6,
+        landed_and_disarmed: sim.on_ground() && armed_seen && !motors_on,
+        final_position: last.pos.into(),
+    })
+}
+
 /// The ground-station side of [`fly_helix`] and of the mission report
 /// ([`crate::mission_report`]): frames out, what came back.
 #[derive(Default)]

@@ -51,6 +51,19 @@ pub const CSV_HEADER: &[&str] = &[
     "zeta4",
     "zeta5",
     "zeta6",
+    // What the controller flew on when it was the estimate (empty on the truth).
+    "x_est",
+    "y_est",
+    "z_est",
+    "vx_est",
+    "vy_est",
+    "vz_est",
+    "phi_est",
+    "theta_est",
+    "psi_est",
+    "phi_dot_est",
+    "theta_dot_est",
+    "psi_dot_est",
 ];
 
 impl RunLog {
@@ -112,6 +125,14 @@ impl CsvLog {
         row.push(o.flags.0.to_string());
         for v in o.zeta {
             row.push(format!("{v:.7e}"));
+        }
+        match &r.estimate {
+            Some(e) => {
+                for v in e.pos.iter().chain(&e.vel).chain(&e.eta).chain(&e.eta_dot) {
+                    row.push(format!("{v:.7e}"));
+                }
+            }
+            None => row.extend(std::iter::repeat_n(String::new(), 12)),
         }
         self.w.write_record(&row)
     }

@@ -397,7 +397,12 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
         plant_dt_s: flight.plant_dt_s,
         tick_us: period_us,
         disturbance: flight.disturbance,
-        sensors: flight.sensors.clone(),
+        // Fault times count from the flight's t = 0, after the alignment.
+        sensors: flight.sensors.as_ref().map(|(p, seed)| {
+            let mut p = p.clone();
+            p.faults = p.faults.shifted(ALIGN_US);
+            (p, *seed)
+        }),
     })
     .expect("RunSpec::validate checks the sensor timing");
     sim.set_thrust_max(thrust_max);

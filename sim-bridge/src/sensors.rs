@@ -420,6 +420,25 @@ pub struct FaultSchedule {
 }
 
 impl FaultSchedule {
+    /// The same faults `offset_us` later (a runner whose flight starts after an alignment).
+    pub fn shifted(&self, offset_us: u64) -> FaultSchedule {
+        let w = |(a, b): &(u64, u64)| (a + offset_us, b + offset_us);
+        FaultSchedule {
+            position_dropouts: self.position_dropouts.iter().map(w).collect(),
+            position_lost_from_us: self.position_lost_from_us.map(|t| t + offset_us),
+            position_outliers: self
+                .position_outliers
+                .iter()
+                .map(|(t, o)| (t + offset_us, *o))
+                .collect(),
+            imu_nan_at_us: self.imu_nan_at_us.iter().map(|t| t + offset_us).collect(),
+            imu_frozen: self.imu_frozen.as_ref().map(w),
+            imu_lost_from_us: self.imu_lost_from_us.map(|t| t + offset_us),
+            gyro_bias_override: self.gyro_bias_override,
+            accel_bias_override: self.accel_bias_override,
+        }
+    }
+
     /// True when nothing is injected.
     pub fn is_empty(&self) -> bool {
         *self == FaultSchedule::default()

@@ -244,6 +244,7 @@ fn bench_controller(cal: &Calibration) -> (u64, u64) {
 /// (integrated), one motion-capture fix (position and yaw, 8 ms old) pushed, and the update
 /// (covariance predict, the delayed fusion with its re-propagation). Turning and tilting, as in
 /// flight. The node's estimator is used (no second one in RAM) and reset afterwards.
+#[inline(never)]
 fn bench_estimator(est: &mut smh_firmware::estimator::Estimator, cal: &Calibration) -> (u64, u64) {
     use smh_firmware::estimator::{ImuSample, PositionFix, YawFix};
     let (mut sum, mut max) = (0u64, 0u64);

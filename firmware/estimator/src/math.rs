@@ -1,4 +1,5 @@
-//! Small f32 helpers: libm through nalgebra's traits (no_std), and a unit quaternion.
+//! Small f32 helpers: sine and cosine from the control core's f32 kernel, the rest of libm
+//! through nalgebra's traits (no_std), and a unit quaternion.
 
 use nalgebra::{ComplexField, Matrix3, RealField, Vector3};
 
@@ -8,9 +9,11 @@ pub type V3 = Vector3<f32>;
 pub fn sqrt(x: f32) -> f32 {
     ComplexField::sqrt(x)
 }
+/// The control core's f32 kernel: libm's `sinf`/`cosf` compute in f64, in software on the
+/// M4F's single-precision FPU (about 2,100 instructions a pair against 62).
 #[inline]
 pub fn sin_cos(x: f32) -> (f32, f32) {
-    (ComplexField::sin(x), ComplexField::cos(x))
+    smh_control::trig::sin_cos(x)
 }
 #[inline]
 pub fn atan2(y: f32, x: f32) -> f32 {

@@ -1250,6 +1250,12 @@ impl FlightManager {
         }
     }
 
+    /// The vehicle flies on an estimator that is not valid yet: arming waits for
+    /// [`FlightManager::set_navigation`] to report it valid (no event: nothing was lost).
+    pub fn require_navigation(&mut self) {
+        self.nav_ok = false;
+    }
+
     /// Whether the state estimate is usable ([`FlightManager::set_navigation`]).
     pub fn navigation_ok(&self) -> bool {
         self.nav_ok

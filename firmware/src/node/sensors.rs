@@ -90,6 +90,17 @@ impl<const Q: usize> Node<Q> {
         &mut self.estimator
     }
 
+    /// From now on the vehicle flies on its estimator: arming waits for a valid estimate. Called
+    /// by a caller that knows it (SITL); a board switches on its first HIL_SENSOR.
+    pub fn fly_on_estimator(&mut self) {
+        if !self.estimated {
+            self.estimated = true;
+            if self.estimator.estimate().is_none() {
+                self.flight.require_navigation();
+            }
+        }
+    }
+
     /// Whether the last tick flew on the estimate (rather than on a given state).
     pub fn flies_estimated(&self) -> bool {
         self.estimated
@@ -104,7 +115,7 @@ impl<const Q: usize> Node<Q> {
         now_us: u64,
         servo: Option<Vector2<f32>>,
     ) -> super::ActuatorOutput {
-        self.estimated = true;
+        self.fly_on_estimator();
         self.estimator.update(now_us);
         let nav_ok = !self.estimator.failsafe() && self.estimator.estimate().is_some();
         self.flight.set_navigation(now_us, nav_ok);
@@ -225,6 +236,7 @@ impl<const Q: usize> Node<Q> {
         // Bits 0-5: accelerometer and gyro.
         let imu = updated & 0x3F != 0;
         if imu {
+            self.fly_on_estimator();
             self.push_measurement(&Measurement::Imu(ImuSample {
                 t_us: t,
                 gyro: frd(m.xgyro, m.ygyro, m.zgyro),

@@ -31,6 +31,10 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// Ticks a vehicle on its estimator runs before the links open (1 s: the estimator aligns in
+/// 0.5 s of IMU samples at rest).
+pub const BOOT_TICKS: u64 = 100;
+
 /// How the console reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Console {
@@ -194,6 +198,30 @@ pub fn run(
         }
     };
 
+    // Boot: a vehicle on its estimator aligns (tilt, gyro bias, first fixes) before the links
+    // open, as a flight controller is ready some time after power-on: a client that arms as
+    // soon as it sees a HEARTBEAT finds a valid estimate. The vehicle's output goes to the
+    // log only.
+    if opts.state == StateSource::Estimated {
+        let mut boot_out = vec![0u8; 1500];
+        for _ in 0..BOOT_TICKS {
+            let input = sim.input();
+            let output = vehicle.tick(&input)?;
+            loop {
+                let n = vehicle.transmit(&mut boot_out);
+                if n == 0 {
+                    break;
+                }
+                if let Some(t) = tlog.as_mut() {
+                    let _ = t.write_datagram_now(&boot_out[..n]);
+                }
+            }
+            sim.advance(&sim.actuation(&output));
+            clock.tick();
+            report.ticks += 1;
+        }
+    }
+
     while !stop.load(Ordering::Relaxed) {
         let now_us = clock.now_us();
         if end_us.is_some_and(|e| now_us > e) {
@@ -337,7 +365,7 @@ fn tick_record(
         reference,
         output,
         applied,
-        estimate: None,
+        estimate: vehicle.estimate(),
     }
 }
 

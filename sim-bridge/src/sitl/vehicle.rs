@@ -9,7 +9,7 @@ use smh_firmware::estimator::Estimator;
 use smh_firmware::node::sensors::Measurement;
 use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node};
 use smh_firmware::params::Settings;
-use smh_firmware::{estimator, ReferenceSample, TickOutput};
+use smh_firmware::{estimator, ReferenceSample, TickOutput, VehicleState};
 use std::time::Instant;
 
 pub trait Vehicle {
@@ -24,6 +24,11 @@ pub trait Vehicle {
     /// The reference and controller signals of the last tick, when the controller runs in this
     /// process (for the logs; a HIL vehicle reports them only through its telemetry).
     fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
+        None
+    }
+    /// The state estimate the last tick flew on, when the vehicle runs in this process and
+    /// flies on its estimator (for the logs, beside the truth).
+    fn estimate(&self) -> Option<VehicleState> {
         None
     }
 }
@@ -53,8 +58,12 @@ impl InProcess {
         settings: Settings,
         source: StateSource,
     ) -> Self {
+        let mut node = Node::new(sysid, origin, settings);
+        if source == StateSource::Estimated {
+            node.fly_on_estimator();
+        }
         InProcess {
-            node: Node::new(sysid, origin, settings),
+            node,
             wall_start: Instant::now(),
             source,
             measurements: Vec::new(),
@@ -97,6 +106,10 @@ impl Vehicle for InProcess {
     fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
         let f = self.node.last_flight_output()?;
         Some((f.reference, *self.node.last_tick()?))
+    }
+
+    fn estimate(&self) -> Option<VehicleState> {
+        self.node.flies_estimated().then(|| *self.node.last_state())
     }
 }
 
