@@ -5,7 +5,7 @@
 //! itself (tools/build-board.sh does the same) and FAILS when either is missing.
 
 use sim_bridge::closed_loop::StateSource;
-use sim_bridge::harness::fly_helix;
+use sim_bridge::harness::{fly_helix, fly_helix_with};
 use sim_bridge::hil::{HilVehicle, InProcess};
 use sim_bridge::sensors::SensorProfile;
 use smh_firmware::node::GeoOrigin;
@@ -104,6 +104,40 @@ fn helix_in_hil_under_qemu_tracks_within_5_percent_of_sitl_and_the_board_meets_i
     );
     assert!(fig("NODE_INS") > fig("CTL_INS") / 2, "{:?}", hil.figures);
     assert!(fig("STACK_HW") > 0 && fig("STACK_HW") < fig("STACK_SZ"));
+}
+
+#[test]
+fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl() {
+    let _one = serial_test();
+    let segment = 10.0;
+    let sensors = Some((SensorProfile::mocap(), 1));
+    let mut sitl = InProcess::with_state(
+        1,
+        GeoOrigin::default(),
+        Settings::default(),
+        StateSource::Estimated,
+    );
+    let s = fly_helix_with(&mut sitl, segment, sensors.clone()).expect("SITL flight");
+    let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    hil.set_state_source(StateSource::Estimated, GeoOrigin::default());
+    let h = fly_helix_with(&mut hil, segment, sensors).unwrap_or_else(|e| panic!("HIL: {e}"));
+    eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
+    let total = |r: &[f64; 3]| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+    let (a, b) = (total(&h.rmse), total(&s.rmse));
+    assert!((a - b).abs() <= 0.05 * b, "3-D RMSE: HIL {a} vs SITL {b}");
+    let fig = |name: &str| {
+        *hil.figures
+            .get(name)
+            .unwrap_or_else(|| panic!("the board reported no {name}: {:?}", hil.figures))
+    };
+    // The budget for estimator + controller per 10 ms tick (instructions, exact under
+    // -icount): 60,000.
+    assert!(
+        fig("EST_INS") > 1_000 && fig("EST_MAX") + fig("CTL_MAX") <= 60_000,
+        "{:?}",
+        hil.figures
+    );
 }
 
 #[test]

@@ -311,6 +311,9 @@ class Sitl:
         # $SMH_VEHICLE=hil runs the same tests against the Cortex-M4F image under QEMU
         # (`sim-bridge hil --qemu`): every SITL client must work unchanged against HIL.
         mode = ["hil", "--qemu", "--reply-timeout", "5000"] if os.environ.get("SMH_VEHICLE") == "hil" else ["sitl"]
+        # $SMH_STATE=truth|estimated overrides the vehicle's state source (default: estimated).
+        if os.environ.get("SMH_STATE"):
+            mode += ["--state", os.environ["SMH_STATE"]]
         self.cmd = [str(binary), *mode, "--quiet",
                     "--gcs", f"{self.gcs_bind}:127.0.0.1:{self.gcs_port}",
                     "--api", f"{self.api_bind}:127.0.0.1:{self.api_port}",

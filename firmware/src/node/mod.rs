@@ -401,9 +401,14 @@ impl<const Q: usize> Node<Q> {
             ),
             FlightEvent::DataLinkLost => (MAV_SEVERITY_CRITICAL, "Failsafe: GCS data link lost"),
             FlightEvent::DataLinkRegained => (MAV_SEVERITY_INFO, "GCS data link regained"),
-            FlightEvent::NavigationLost => (
+            // Landing only if it was in the air (set_navigation switched to Land).
+            FlightEvent::NavigationLost if self.flight.mode() == FlightMode::Land => (
                 MAV_SEVERITY_CRITICAL,
                 "Failsafe: no valid position estimate, landing",
+            ),
+            FlightEvent::NavigationLost => (
+                MAV_SEVERITY_CRITICAL,
+                "Failsafe: no valid position estimate",
             ),
             FlightEvent::NavigationRegained => (MAV_SEVERITY_INFO, "Position estimate valid"),
         };

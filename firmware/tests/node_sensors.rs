@@ -1,0 +1,1035 @@
+//! The node's sensing path driven through MAVLink bytes: HIL_SENSOR (107), ATT_POS_MOCAP (138),
+//! HIL_GPS (113), VISION_POSITION_ESTIMATE (102) and ODOMETRY (331) in, the estimator aligned
+//! and fused, the estimated tick, and what the node says about it (LOCAL_POSITION_NED,
+//! SYS_STATUS health, ESTIMATOR_STATUS, STATUSTEXT, arming refusals, the navigation failsafe).
+//!
+//! The simulated vehicle is deterministic: the time is the sample index, and the sensors carry
+//! a small cyclic jitter (a real sensor is never bit-identical twice; the estimator refuses
+//! frozen IMUs and repeated position fixes).
+
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use smh_dialect::smh::*;
+use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use smh_firmware::flight::FlightMode;
+use smh_firmware::frames::{self, flu_from_frd, frd_from_flu, GeoOrigin};
+use smh_firmware::model::{self, Trig};
+use smh_firmware::node::Node;
+use smh_firmware::params::Settings;
+use smh_firmware::VehicleState;
+
+const G: f32 = 9.80665;
+const IMU_US: u64 = 2_000;
+const TICK_US: u64 = 10_000;
+
+// SYS_STATUS sensor bits.
+const GYRO: u32 = 0x1;
+const ACCEL: u32 = 0x2;
+const GPS: u32 = 0x20;
+const AHRS: u32 = 0x20_0000;
+const PREARM: u32 = 0x1000_0000;
+
+// ---------------------------------------------------------------------------------------------
+// 1. Frames
+// ---------------------------------------------------------------------------------------------
+
+fn rx_pi() -> Matrix3<f32> {
+    Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)
+}
+
+fn wrap(a: f32) -> f32 {
+    let mut a = a;
+    while a > core::f32::consts::PI {
+        a -= 2.0 * core::f32::consts::PI;
+    }
+    while a <= -core::f32::consts::PI {
+        a += 2.0 * core::f32::consts::PI;
+    }
+    a
+}
+
+#[test]
+fn flu_from_frd_flips_y_and_z_and_is_its_own_inverse() {
+    let v = Vector3::new(1.0f32, 2.0, 3.0);
+    assert_eq!(flu_from_frd(&v), Vector3::new(1.0, -2.0, -3.0));
+    assert_eq!(frd_from_flu(&v), Vector3::new(1.0, -2.0, -3.0));
+    assert_eq!(flu_from_frd(&flu_from_frd(&v)), v);
+    assert_eq!(frd_from_flu(&flu_from_frd(&v)), v);
+    // f64 (the simulator side) goes through the same function.
+    let w = Vector3::new(-0.5f64, 0.25, 9.8);
+    assert_eq!(flu_from_frd(&flu_from_frd(&w)), w);
+    // It is the rotation Rx(pi).
+    assert_eq!(rx_pi() * v, flu_from_frd(&v));
+}
+
+#[test]
+fn ned_quaternion_is_unit_the_same_rotation_and_gives_back_the_paper_yaw() {
+    let cases = [
+        Vector3::new(0.0f32, 0.0, 0.0),
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::new(0.0, 0.0, -2.9),
+        Vector3::new(0.0, 0.0, 3.1),
+        Vector3::new(0.3, -0.2, 1.0),
+        Vector3::new(-0.7, 0.5, -2.5),
+        Vector3::new(0.1, 1.2, 3.0),
+        Vector3::new(1.0, -1.0, 0.4),
+        Vector3::new(-0.4, 0.9, -0.1),
+    ];
+    for eta in cases {
+        let q = frames::ned_quat_from_paper(&eta);
+        let norm = q.iter().map(|c| c * c).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-5, "{eta:?}: |q| = {norm}");
+        let psi = frames::paper_yaw_from_ned_quat(&q);
+        assert!(
+            wrap(psi - eta.z).abs() < 1e-5,
+            "{eta:?}: yaw back {psi}, expected {}",
+            eta.z
+        );
+        // The quaternion is the body (FRD) -> NED rotation of the same physical attitude.
+        let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+        let r_ned = uq.to_rotation_matrix().into_inner();
+        let r_paper = model::rotation(&Trig::new(&eta));
+        let d = (r_ned - rx_pi() * r_paper * rx_pi()).amax();
+        assert!(d < 1e-5, "{eta:?}: rotation mismatch {d}");
+    }
+}
+
+#[test]
+fn level_ned_quaternion_is_a_rotation_about_z_by_minus_psi() {
+    for psi in [0.0f32, 0.5, -1.2, 2.0, 3.0, -3.0] {
+        let q = frames::ned_quat_from_paper(&Vector3::new(0.0, 0.0, psi));
+        let yaw_ned = -psi;
+        let expect = [(0.5 * yaw_ned).cos(), 0.0, 0.0, (0.5 * yaw_ned).sin()];
+        for i in 0..4 {
+            assert!(
+                (q[i] - expect[i]).abs() < 1e-6,
+                "psi {psi}: q {q:?}, expected {expect:?}"
+            );
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The simulated vehicle and its links
+// ---------------------------------------------------------------------------------------------
+
+/// A small deterministic zero-mean jitter, period 7 (consecutive values always differ).
+fn jitter(k: u64, amp: f32) -> f32 {
+    ((k % 7) as f32 - 3.0) / 3.0 * amp
+}
+
+fn frame(seq: &mut u8, msg: &MavMessage) -> Vec<u8> {
+    let mut wire = Vec::new();
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: *seq,
+    };
+    *seq = seq.wrapping_add(1);
+    write_v2_msg(&mut wire, header, msg).expect("encode");
+    wire
+}
+
+fn drain(node: &mut Node) -> Vec<MavMessage> {
+    let mut out = Vec::new();
+    loop {
+        let mut buf = [0u8; 1500];
+        let n = node.transmit(&mut buf);
+        if n == 0 {
+            return out;
+        }
+        let mut r = MavlinkReader::new(&buf[..n]);
+        while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+            out.push(m);
+        }
+    }
+}
+
+fn text_of(t: &STATUSTEXT_DATA) -> String {
+    String::from_utf8_lossy(&t.text[..])
+        .trim_end_matches('\0')
+        .to_string()
+}
+
+fn ned_quat_of_yaw(yaw_ned: f32) -> [f32; 4] {
+    [(0.5 * yaw_ned).cos(), 0.0, 0.0, (0.5 * yaw_ned).sin()]
+}
+
+/// A vehicle level at rest (or climbing vertically), 500 Hz IMU, 100 Hz motion capture, the node
+/// ticked on the estimate at every HIL_SENSOR that ends a lockstep tick.
+struct Sim {
+    node: Node,
+    /// IMU sample index: the sample time is `IMU_US * k`.
+    k: u64,
+    seq: u8,
+    /// Everything the node sent, with the time it was collected.
+    inbox: Vec<(u64, MavMessage)>,
+    /// Truth: NED position at the start, NED yaw.
+    start_ned: Vector3<f32>,
+    yaw_ned: f32,
+    /// Vertical climb starting at this time (1 m/s^2 for 0.5 s, then 0.5 m/s).
+    climb_from_us: Option<u64>,
+    /// Mocap on/off.
+    mocap: bool,
+    /// An IMU sample time whose accelerometer is sent as NaN.
+    nan_at: Vec<u64>,
+    /// The times `take_hil_sensor_tick` returned, and the ticks run.
+    hil_ticks: Vec<u64>,
+    /// HIL_SENSOR times after which `take_hil_sensor_tick` returned None.
+    no_tick: Vec<u64>,
+}
+
+impl Sim {
+    fn new(start_ned: Vector3<f32>, yaw_ned: f32) -> Self {
+        Sim {
+            node: Node::new(1, GeoOrigin::default(), Settings::default()),
+            k: 0,
+            seq: 0,
+            inbox: Vec::new(),
+            start_ned,
+            yaw_ned,
+            climb_from_us: None,
+            mocap: true,
+            nan_at: Vec::new(),
+            hil_ticks: Vec::new(),
+            no_tick: Vec::new(),
+        }
+    }
+
+    fn now(&self) -> u64 {
+        self.k * IMU_US
+    }
+
+    /// Truth (up acceleration, up offset) at `t_us`.
+    fn climb(&self, t_us: u64) -> (f32, f32) {
+        let Some(t0) = self.climb_from_us else {
+            return (0.0, 0.0);
+        };
+        if t_us < t0 {
+            return (0.0, 0.0);
+        }
+        let s = (t_us - t0) as f32 * 1e-6;
+        if s < 0.5 {
+            (1.0, 0.5 * s * s)
+        } else {
+            (0.0, 0.125 + 0.5 * (s - 0.5))
+        }
+    }
+
+    fn truth_ned(&self, t_us: u64) -> Vector3<f32> {
+        let (_, up) = self.climb(t_us);
+        self.start_ned - Vector3::new(0.0, 0.0, up)
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        let wire = frame(&mut self.seq, msg);
+        let now = self.now();
+        self.node.receive_datagram(0, &wire, now);
+        self.collect();
+    }
+
+    fn collect(&mut self) {
+        let now = self.now();
+        for m in drain(&mut self.node) {
+            self.inbox.push((now, m));
+        }
+    }
+
+    fn hil_sensor(&self, t: u64, extra_flags: u32) -> HIL_SENSOR_DATA {
+        let (a_up, _) = self.climb(t);
+        let k = t / IMU_US;
+        let mut m = HIL_SENSOR_DATA {
+            time_usec: t,
+            xacc: jitter(k, 2e-3),
+            yacc: jitter(k + 3, 2e-3),
+            zacc: -(G + a_up) + jitter(k + 5, 2e-3),
+            xgyro: jitter(k + 1, 1e-4),
+            ygyro: jitter(k + 2, 1e-4),
+            zgyro: jitter(k + 4, 1e-4),
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F | extra_flags),
+            ..Default::default()
+        };
+        if self.nan_at.contains(&t) {
+            m.xacc = f32::NAN;
+        }
+        m
+    }
+
+    fn mocap_msg(&self, t: u64) -> MavMessage {
+        let p = self.truth_ned(t);
+        let k = t / IMU_US;
+        let mut covariance = [0.0f32; 21];
+        covariance[0] = 1e-6;
+        covariance[20] = 1e-4;
+        MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
+            time_usec: t,
+            q: ned_quat_of_yaw(self.yaw_ned),
+            x: p.x + jitter(k, 2e-4),
+            y: p.y + jitter(k + 2, 2e-4),
+            z: p.z + jitter(k + 4, 2e-4),
+            covariance,
+        })
+    }
+
+    /// One IMU sample (and a mocap fix on the 10 ms boundary minus 8 ms); the estimated tick
+    /// when the sample ends a lockstep tick.
+    fn step(&mut self) {
+        self.k += 1;
+        let t = self.now();
+        let m = self.hil_sensor(t, 0);
+        self.send(&MavMessage::HIL_SENSOR(m));
+        let tick = self.node.take_hil_sensor_tick();
+        match tick {
+            Some(tt) => {
+                assert_eq!(tt, t, "tick for the sample just sent");
+                self.hil_ticks.push(tt);
+            }
+            None => self.no_tick.push(t),
+        }
+        if self.mocap && t % TICK_US == TICK_US - 8_000 {
+            let msg = self.mocap_msg(t);
+            self.send(&msg);
+        }
+        if let Some(tt) = tick {
+            self.node.tick_estimated(tt, None);
+            self.collect();
+        }
+    }
+
+    fn run_us(&mut self, us: u64) {
+        let end = self.now() + us;
+        while self.now() < end {
+            self.step();
+        }
+    }
+
+    /// Runs until the node's navigation is valid (aligned, position fused), at most `max_us`.
+    fn align(&mut self, max_us: u64) {
+        let end = self.now() + max_us;
+        while self.now() < end {
+            self.step();
+            if self.node.flight().navigation_ok() && self.node.estimator().estimate().is_some() {
+                return;
+            }
+        }
+        panic!("no valid estimate within {max_us} us");
+    }
+
+    /// Sends a COMMAND_LONG and returns its COMMAND_ACK result and the STATUSTEXTs it caused.
+    fn command(&mut self, command: MavCmd, p: [f32; 7]) -> (MavResult, Vec<String>) {
+        self.inbox.clear();
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        self.send(&msg);
+        let acks: Vec<_> = self
+            .inbox
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::COMMAND_ACK(a) if a.command == command => Some(a.clone()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(acks.len(), 1, "one ack for {command:?}: {acks:?}");
+        assert_eq!(
+            (acks[0].target_system, acks[0].target_component),
+            (255, 190)
+        );
+        (acks[0].result, texts(&self.inbox))
+    }
+
+    fn arm(&mut self) -> (MavResult, Vec<String>) {
+        self.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    }
+}
+
+fn texts(inbox: &[(u64, MavMessage)]) -> Vec<String> {
+    inbox
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::STATUSTEXT(t) => Some(text_of(t)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn sys_status(inbox: &[(u64, MavMessage)]) -> Vec<SYS_STATUS_DATA> {
+    inbox
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn estimator_status(inbox: &[(u64, MavMessage)]) -> Vec<(u64, ESTIMATOR_STATUS_DATA)> {
+    inbox
+        .iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::ESTIMATOR_STATUS(s) => Some((*t, s.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// 2. Alignment and the estimated tick
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn hil_sensor_ticks_on_10_ms_boundaries_and_the_estimate_matches_the_mocap() {
+    // NED (1, 2, -3), NED yaw 0.5 rad: paper (1, -2, 3), psi -0.5.
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, -3.0), 0.5);
+    assert!(!sim.node.flies_estimated());
+    sim.run_us(1_500_000);
+
+    // Lockstep: a tick exactly for the samples stamped on a multiple of 10 ms.
+    assert_eq!(sim.hil_ticks.len(), 150);
+    assert!(sim.hil_ticks.iter().all(|t| t % TICK_US == 0));
+    assert!(sim.hil_ticks.windows(2).all(|w| w[1] == w[0] + TICK_US));
+    assert_eq!(sim.no_tick.len(), 600);
+    assert!(sim.no_tick.iter().all(|t| t % TICK_US != 0));
+    // Taken once.
+    assert_eq!(sim.node.take_hil_sensor_tick(), None);
+
+    assert!(sim.node.flies_estimated());
+    let e = sim.node.estimator().estimate().expect("aligned");
+    let paper = Vector3::new(1.0f32, -2.0, 3.0);
+    assert!(
+        (e.pos - paper).amax() < 0.01,
+        "estimate {:?}, mocap (paper) {paper:?}",
+        e.pos
+    );
+    let psi = -0.5f32;
+    assert!(
+        wrap(e.eta.z - psi).abs() < 1f32.to_radians(),
+        "yaw {} vs {psi}",
+        e.eta.z
+    );
+    assert!(e.eta.x.abs() < 1f32.to_radians() && e.eta.y.abs() < 1f32.to_radians());
+    assert!(e.vel.amax() < 0.05, "at rest: {:?}", e.vel);
+    let st = sim.node.estimator().status();
+    assert_eq!(st.imu.refused_frozen, 0);
+    assert_eq!(st.imu.refused_non_finite, 0);
+    assert_eq!(st.pos.refused, 0);
+    assert!(st.pos.fused > 50, "{:?}", st.pos);
+    assert!(st.yaw.fused > 50, "{:?}", st.yaw);
+
+    // What the node tells the ground: LOCAL_POSITION_NED of the estimate.
+    sim.inbox.clear();
+    sim.run_us(100_000);
+    let lp: Vec<_> = sim
+        .inbox
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::LOCAL_POSITION_NED(p) => Some(p.clone()),
+            _ => None,
+        })
+        .collect();
+    assert!(lp.len() >= 4, "LOCAL_POSITION_NED at 50 Hz: {}", lp.len());
+    for p in &lp {
+        let d = Vector3::new(p.x - 1.0, p.y - 2.0, p.z + 3.0).amax();
+        assert!(d < 0.01, "LOCAL_POSITION_NED {p:?}");
+        assert!(p.vx.abs() < 0.05 && p.vy.abs() < 0.05 && p.vz.abs() < 0.05);
+    }
+    let att = sim.inbox.iter().rev().find_map(|(_, m)| match m {
+        MavMessage::ATTITUDE(a) => Some(a.clone()),
+        _ => None,
+    });
+    let att = att.expect("ATTITUDE streamed");
+    assert!((att.yaw - 0.5).abs() < 1f32.to_radians(), "{att:?}");
+}
+
+#[test]
+fn only_an_imu_sample_on_a_tick_boundary_ends_a_lockstep_tick() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let mut seq = 0u8;
+    // A HIL_SENSOR with only the magnetometer flagged is not an IMU sample: no tick.
+    let m = HIL_SENSOR_DATA {
+        time_usec: 10_000,
+        xmag: 0.21,
+        zmag: 0.42,
+        fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x7 << 6),
+        ..Default::default()
+    };
+    node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_SENSOR(m)), 10_000);
+    assert_eq!(node.take_hil_sensor_tick(), None);
+    let m = HIL_SENSOR_DATA {
+        time_usec: 20_000,
+        zacc: -G,
+        fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F),
+        ..Default::default()
+    };
+    node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_SENSOR(m)), 20_000);
+    assert!(
+        node.flies_estimated(),
+        "the first HIL_SENSOR switches to the estimate"
+    );
+    assert_eq!(node.take_hil_sensor_tick(), Some(20_000));
+    assert_eq!(node.take_hil_sensor_tick(), None);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 3. Arming waits for a valid estimate
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn arming_is_refused_before_alignment_and_accepted_after() {
+    let mut sim = Sim::new(Vector3::new(0.5, -0.5, 0.0), 0.0);
+    sim.run_us(50_000);
+    assert!(sim.node.flies_estimated());
+    assert!(sim.node.estimator().estimate().is_none(), "not aligned yet");
+    let (r, texts) = sim.arm();
+    assert_ne!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        texts.iter().any(|t| t == "Denied: no valid state estimate"),
+        "{texts:?}"
+    );
+    assert!(!sim.node.flight().armed());
+
+    sim.align(2_000_000);
+    let (r, texts) = sim.arm();
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{texts:?}");
+    sim.run_us(20_000);
+    assert!(sim.node.flight().armed());
+    // Home is where the estimate was at arming (paper frame).
+    let home = sim.node.flight().home();
+    assert!(
+        (home - Vector3::new(0.5, 0.5, 0.0)).amax() < 0.01,
+        "{home:?}"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// 4. Refused samples
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn nan_accel_is_refused_counted_and_reported_at_most_once_a_second() {
+    let mut sim = Sim::new(Vector3::zeros(), 0.0);
+    sim.align(2_000_000);
+    sim.run_us(100_000);
+    // Off the tick boundaries: 4 ms into the next tick, 100 ms later, and 1.2 s later.
+    let a = (sim.now() / TICK_US + 1) * TICK_US + 4_000;
+    let b = a + 100_000;
+    let c = a + 1_200_000;
+    assert!(a % TICK_US != 0 && b % TICK_US != 0 && c % TICK_US != 0);
+    sim.nan_at = vec![a, b, c];
+    sim.inbox.clear();
+    sim.run_us(200_000);
+    let st = sim.node.estimator().status();
+    assert_eq!(st.imu.refused_non_finite, 2);
+    let refused: Vec<_> = texts(&sim.inbox)
+        .into_iter()
+        .filter(|t| t.starts_with("sample refused"))
+        .collect();
+    assert_eq!(refused, vec!["sample refused: not finite".to_string()]);
+    // A second later the next refusal is reported again.
+    sim.run_us(1_100_000);
+    assert_eq!(sim.node.estimator().status().imu.refused_non_finite, 3);
+    let refused = texts(&sim.inbox)
+        .into_iter()
+        .filter(|t| t.starts_with("sample refused"))
+        .count();
+    assert_eq!(refused, 2);
+    // The estimate carried on through the refused samples.
+    assert!(sim.node.flight().navigation_ok());
+    assert!(sim.node.estimator().estimate().is_some());
+}
+
+#[test]
+fn a_frozen_imu_and_a_repeated_mocap_position_are_refused() {
+    // What the jitter of the simulated sensors avoids: 8 bit-identical IMU samples in a row
+    // are a frozen sensor, and a position fix bit-identical to the previous one is refused.
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let mut seq = 0u8;
+    let mut inbox = Vec::new();
+    for k in 1..=20u64 {
+        let t = k * IMU_US;
+        let m = HIL_SENSOR_DATA {
+            time_usec: t,
+            zacc: -G,
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F),
+            ..Default::default()
+        };
+        node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_SENSOR(m)), t);
+        if k % 5 == 1 {
+            let mocap = MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
+                time_usec: t,
+                q: [1.0, 0.0, 0.0, 0.0],
+                x: 1.0,
+                y: 2.0,
+                z: -3.0,
+                covariance: [f32::NAN; 21],
+            });
+            node.receive_datagram(0, &frame(&mut seq, &mocap), t);
+        }
+        for m in drain(&mut node) {
+            inbox.push((t, m));
+        }
+    }
+    let st = node.estimator().status();
+    assert_eq!(st.imu.refused_frozen, 13, "{:?}", st.imu);
+    assert_eq!(st.imu.accepted, 7, "{:?}", st.imu);
+    assert_eq!((st.pos.accepted, st.pos.refused), (1, 3), "{:?}", st.pos);
+    // NaN covariance: the default sigma; the yaw fixes (no frozen check) all accepted.
+    assert_eq!(st.yaw.accepted, 4, "{:?}", st.yaw);
+    let t = texts(&inbox);
+    assert!(t.iter().any(|s| s.starts_with("sample refused")), "{t:?}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// 5. SYS_STATUS health and ESTIMATOR_STATUS
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn sys_status_health_and_estimator_status_follow_the_estimator() {
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.3);
+    sim.align(2_000_000);
+    sim.run_us(500_000);
+    sim.inbox.clear();
+    sim.run_us(3_000_000);
+    let ss = sys_status(&sim.inbox);
+    assert!(
+        (2..=4).contains(&ss.len()),
+        "SYS_STATUS at 1 Hz: {}",
+        ss.len()
+    );
+    for s in &ss {
+        let present = s.onboard_control_sensors_present.bits();
+        let health = s.onboard_control_sensors_health.bits();
+        for bit in [GYRO, ACCEL, AHRS, GPS, PREARM] {
+            assert_ne!(present & bit, 0, "present {present:#x} lacks {bit:#x}");
+            assert_ne!(health & bit, 0, "health {health:#x} lacks {bit:#x}");
+        }
+        assert_eq!(health, present, "all healthy on a valid estimate");
+    }
+    let es = estimator_status(&sim.inbox);
+    assert!(
+        (2..=4).contains(&es.len()),
+        "ESTIMATOR_STATUS at 1 Hz: {}",
+        es.len()
+    );
+    for (_, e) in &es {
+        assert!(e.flags.contains(EstimatorStatusFlags::ESTIMATOR_ATTITUDE));
+        assert!(e
+            .flags
+            .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS));
+        assert!(e
+            .flags
+            .contains(EstimatorStatusFlags::ESTIMATOR_VELOCITY_HORIZ));
+        assert!(e.pos_horiz_accuracy.is_finite() && e.pos_horiz_accuracy < 0.05);
+    }
+
+    // The position source stops; IMU and ticks go on.
+    sim.mocap = false;
+    sim.inbox.clear();
+    sim.run_us(5_500_000);
+    assert!(!sim.node.flight().navigation_ok());
+    let h = sim.node.estimator().health();
+    assert!(
+        !h.position_valid && h.position_source_lost && h.attitude_valid,
+        "{h:?}"
+    );
+    sim.inbox.clear();
+    sim.run_us(2_000_000);
+    let ss = sys_status(&sim.inbox);
+    assert!(!ss.is_empty());
+    for s in &ss {
+        let present = s.onboard_control_sensors_present.bits();
+        let health = s.onboard_control_sensors_health.bits();
+        assert_ne!(present & GPS, 0);
+        assert_ne!(present & PREARM, 0);
+        assert_eq!(health & GPS, 0, "health {health:#x}");
+        assert_eq!(health & PREARM, 0, "health {health:#x}");
+        assert_ne!(health & GYRO, 0);
+        assert_ne!(health & ACCEL, 0);
+        assert_ne!(health & AHRS, 0);
+    }
+    let es = estimator_status(&sim.inbox);
+    assert!((1..=3).contains(&es.len()), "{}", es.len());
+    for (_, e) in &es {
+        assert!(e.flags.contains(EstimatorStatusFlags::ESTIMATOR_ATTITUDE));
+        assert!(!e
+            .flags
+            .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS));
+        assert!(!e
+            .flags
+            .contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_REL));
+    }
+}
+
+#[test]
+fn a_node_ticked_on_the_truth_sends_no_estimator_status_and_is_all_healthy() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let state = VehicleState::at_rest(Vector3::new(1.0, 0.0, 0.0), 0.2);
+    let mut inbox = Vec::new();
+    for i in 1..=300u64 {
+        node.tick(i * TICK_US, &state);
+        for m in drain(&mut node) {
+            inbox.push((i * TICK_US, m));
+        }
+    }
+    assert!(!node.flies_estimated());
+    assert!(estimator_status(&inbox).is_empty());
+    let ss = sys_status(&inbox);
+    assert!(ss.len() >= 2);
+    for s in &ss {
+        assert_eq!(
+            s.onboard_control_sensors_health,
+            s.onboard_control_sensors_present
+        );
+        assert_eq!(s.onboard_control_sensors_present.bits(), 0x1220_002F);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// 6. HIL_GPS, magnetometer, barometer
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn hil_gps_mag_and_baro_are_accepted_and_fused() {
+    let origin = GeoOrigin::default();
+    let mut node = Node::new(1, origin, Settings::default());
+    let mut seq = 0u8;
+    let (north, east, up) = (3.0f32, -4.0f32, 1.5f32);
+    let mut gps_sent = 0u32;
+    let mut mag_sent = 0u32;
+    for k in 1..=1000u64 {
+        let t = k * IMU_US;
+        // Level, facing North: FRD field (0.21, 0, 0.42) of the world field (0.21, 0, -0.42)
+        // NWU, with a little jitter.
+        let with_aux = k % 10 == 0;
+        let flags = 0x3F | if with_aux { (0x7 << 6) | (1 << 11) } else { 0 };
+        let m = HIL_SENSOR_DATA {
+            time_usec: t,
+            xacc: jitter(k, 2e-3),
+            yacc: jitter(k + 3, 2e-3),
+            zacc: -G + jitter(k + 5, 2e-3),
+            xgyro: jitter(k + 1, 1e-4),
+            ygyro: jitter(k + 2, 1e-4),
+            zgyro: jitter(k + 4, 1e-4),
+            xmag: 0.21 + jitter(k, 1e-3),
+            ymag: jitter(k + 1, 1e-3),
+            zmag: 0.42 + jitter(k + 2, 1e-3),
+            pressure_alt: origin.alt_mm as f32 * 1e-3 + up + jitter(k, 0.02),
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(flags),
+            ..Default::default()
+        };
+        node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_SENSOR(m)), t);
+        if with_aux {
+            mag_sent += 1;
+        }
+        // GNSS at 10 Hz, on the tick boundary minus 8 ms.
+        if t % 100_000 == 2_000 {
+            let n = gps_sent as u64;
+            let (lat, lon) = origin.global_from_ned(north, east);
+            let g = HIL_GPS_DATA {
+                time_usec: t,
+                lat: lat + (n % 3) as i32 - 1,
+                lon,
+                alt: origin.alt_mm + (up * 1000.0) as i32 + (n % 5) as i32 - 2,
+                eph: 50,
+                epv: 80,
+                vel: 0,
+                vn: 0,
+                ve: 0,
+                vd: 0,
+                cog: 0,
+                fix_type: 3,
+                satellites_visible: 12,
+                ..Default::default()
+            };
+            node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_GPS(g)), t);
+            gps_sent += 1;
+        }
+        if let Some(tt) = node.take_hil_sensor_tick() {
+            node.tick_estimated(tt, None);
+            drain(&mut node);
+        }
+    }
+    let st = node.estimator().status();
+    assert_eq!(st.pos.accepted, gps_sent, "{:?}", st.pos);
+    assert_eq!(st.vel.accepted, gps_sent, "{:?}", st.vel);
+    assert_eq!(st.mag.accepted, mag_sent, "{:?}", st.mag);
+    assert_eq!(st.height.accepted, mag_sent, "{:?}", st.height);
+    assert_eq!(
+        st.pos.refused + st.vel.refused + st.mag.refused + st.height.refused,
+        0
+    );
+    assert!(st.pos.fused > 0 && st.vel.fused > 0, "{st:?}");
+    assert!(st.mag.fused > 0 && st.height.fused > 0, "{st:?}");
+    // Aligned on the magnetometer heading (North) and the GNSS position.
+    let e = node.estimator().estimate().expect("aligned on GNSS + mag");
+    let paper = Vector3::new(north, -east, up);
+    assert!((e.pos - paper).amax() < 0.3, "{:?} vs {paper:?}", e.pos);
+    assert!(wrap(e.eta.z).abs() < 2f32.to_radians(), "yaw {}", e.eta.z);
+    assert!(node.flight().navigation_ok());
+}
+
+#[test]
+fn hil_gps_without_a_3d_fix_is_ignored() {
+    let origin = GeoOrigin::default();
+    let mut node = Node::new(1, origin, Settings::default());
+    let mut seq = 0u8;
+    let m = HIL_SENSOR_DATA {
+        time_usec: 10_000,
+        zacc: -G,
+        fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F),
+        ..Default::default()
+    };
+    node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_SENSOR(m)), 10_000);
+    let g = HIL_GPS_DATA {
+        time_usec: 10_000,
+        lat: origin.lat_e7,
+        lon: origin.lon_e7,
+        alt: origin.alt_mm,
+        eph: 50,
+        epv: 80,
+        fix_type: 2,
+        ..Default::default()
+    };
+    node.receive_datagram(0, &frame(&mut seq, &MavMessage::HIL_GPS(g)), 10_000);
+    let st = node.estimator().status();
+    assert_eq!(st.pos.accepted + st.pos.refused, 0);
+    assert_eq!(st.vel.accepted + st.vel.refused, 0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 7. External vision
+// ---------------------------------------------------------------------------------------------
+
+fn vision(k: u64) -> MavMessage {
+    let mut covariance = [f32::NAN; 21];
+    covariance[0] = 1e-4;
+    covariance[20] = 1e-3;
+    MavMessage::VISION_POSITION_ESTIMATE(VISION_POSITION_ESTIMATE_DATA {
+        usec: 0,
+        x: 1.0 + jitter(k, 2e-4),
+        y: 2.0 + jitter(k + 1, 2e-4),
+        z: -0.5 + jitter(k + 2, 2e-4),
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: 0.4,
+        covariance,
+        reset_counter: 0,
+    })
+}
+
+fn odometry(k: u64, frame_id: MavFrame) -> MavMessage {
+    let mut pose_covariance = [0.0f32; 21];
+    pose_covariance[0] = 1e-4;
+    pose_covariance[20] = 1e-3;
+    MavMessage::ODOMETRY(ODOMETRY_DATA {
+        time_usec: 0,
+        x: 1.0 + jitter(k, 2e-4),
+        y: 2.0 + jitter(k + 1, 2e-4),
+        z: -0.5 + jitter(k + 2, 2e-4),
+        q: ned_quat_of_yaw(0.4),
+        vx: f32::NAN,
+        vy: f32::NAN,
+        vz: f32::NAN,
+        rollspeed: f32::NAN,
+        pitchspeed: f32::NAN,
+        yawspeed: f32::NAN,
+        pose_covariance,
+        velocity_covariance: [f32::NAN; 21],
+        frame_id,
+        child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        reset_counter: 0,
+        estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION,
+        quality: 100,
+    })
+}
+
+#[test]
+fn vision_and_local_ned_odometry_are_position_and_yaw_fixes_other_frames_are_ignored() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let mut seq = 0u8;
+    let imu = |node: &mut Node, seq: &mut u8, k: u64| {
+        let t = k * IMU_US;
+        let m = HIL_SENSOR_DATA {
+            time_usec: t,
+            xacc: jitter(k, 2e-3),
+            yacc: jitter(k + 3, 2e-3),
+            zacc: -G + jitter(k + 5, 2e-3),
+            xgyro: jitter(k + 1, 1e-4),
+            ygyro: jitter(k + 2, 1e-4),
+            zgyro: jitter(k + 4, 1e-4),
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F),
+            ..Default::default()
+        };
+        node.receive_datagram(0, &frame(seq, &MavMessage::HIL_SENSOR(m)), t);
+        if let Some(tt) = node.take_hil_sensor_tick() {
+            node.tick_estimated(tt, None);
+            drain(node);
+        }
+    };
+    // 1.2 s of IMU and VISION_POSITION_ESTIMATE at 50 Hz: counted, aligned on it.
+    let mut k = 0u64;
+    let mut sent = 0u32;
+    while k < 600 {
+        k += 1;
+        imu(&mut node, &mut seq, k);
+        if k % 10 == 3 {
+            node.receive_datagram(0, &frame(&mut seq, &vision(k)), k * IMU_US);
+            sent += 1;
+        }
+    }
+    let st = node.estimator().status();
+    assert_eq!(st.pos.accepted, sent, "{:?}", st.pos);
+    assert_eq!(st.yaw.accepted, sent, "{:?}", st.yaw);
+    assert_eq!(st.pos.refused + st.yaw.refused, 0);
+    let e = node.estimator().estimate().expect("aligned on vision");
+    assert!(
+        (e.pos - Vector3::new(1.0, -2.0, 0.5)).amax() < 0.02,
+        "{:?}",
+        e.pos
+    );
+    assert!(wrap(e.eta.z + 0.4).abs() < 1f32.to_radians(), "{}", e.eta.z);
+
+    // ODOMETRY in LOCAL_NED: position and yaw fixes.
+    let before = node.estimator().status();
+    let mut sent = 0u32;
+    for _ in 0..250 {
+        k += 1;
+        imu(&mut node, &mut seq, k);
+        if k % 10 == 3 {
+            let m = odometry(k, MavFrame::MAV_FRAME_LOCAL_NED);
+            node.receive_datagram(0, &frame(&mut seq, &m), k * IMU_US);
+            sent += 1;
+        }
+    }
+    let st = node.estimator().status();
+    assert_eq!(st.pos.accepted - before.pos.accepted, sent);
+    assert_eq!(st.yaw.accepted - before.yaw.accepted, sent);
+    assert_eq!(st.pos.refused + st.yaw.refused, 0);
+    assert!(st.pos.fused > before.pos.fused);
+
+    // ODOMETRY in a body frame: ignored, the counters do not move.
+    let before = node.estimator().status();
+    for _ in 0..250 {
+        k += 1;
+        imu(&mut node, &mut seq, k);
+        if k % 10 == 3 {
+            let m = odometry(k, MavFrame::MAV_FRAME_BODY_FRD);
+            node.receive_datagram(0, &frame(&mut seq, &m), k * IMU_US);
+        }
+    }
+    let st = node.estimator().status();
+    assert_eq!(st.pos.accepted, before.pos.accepted);
+    assert_eq!(st.yaw.accepted, before.yaw.accepted);
+    assert_eq!(st.pos.refused, before.pos.refused);
+    assert_eq!(st.yaw.refused, before.yaw.refused);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 8. Losing the position source
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn losing_the_position_source_in_the_air_lands() {
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
+    sim.align(2_000_000);
+    sim.run_us(500_000);
+    let (r, t) = sim.arm();
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{t:?}");
+    let (r, t) = sim.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{t:?}");
+    // The vehicle climbs (the mocap and the accelerometer agree).
+    sim.climb_from_us = Some(sim.now());
+    sim.run_us(2_000_000);
+    let e = sim.node.estimator().estimate().expect("valid");
+    assert!(e.pos.z > 0.6, "climbed: {:?}", e.pos);
+    assert!(sim.node.flight().armed());
+    assert_eq!(
+        sim.node.flight().landed_state(),
+        smh_firmware::flight::LandedState::Takeoff
+    );
+    assert_ne!(sim.node.flight().mode(), FlightMode::Land);
+
+    sim.mocap = false;
+    sim.inbox.clear();
+    // Within the no-aid timeout the estimate is still flown on.
+    sim.run_us(4_500_000);
+    assert!(sim.node.flight().navigation_ok());
+    assert_ne!(sim.node.flight().mode(), FlightMode::Land);
+    sim.run_us(1_000_000);
+    assert!(!sim.node.flight().navigation_ok());
+    assert_eq!(sim.node.flight().mode(), FlightMode::Land);
+    assert!(sim.node.flight().failsafe());
+    let t = texts(&sim.inbox);
+    assert!(
+        t.iter()
+            .any(|s| s == "Failsafe: no valid position estimate, landing"),
+        "{t:?}"
+    );
+    // HEARTBEAT: armed, AUTO.LAND, MAV_STATE_CRITICAL (failsafe).
+    sim.inbox.clear();
+    sim.run_us(1_100_000);
+    let hb = sim
+        .inbox
+        .iter()
+        .rev()
+        .find_map(|(_, m)| match m {
+            MavMessage::HEARTBEAT(h) => Some(h.clone()),
+            _ => None,
+        })
+        .expect("heartbeat");
+    assert_eq!(hb.custom_mode, 0x0604_0000);
+    assert_eq!(hb.system_status, MavState::MAV_STATE_CRITICAL);
+}
+
+#[test]
+fn losing_the_position_source_on_the_ground_keeps_the_mode_and_refuses_arming() {
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
+    sim.align(2_000_000);
+    sim.run_us(500_000);
+    let mode = sim.node.flight().mode();
+    sim.mocap = false;
+    sim.inbox.clear();
+    sim.run_us(5_500_000);
+    // The loss is reported. (The text, from FlightEvent::NavigationLost, also says
+    // "landing" here although nothing lands on the ground: only the prefix is checked.)
+    let t = texts(&sim.inbox);
+    assert!(
+        t.iter()
+            .any(|s| s.starts_with("Failsafe: no valid position estimate")),
+        "{t:?}"
+    );
+    assert!(!sim.node.flight().navigation_ok());
+    assert_eq!(sim.node.flight().mode(), mode, "no landing on the ground");
+    assert!(!sim.node.flight().failsafe());
+    let (r, refusal) = sim.arm();
+    assert_ne!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        refusal
+            .iter()
+            .any(|t| t == "Denied: no valid state estimate"),
+        "{refusal:?}"
+    );
+    assert!(!sim.node.flight().armed());
+
+    // The source comes back: the estimate is valid again and arming is accepted.
+    sim.mocap = true;
+    sim.inbox.clear();
+    sim.run_us(1_500_000);
+    assert!(sim.node.flight().navigation_ok());
+    let t = texts(&sim.inbox);
+    assert!(t.iter().any(|s| s == "Position estimate valid"), "{t:?}");
+    let (r, t) = sim.arm();
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{t:?}");
+}
