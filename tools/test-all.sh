@@ -34,7 +34,7 @@ fi
 "$venv/bin/python" -m pytest -q tests/python
 
 echo "== python tests against HIL (the pymavlink flow and the mission tests of pymavlink, MAVSDK and MAVProxy, unchanged, against the M4F image in QEMU)"
-# On the truth: with its estimator the board needs about 520 B of HIL_SENSOR/ATT_POS_MOCAP per 10 ms
+# On the truth: with its estimator the board needs about 510 B of HIL_SENSOR/ATT_POS_MOCAP per 10 ms
 # tick, which QEMU's UART model takes 18-30 ms to deliver (one byte per main-loop iteration), too slow
 # for these wall-clock flows; sim-bridge/tests/hil_qemu.rs flies the board on its estimator.
 SMH_VEHICLE=hil SMH_STATE=truth "$venv/bin/python" -m pytest -q tests/python/test_sitl_pymavlink.py \

@@ -156,19 +156,8 @@ impl<const Q: usize> Node<Q> {
             ATT_POS_MOCAP_DATA::ID => {
                 if let Some(m) = f.decode::<ATT_POS_MOCAP_DATA>() {
                     let t = self.fix_time(m.time_usec);
-                    let pos = frames::paper_from_ned(&Vector3::new(m.x, m.y, m.z));
-                    let s = sigma_from_var(m.covariance[0], EV_POS_SIGMA);
-                    self.push_measurement(&Measurement::Position(PositionFix {
-                        t_us: t,
-                        pos,
-                        sigma: Vector3::repeat(s),
-                    }));
-                    let ys = sigma_from_var(m.covariance[20], EV_YAW_SIGMA);
-                    self.push_measurement(&Measurement::Yaw(YawFix {
-                        t_us: t,
-                        psi: frames::paper_yaw_from_ned_quat(&m.q),
-                        sigma: ys,
-                    }));
+                    let yaw = frames::paper_yaw_from_ned_quat(&m.q);
+                    self.vision_fix(t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             HIL_GPS_DATA::ID => {
@@ -179,18 +168,8 @@ impl<const Q: usize> Node<Q> {
             VISION_POSITION_ESTIMATE_DATA::ID => {
                 if let Some(m) = f.decode::<VISION_POSITION_ESTIMATE_DATA>() {
                     let t = self.now_us.saturating_sub(EV_DELAY_US);
-                    let pos = frames::paper_from_ned(&Vector3::new(m.x, m.y, m.z));
-                    let s = sigma_from_var(m.covariance[0], EV_POS_SIGMA);
-                    self.push_measurement(&Measurement::Position(PositionFix {
-                        t_us: t,
-                        pos,
-                        sigma: Vector3::repeat(s),
-                    }));
-                    self.push_measurement(&Measurement::Yaw(YawFix {
-                        t_us: t,
-                        psi: frames::paper_yaw_from_ned(m.yaw),
-                        sigma: sigma_from_var(m.covariance[20], EV_YAW_SIGMA),
-                    }));
+                    let yaw = frames::paper_yaw_from_ned(m.yaw);
+                    self.vision_fix(t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             ODOMETRY_DATA::ID => {
@@ -202,26 +181,36 @@ impl<const Q: usize> Node<Q> {
                         MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
                     ) {
                         let t = self.now_us.saturating_sub(EV_DELAY_US);
-                        let pos = frames::paper_from_ned(&Vector3::new(m.x, m.y, m.z));
-                        let s = sigma_from_var(m.pose_covariance[0], EV_POS_SIGMA);
-                        self.push_measurement(&Measurement::Position(PositionFix {
-                            t_us: t,
-                            pos,
-                            sigma: Vector3::repeat(s),
-                        }));
-                        if m.q.iter().all(|c| c.is_finite()) {
-                            self.push_measurement(&Measurement::Yaw(YawFix {
-                                t_us: t,
-                                psi: frames::paper_yaw_from_ned_quat(&m.q),
-                                sigma: sigma_from_var(m.pose_covariance[20], EV_YAW_SIGMA),
-                            }));
-                        }
+                        let yaw = m
+                            .q
+                            .iter()
+                            .all(|c| c.is_finite())
+                            .then(|| frames::paper_yaw_from_ned_quat(&m.q));
+                        self.vision_fix(t, [m.x, m.y, m.z], &m.pose_covariance, yaw);
                     }
                 }
             }
             _ => return false,
         }
         true
+    }
+
+    /// One motion-capture / external-vision fix: NED position and its pose covariance (upper
+    /// triangle, x..yaw), the yaw already in the paper's convention.
+    fn vision_fix(&mut self, t_us: u64, ned: [f32; 3], cov: &[f32; 21], yaw: Option<f32>) {
+        let pos = frames::paper_from_ned(&Vector3::from(ned));
+        self.push_measurement(&Measurement::Position(PositionFix {
+            t_us,
+            pos,
+            sigma: Vector3::repeat(sigma_from_var(cov[0], EV_POS_SIGMA)),
+        }));
+        if let Some(psi) = yaw {
+            self.push_measurement(&Measurement::Yaw(YawFix {
+                t_us,
+                psi,
+                sigma: sigma_from_var(cov[20], EV_YAW_SIGMA),
+            }));
+        }
     }
 
     /// The time a HIL fix was taken: its stamp, which is the vehicle's clock in lockstep.
