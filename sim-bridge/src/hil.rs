@@ -1,14 +1,19 @@
 //! Hardware in the loop: the firmware runs on a board (or the Cortex-M4F image under QEMU),
 //! the plant stays here, and both meet over one serial line in lockstep.
 //!
-//! Each tick [`HilVehicle::tick`] writes SMH_HIL_STATE (the true state, f32, paper frame; the
-//! very values the in-process node gets in SITL) and reads until the board's reply, the
+//! Each tick [`HilVehicle::tick`] writes the tick's input and reads until the board's reply.
+//! The input is, on the estimator (the default of `sim-bridge hil`), the sensor readings that
+//! arrived during the tick as the standard HIL messages (HIL_SENSOR for the IMU, magnetometer
+//! and barometer, ATT_POS_MOCAP, HIL_GPS; in the vehicle's NED/FRD frames through
+//! `smh_firmware::frames`), the IMU sample stamped on the tick last: it starts the board's
+//! tick. On the truth it is SMH_HIL_STATE (the true state, f32, paper frame; the very values
+//! the in-process node gets in SITL). The reply is the
 //! SMH_ACTUATORS frame flagged `SMH_LIMIT_FLAGS_HIL_REPLY` with that tick's time. Every other
 //! frame the board sends (HEARTBEAT, telemetry, acks, its NAMED_VALUE_INT figures) is queued
 //! whole for [`Vehicle::transmit`], and ground-station datagrams go out on the line as they
 //! come ([`Vehicle::receive`]), so the SITL loop and its UDP clients work unchanged.
 //!
-//! Why SMH_HIL_STATE and not HIL_STATE_QUATERNION: the latter quantises (lat/lon 1e-7 deg,
+//! Why SMH_HIL_STATE and not HIL_STATE_QUATERNION for the truth: the latter quantises (lat/lon 1e-7 deg,
 //! velocities in cm/s as int16, altitude in mm), is NED with body rates and a quaternion (a
 //! conversion each way), and has no servo positions. The dialect message carries the f32
 //! paper-frame state bit for bit, so HIL differs from SITL only by the target's float maths

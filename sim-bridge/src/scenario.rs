@@ -1,5 +1,6 @@
 //! The paper's two scenarios (spec 6) run closed loop: plant at 1 kHz (RK4, f64), controller
-//! at 100 Hz (f32) with a zero-order hold, matched disturbance schedule, optional sensor noise.
+//! at 100 Hz (f32) with a zero-order hold, matched disturbance schedule; the controller flies on
+//! the truth (optionally noisy) or on the on-board estimator fed by the simulated sensors.
 
 use crate::closed_loop::{ClosedLoop, LoopConfig, StateSource, VehicleInput};
 use crate::plant::{Actuation, PaperPlant, Plant, RigidPlant, TrueState};

@@ -181,11 +181,10 @@ impl<const Q: usize> Node<Q> {
                         MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
                     ) {
                         let t = self.now_us.saturating_sub(EV_DELAY_US);
-                        let yaw = m
-                            .q
-                            .iter()
-                            .all(|c| c.is_finite())
-                            .then(|| frames::paper_yaw_from_ned_quat(&m.q));
+                        let yaw =
+                            m.q.iter()
+                                .all(|c| c.is_finite())
+                                .then(|| frames::paper_yaw_from_ned_quat(&m.q));
                         self.vision_fix(t, [m.x, m.y, m.z], &m.pose_covariance, yaw);
                     }
                 }

@@ -2,9 +2,11 @@
 //! ticks, logs, console.
 //!
 //! Per 10 ms tick of simulated time: serve the links (datagrams in go to the vehicle, its output
-//! goes to every link), one controller tick with the true state, ten 1 ms RK4 plant steps with
-//! the command held and ground contact, then wait for the wall clock (`--speed`) while still
-//! serving the links, so a command is acked as soon as it arrives rather than a tick later.
+//! goes to every link), one vehicle tick on what [`ClosedLoop::input`] gives (the true state,
+//! and the sensor readings for a vehicle on its estimator), the loop's ten 1 ms RK4 plant steps
+//! with the command held, ground contact and the sensors, then wait for the wall clock
+//! (`--speed`) while still serving the links, so a command is acked as soon as it arrives
+//! rather than a tick later. A vehicle on its estimator first boots for [`BOOT_TICKS`].
 //!
 //! Clocks: the vehicle's own logic (modes, takeoff, landing detection, auto-disarm, offboard
 //! watchdog) runs on simulated time; the offboard watchdog additionally accepts a setpoint as
