@@ -166,3 +166,28 @@ fn a_gnss_hover_holds_for_60_s() {
         f.texts
     );
 }
+
+#[test]
+fn an_imu_lost_for_good_lands_the_vehicle_with_finite_commands() {
+    let mut v = InProcess::with_state(
+        1,
+        GeoOrigin::default(),
+        Settings::default(),
+        StateSource::Estimated,
+    );
+    let p = with(SensorProfile::mocap(), &["faults.imu_lost=12"]);
+    let f = fly_hover(&mut v, 3.0, 40.0, Some((p, 1))).expect("flies");
+    assert!(f.commands_finite, "{f:?}");
+    assert!(f.hover_start_s < 12.0, "{f:?}");
+    assert!(
+        f.texts
+            .iter()
+            .any(|t| t.contains("no valid position estimate")),
+        "{:?}",
+        f.texts
+    );
+    assert!(f.texts.iter().any(|t| t == "Mode: LAND"), "{:?}", f.texts);
+    // Down and disarmed: with no estimate the land detector does not see a lift-off, so the
+    // touchdown it detects stands and COM_DISARM_LAND disarms.
+    assert!(f.landed_and_disarmed, "{f:?}");
+}

@@ -1266,7 +1266,9 @@ impl FlightManager {
         let p = &self.params;
         let tol = p.land_alt_tolerance_m;
         if self.on_ground {
-            if state.pos.z > self.home.z + tol {
+            // Without a valid estimate the height cannot tell a lift-off (a frozen or drifting
+            // estimate would make the detector flip between landed and flying).
+            if self.nav_ok && state.pos.z > self.home.z + tol {
                 self.on_ground = false;
                 self.flown = true;
                 self.landed_at_us = None;
