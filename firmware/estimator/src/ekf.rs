@@ -52,6 +52,8 @@ const BA: usize = 12;
 
 /// History steps (a power of two): 32 x 10 ms = 320 ms.
 const HIST_N: usize = 32;
+/// Velocity standard deviation after a reset to zero with the position [m/s].
+const RESET_VEL_SIGMA: f32 = 2.0;
 /// Queue length per fix kind.
 const QN: usize = 8;
 /// Fixes handled in one update at most (5 queues).
@@ -1322,6 +1324,17 @@ impl Estimator {
                     dx[PO + i] = innov[i];
                 }
                 self.reset_block(PO, &V3::new(r[0], r[1], r[2]));
+                // Without a velocity source the velocity is what made the fixes fail (e.g. a
+                // touchdown impulse the accelerometer clipped): reset it too, to zero with a
+                // wide variance, so the next fixes pull it in (PX4 resets the velocity to zero
+                // when it resets the position without velocity aiding).
+                if t_m.saturating_sub(self.pass_vel_t) > self.cfg.vel_reset_us {
+                    for i in 0..3 {
+                        dx[VE + i] = -xi.v[i];
+                    }
+                    let v = RESET_VEL_SIGMA * RESET_VEL_SIGMA;
+                    self.reset_block(VE, &V3::new(v, v, v));
+                }
                 self.st.pos.resets = self.st.pos.resets.saturating_add(1);
                 self.pass_pos_t = t_m;
                 self.note_aid(t_cur, true);
