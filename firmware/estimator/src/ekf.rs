@@ -622,32 +622,17 @@ impl Estimator {
     /// A position fix (motion capture, vision, GNSS): checked and queued.
     pub fn push_position(&mut self, f: &PositionFix) -> SampleCheck {
         let c = self.check_position(f);
-        if !c.accepted() {
-            self.st.pos.refused = self.st.pos.refused.saturating_add(1);
-            return c;
+        if c.accepted() {
+            self.last_pos_rx_t = Some(f.t_us);
         }
-        self.last_pos_rx_t = Some(f.t_us);
-        self.st.pos.accepted = self.st.pos.accepted.saturating_add(1);
-        if !self.aligned {
-            self.align.pos = Some(*f);
-            return c;
-        }
-        if self.q_pos.push(*f) {
-            self.st.pos.dropped = self.st.pos.dropped.saturating_add(1);
-            return SampleCheck::AcceptedQueueFull;
-        }
-        c
+        let slot = (!self.aligned).then_some(&mut self.align.pos);
+        admit(c, *f, &mut self.st.pos, slot, &mut self.q_pos)
     }
 
     fn check_position(&mut self, f: &PositionFix) -> SampleCheck {
-        if !v3_finite(&f.pos) {
-            return SampleCheck::RefusedNonFinite;
-        }
-        if !(Self::sigma_ok(f.sigma.x) && Self::sigma_ok(f.sigma.y) && Self::sigma_ok(f.sigma.z)) {
-            return SampleCheck::RefusedSigma;
-        }
-        if let Err(e) = self.check_time(f.t_us) {
-            return e;
+        let c = self.check_fix(v3_finite(&f.pos), sigma3_ok(&f.sigma), f.t_us);
+        if !c.accepted() {
+            return c;
         }
         let bits = v3_bits(&f.pos);
         if self.last_pos_bits == Some(bits) {
@@ -657,119 +642,53 @@ impl Estimator {
         SampleCheck::Accepted
     }
 
-    /// A velocity fix (GNSS): checked and queued.
-    pub fn push_velocity(&mut self, f: &VelocityFix) -> SampleCheck {
-        let c = if !v3_finite(&f.vel) {
+    /// The checks every fix gets: finite values, a usable sigma, a time inside the history.
+    fn check_fix(&self, finite: bool, sigma_ok: bool, t_us: u64) -> SampleCheck {
+        if !finite {
             SampleCheck::RefusedNonFinite
-        } else if !(Self::sigma_ok(f.sigma.x)
-            && Self::sigma_ok(f.sigma.y)
-            && Self::sigma_ok(f.sigma.z))
-        {
+        } else if !sigma_ok {
             SampleCheck::RefusedSigma
         } else {
-            match self.check_time(f.t_us) {
+            match self.check_time(t_us) {
                 Err(e) => e,
                 Ok(()) => SampleCheck::Accepted,
             }
-        };
-        if !c.accepted() {
-            self.st.vel.refused = self.st.vel.refused.saturating_add(1);
-            return c;
         }
-        self.st.vel.accepted = self.st.vel.accepted.saturating_add(1);
-        if !self.aligned {
-            self.align.vel = Some(*f);
-            return c;
-        }
-        if self.q_vel.push(*f) {
-            self.st.vel.dropped = self.st.vel.dropped.saturating_add(1);
-            return SampleCheck::AcceptedQueueFull;
-        }
-        c
+    }
+
+    /// A velocity fix (GNSS): checked and queued.
+    pub fn push_velocity(&mut self, f: &VelocityFix) -> SampleCheck {
+        let c = self.check_fix(v3_finite(&f.vel), sigma3_ok(&f.sigma), f.t_us);
+        let slot = (!self.aligned).then_some(&mut self.align.vel);
+        admit(c, *f, &mut self.st.vel, slot, &mut self.q_vel)
     }
 
     /// A yaw fix (motion capture, vision): checked and queued.
     pub fn push_yaw(&mut self, f: &YawFix) -> SampleCheck {
-        let c = if !f.psi.is_finite() {
-            SampleCheck::RefusedNonFinite
-        } else if !Self::sigma_ok(f.sigma) {
-            SampleCheck::RefusedSigma
-        } else {
-            match self.check_time(f.t_us) {
-                Err(e) => e,
-                Ok(()) => SampleCheck::Accepted,
-            }
-        };
-        if !c.accepted() {
-            self.st.yaw.refused = self.st.yaw.refused.saturating_add(1);
-            return c;
-        }
-        self.st.yaw.accepted = self.st.yaw.accepted.saturating_add(1);
-        if !self.aligned {
-            self.align.yaw = Some(*f);
-            return c;
-        }
-        if self.q_yaw.push(*f) {
-            self.st.yaw.dropped = self.st.yaw.dropped.saturating_add(1);
-            return SampleCheck::AcceptedQueueFull;
-        }
-        c
+        let c = self.check_fix(f.psi.is_finite(), Self::sigma_ok(f.sigma), f.t_us);
+        let slot = (!self.aligned).then_some(&mut self.align.yaw);
+        admit(c, *f, &mut self.st.yaw, slot, &mut self.q_yaw)
     }
 
-    /// A barometric height: checked and queued.
+    /// A barometric height: checked and queued (not used for the alignment: dropped before).
     pub fn push_height(&mut self, f: &HeightFix) -> SampleCheck {
-        let c = if !f.z.is_finite() {
-            SampleCheck::RefusedNonFinite
-        } else if !Self::sigma_ok(f.sigma) {
-            SampleCheck::RefusedSigma
-        } else {
-            match self.check_time(f.t_us) {
-                Err(e) => e,
-                Ok(()) => SampleCheck::Accepted,
-            }
-        };
-        if !c.accepted() {
-            self.st.height.refused = self.st.height.refused.saturating_add(1);
-            return c;
-        }
-        self.st.height.accepted = self.st.height.accepted.saturating_add(1);
-        if !self.aligned {
-            return c;
-        }
-        if self.q_hgt.push(*f) {
-            self.st.height.dropped = self.st.height.dropped.saturating_add(1);
-            return SampleCheck::AcceptedQueueFull;
-        }
-        c
+        let c = self.check_fix(f.z.is_finite(), Self::sigma_ok(f.sigma), f.t_us);
+        let mut unused = None;
+        let slot = (!self.aligned).then_some(&mut unused);
+        admit(c, *f, &mut self.st.height, slot, &mut self.q_hgt)
     }
 
-    /// A magnetometer sample: checked and queued (fused as a heading).
+    /// A magnetometer sample: checked and queued (fused as a heading). A field of (nearly)
+    /// zero length is a dead sensor: refused as frozen.
     pub fn push_mag(&mut self, f: &MagSample) -> SampleCheck {
         let n2 = f.field.norm_squared();
-        let c = if !v3_finite(&f.field) || !n2.is_finite() {
-            SampleCheck::RefusedNonFinite
-        } else if n2 < 1.0e-6 {
+        let c = if v3_finite(&f.field) && n2.is_finite() && n2 < 1.0e-6 {
             SampleCheck::RefusedFrozen
         } else {
-            match self.check_time(f.t_us) {
-                Err(e) => e,
-                Ok(()) => SampleCheck::Accepted,
-            }
+            self.check_fix(v3_finite(&f.field) && n2.is_finite(), true, f.t_us)
         };
-        if !c.accepted() {
-            self.st.mag.refused = self.st.mag.refused.saturating_add(1);
-            return c;
-        }
-        self.st.mag.accepted = self.st.mag.accepted.saturating_add(1);
-        if !self.aligned {
-            self.align.mag = Some(*f);
-            return c;
-        }
-        if self.q_mag.push(*f) {
-            self.st.mag.dropped = self.st.mag.dropped.saturating_add(1);
-            return SampleCheck::AcceptedQueueFull;
-        }
-        c
+        let slot = (!self.aligned).then_some(&mut self.align.mag);
+        admit(c, *f, &mut self.st.mag, slot, &mut self.q_mag)
     }
 
     // ------------------------------------------------------------------------------------
@@ -1673,4 +1592,34 @@ impl Estimator {
         s.baro_offset = self.baro_offset.unwrap_or(0.0);
         s
     }
+}
+
+/// All three standard deviations usable.
+fn sigma3_ok(s: &V3) -> bool {
+    Estimator::sigma_ok(s.x) && Estimator::sigma_ok(s.y) && Estimator::sigma_ok(s.z)
+}
+
+/// Counts a checked fix and stores it: before the alignment in its alignment slot (`slot`,
+/// `Some` only then), after it in its queue (the oldest dropped and counted when full).
+fn admit<T: Copy, const M: usize>(
+    c: SampleCheck,
+    f: T,
+    counters: &mut FixCounters,
+    slot: Option<&mut Option<T>>,
+    queue: &mut Ring<T, M>,
+) -> SampleCheck {
+    if !c.accepted() {
+        counters.refused = counters.refused.saturating_add(1);
+        return c;
+    }
+    counters.accepted = counters.accepted.saturating_add(1);
+    if let Some(slot) = slot {
+        *slot = Some(f);
+        return c;
+    }
+    if queue.push(f) {
+        counters.dropped = counters.dropped.saturating_add(1);
+        return SampleCheck::AcceptedQueueFull;
+    }
+    c
 }
