@@ -62,6 +62,26 @@ pub struct LoopConfig {
     pub sensors: Option<(SensorProfile, u64)>,
 }
 
+impl LoopConfig {
+    /// A vehicle on flat ground at z = 0, the plant at 1 kHz, the 10 ms tick, no disturbance:
+    /// the scripted MAVLink flights (harness, mission report).
+    pub fn on_ground(
+        plant: PlantKind,
+        initial: TrueState,
+        sensors: Option<(SensorProfile, u64)>,
+    ) -> Self {
+        LoopConfig {
+            plant,
+            initial,
+            ground_z: Some(0.0),
+            plant_dt_s: 0.001,
+            tick_us: crate::scenario::CONTROL_PERIOD_US,
+            disturbance: None,
+            sensors,
+        }
+    }
+}
+
 /// What the vehicle gets at one tick.
 #[derive(Clone, Debug)]
 pub struct VehicleInput {

@@ -51,15 +51,7 @@ pub fn fly_helix_with(
         Vector3::new(0.0, 0.0, core::f64::consts::FRAC_PI_3),
     );
     let period_us = crate::scenario::CONTROL_PERIOD_US;
-    let mut sim = ClosedLoop::new(&LoopConfig {
-        plant: PlantKind::Paper,
-        initial: start,
-        ground_z: Some(0.0),
-        plant_dt_s: 0.001,
-        tick_us: period_us,
-        disturbance: None,
-        sensors,
-    })?;
+    let mut sim = ClosedLoop::new(&LoopConfig::on_ground(PlantKind::Paper, start, sensors))?;
     let mut gcs = Gcs::default();
     let mut out = vec![0u8; 1500];
 
@@ -198,16 +190,8 @@ pub fn fly_hover(
     end_s: f64,
     sensors: Option<(SensorProfile, u64)>,
 ) -> Result<HoverFlight, String> {
-    let period_us = crate::scenario::CONTROL_PERIOD_US;
-    let mut sim = ClosedLoop::new(&LoopConfig {
-        plant: PlantKind::Paper,
-        initial: TrueState::at_rest(Vector3::zeros(), Vector3::zeros()),
-        ground_z: Some(0.0),
-        plant_dt_s: 0.001,
-        tick_us: period_us,
-        disturbance: None,
-        sensors,
-    })?;
+    let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
+    let mut sim = ClosedLoop::new(&LoopConfig::on_ground(PlantKind::Paper, start, sensors))?;
     let mut gcs = Gcs::default();
     let mut out = vec![0u8; 1500];
     #[derive(PartialEq, Debug)]

@@ -124,15 +124,7 @@ pub fn fly_mission(
 ) -> Result<MissionFlight, String> {
     let wall = std::time::Instant::now();
     let start = TrueState::at_rest(Vector3::zeros(), Vector3::zeros());
-    let mut sim = ClosedLoop::new(&LoopConfig {
-        plant: plant_kind,
-        initial: start,
-        ground_z: Some(0.0),
-        plant_dt_s: 0.001,
-        tick_us: CONTROL_PERIOD_US,
-        disturbance: None,
-        sensors,
-    })?;
+    let mut sim = ClosedLoop::new(&LoopConfig::on_ground(plant_kind, start, sensors))?;
     let origin = GeoOrigin::default();
     let wps = waypoints(kind);
     // Waypoints as the vehicle stores them (1e-7 deg), and their local NED positions.
