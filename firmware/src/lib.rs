@@ -22,6 +22,7 @@ pub use smh_estimator as estimator;
 pub use smh_mission as mission;
 pub mod node;
 pub mod params;
+pub mod storage;
 
 pub use control::{
     Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags, TickOutput,

@@ -119,8 +119,11 @@ macro_rules! seconds {
             kind: ParamKind::Real,
             min: $min,
             max: $max,
-            get: |s| s.$($path).+ as f32 * 1e-6,
-            set: |s, v| s.$($path).+ = (v as f64 * 1e6) as u64,
+            // In f64, rounded to the nearest microsecond (the ranges are not negative): in f32
+            // and truncated, a value read back and written again lost a microsecond each time
+            // (30 us read as 2.9999999e-5 s, written back as 29 us; found by fuzzing).
+            get: |s| (s.$($path).+ as f64 * 1e-6) as f32,
+            set: |s, v| s.$($path).+ = (v as f64 * 1e6 + 0.5) as u64,
         }
     };
 }
@@ -209,8 +212,10 @@ pub const PARAMS: &[ParamDef] = &[
         kind: ParamKind::Real,
         min: 1.0,
         max: 60.0,
-        get: |s| s.controller.limits.tilt_max.to_degrees(),
-        set: |s, v| s.controller.limits.tilt_max = v.to_radians(),
+        // Converted in f64: in f32, 60 degrees read back as 60.000004, above the range, so a
+        // ground station writing the value back was refused (found by fuzzing).
+        get: |s| (s.controller.limits.tilt_max as f64).to_degrees() as f32,
+        set: |s, v| s.controller.limits.tilt_max = (v as f64).to_radians() as f32,
     },
     real!("SMH_REF_BW", 5.0, 30.0, controller.filter_bandwidth),
     real!("MIS_TAKEOFF_ALT", 0.5, 100.0, flight.takeoff_alt_m),

@@ -975,6 +975,6 @@ fn ram_sizes() {
         size_of::<Encoder>()
     );
     assert!(parser <= 320, "Parser {parser}");
-    assert!(frame <= 272, "Frame {frame}");
+    assert!(frame <= 288, "Frame {frame}"); // payload 255 + header fields + CRC + signature trailer
     assert!(queue <= 32 * 284 + 32 + 64, "TxQueue {queue}");
 }

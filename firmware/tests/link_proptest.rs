@@ -146,6 +146,7 @@ fn build(s: &FrameSpec) -> (Vec<u8>, Expected) {
         sysid: s.sysid,
         compid: s.compid,
         seq: s.seq,
+        signed: false,
     };
     let mut buf = [0u8; 300];
     let n = enc
@@ -318,7 +319,7 @@ proptest! {
             let mut found = None;
             for k in 0..=255u8 {
                 let seq = seq0.wrapping_add(k);
-                let mut enc = Encoder { sysid: 1, compid: 1, seq };
+                let mut enc = Encoder { sysid: 1, compid: 1, seq, signed: false };
                 let mut buf = [0u8; 300];
                 let n = enc.encode_payload(m.id, m.crc_extra, payload, &mut buf).unwrap();
                 if buf[1..n].iter().all(|&b| b != 0xFD && b != 0xFE) {
@@ -347,7 +348,7 @@ proptest! {
         let got_tail: Vec<Vec<u8>> = got[got.len() - frames.len()..]
             .iter()
             .map(|f| {
-                let mut enc = Encoder { sysid: f.sysid, compid: f.compid, seq: f.seq };
+                let mut enc = Encoder { sysid: f.sysid, compid: f.compid, seq: f.seq, signed: false };
                 let m = smh_firmware::link::lookup(f.msg_id).unwrap();
                 let mut buf = [0u8; 300];
                 let n = enc.encode_payload(f.msg_id, m.crc_extra, f.payload(), &mut buf).unwrap();

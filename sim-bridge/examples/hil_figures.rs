@@ -94,6 +94,14 @@ fn main() -> ExitCode {
         f("NODE_MAX")
     );
     println!(
+        "  MAVLink signing: verify {} / sign {} instructions per HEARTBEAT (9 B payload), \
+         verify {} / sign {} per 255 B payload (boot bench, 50 frames each)",
+        f("SIG_VFY9"),
+        f("SIG_SGN9"),
+        f("SIG_VFY255"),
+        f("SIG_SGN255")
+    );
+    println!(
         "  stack high-water mark {} B of {} B",
         f("STACK_HW"),
         f("STACK_SZ")

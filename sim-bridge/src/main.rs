@@ -12,6 +12,7 @@ use sim_bridge::sensors::SensorProfile;
 use sim_bridge::sitl::links::{self, LinkSpec};
 use sim_bridge::sitl::pacing::Speed;
 use sim_bridge::sitl::session::{self, Console, SitlOptions};
+use sim_bridge::sitl::store::{DataDir, FileStorage, PersistentVehicle};
 use sim_bridge::sitl::vehicle::{InProcess, Vehicle};
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
@@ -180,6 +181,10 @@ struct SitlArgs {
     /// Print a JSON report at exit (speed reached, datagram counts).
     #[arg(long)]
     json: bool,
+    /// Keep the vehicle's parameters and mission/fence/rally plans in this folder across
+    /// restarts (params.bin, plans.bin; created if missing). sitl only: a HIL board keeps its own.
+    #[arg(long, value_name = "DIR")]
+    data_dir: Option<PathBuf>,
     #[command(flatten)]
     sensing: SensingArgs,
 }
@@ -214,10 +219,22 @@ fn parse_home(s: &str) -> Result<GeoOrigin, String> {
 fn run_sitl(args: SitlArgs) -> ExitCode {
     let (sysid, home) = (args.sysid, args.home.unwrap_or_default());
     let source = args.sensing.source(StateSource::Estimated);
+    // The data directory is opened (created) before anything starts; loaded into the node
+    // when it is built, before the links open; saved by the vehicle (store.rs).
+    let data = match &args.data_dir {
+        Some(dir) => match FileStorage::open(dir) {
+            Ok(s) => Some(DataDir::new(s)),
+            Err(e) => return usage_error(&format!("--data-dir {}: {e}", dir.display())),
+        },
+        None => None,
+    };
+    let verbose = !args.quiet;
     run_session(args, move |settings| {
-        Ok(Box::new(InProcess::with_state(
-            sysid, home, settings, source,
-        )))
+        let vehicle = InProcess::with_state(sysid, home, settings, source);
+        Ok(match data {
+            Some(d) => Box::new(PersistentVehicle::load(vehicle, d, verbose)),
+            None => Box::new(vehicle),
+        })
     })
 }
 
@@ -236,6 +253,11 @@ fn run_hil(args: HilArgs) -> ExitCode {
     // the rigid plant); the bridge's settings are for the in-process controller only.
     let timeout = std::time::Duration::from_millis(args.reply_timeout);
     let source = args.session.sensing.source(StateSource::Estimated);
+    if args.session.data_dir.is_some() {
+        return usage_error(
+            "--data-dir is for sitl: with hil the parameters and plans live on the board",
+        );
+    }
     if args.session.home.is_some() && source == StateSource::Estimated {
         return usage_error(
             "--home with hil: the board keeps its own (default) home; HIL_GPS would disagree",

@@ -310,6 +310,50 @@ fn bench_sin_cos(cal: &Calibration) -> (u64, u64) {
     )
 }
 
+/// Mean guest instructions to verify one signed frame and to sign one, each over 50 frames:
+/// a HEARTBEAT (9-byte payload, 2 SHA-256 blocks with the key) and a 255-byte payload
+/// (6 blocks). Returns (verify HB, sign HB, verify 255, sign 255).
+fn bench_signing(cal: &Calibration) -> [u64; 4] {
+    use smh_firmware::link::{Parser, SecretKey, Signing};
+    let mut out = [0u64; 4];
+    let key = SecretKey::new([0x5a; 32]);
+    for (i, payload_len) in [9usize, 255].into_iter().enumerate() {
+        let mut signer = Signing::new();
+        signer.set_key(Some(key), 1);
+        let mut enc = Encoder::new(SYSID, COMP_ID);
+        enc.signed = true;
+        let payload = [0xA5u8; 255];
+        let mut frames = [[0u8; 280]; 2];
+        let mut lens = [0usize; 2];
+        // Sign 50 frames (alternating buffers), then verify the last two 25 times each.
+        let c0 = cycles();
+        for k in 0..50 {
+            let f = &mut frames[k % 2];
+            let n = enc.encode_payload(0, 50, &payload[..payload_len], f).unwrap_or(0);
+            lens[k % 2] = signer.sign_in_place(f, n, 0).unwrap_or(0);
+        }
+        let c1 = cycles();
+        let mut parsed = [None, None];
+        for (j, f) in frames.iter().enumerate() {
+            let mut p = Parser::new();
+            // Id 0 with CRC_EXTRA 50 parses as a HEARTBEAT (any length).
+            p.parse_datagram(&f[..lens[j]], |fr| parsed[j] = Some(fr.clone()));
+        }
+        let mut verifier = Signing::new();
+        verifier.set_key(Some(key), 0);
+        let c2 = cycles();
+        for k in 0..50 {
+            if let Some(f) = &parsed[k % 2] {
+                core::hint::black_box(verifier.admit(f).is_ok());
+            }
+        }
+        let c3 = cycles();
+        out[2 * i] = cal.instructions(c3 - c2) / 50;
+        out[2 * i + 1] = cal.instructions(c1 - c0) / 50;
+    }
+    out
+}
+
 /// Builds the node into its static slot. Not inlined: the value is built on the stack and
 /// copied (about 23 KB), and in `main`, which never returns, that temporary would hold its
 /// stack for good; here it is freed when the call returns.
@@ -350,6 +394,11 @@ fn main() -> ! {
     let (libm_sc, trig_sc) = bench_sin_cos(&cal);
     named(&mut uart, &mut enc, 0, b"LIBM_SC", libm_sc);
     named(&mut uart, &mut enc, 0, b"TRIG_SC", trig_sc);
+    let sig = bench_signing(&cal);
+    named(&mut uart, &mut enc, 0, b"SIG_VFY9", sig[0]);
+    named(&mut uart, &mut enc, 0, b"SIG_SGN9", sig[1]);
+    named(&mut uart, &mut enc, 0, b"SIG_VFY255", sig[2]);
+    named(&mut uart, &mut enc, 0, b"SIG_SGN255", sig[3]);
 
     // SAFETY: `main` runs once and never returns: this is the only reference to NODE.
     let node: &'static mut BoardNode = unsafe { init_node(&mut *core::ptr::addr_of_mut!(NODE)) };

@@ -293,6 +293,28 @@ impl MissionService {
         one(Self::ack(t_raw, MissionResult::Accepted, id, from))
     }
 
+    /// Installs a plan that did not come over a link (one read back from storage at boot)
+    /// through the checks an upload goes through: the capacity, every item ([`check_item`]),
+    /// the whole plan ([`check_plan`]), then the same atomic replacement. On `Err` the plan in
+    /// force is kept. Not counted as an upload; an upload in progress is not touched.
+    pub fn install(&mut self, t: MissionType, items: &[Item]) -> Result<(), MissionResult> {
+        if items.len() > t.capacity() {
+            return Err(MissionResult::NoSpace);
+        }
+        for it in items {
+            check_item(t, it)?;
+        }
+        check_plan(t, items)?;
+        if !self.plans.replace(t, items) {
+            return Err(MissionResult::NoSpace);
+        }
+        if self.finished.is_some_and(|f| f.t == t) {
+            self.finished = None;
+        }
+        self.changed[t.index()] = true;
+        Ok(())
+    }
+
     /// MISSION_REQUEST_LIST: the count of the plan in force.
     pub fn on_request_list(&mut self, from: Partner, t_raw: u8) -> Replies {
         let Some(t) = MissionType::from_wire(t_raw) else {

@@ -1,6 +1,7 @@
 //! MAVLink 2 frame writer.
 //!
-//! Frames are unsigned MAVLink 2 (`incompat_flags` = `compat_flags` = 0) with the payload's
+//! Frames are MAVLink 2 (`compat_flags` = 0; `incompat_flags` 0, or 0x01 when the node
+//! signs them as they leave, see [`Encoder::signed`]) with the payload's
 //! trailing zero bytes removed as the MAVLink 2 spec requires (at least one payload byte is
 //! kept). The payload comes from the dialect's `MessageData::ser`, the CRC_EXTRA from
 //! `MessageData::EXTRA_CRC`; nothing goes through the `MavMessage` enum. No allocation: frames
@@ -9,7 +10,7 @@
 use heapless::Vec;
 use smh_dialect::{calculate_crc, MavlinkVersion, MessageData};
 
-use super::{CHECKSUM_LEN, MAX_FRAME_LEN, MAX_PAYLOAD_LEN, STX_V2, V2_HEADER_LEN};
+use super::{CHECKSUM_LEN, IFLAG_SIGNED, MAX_FRAME_LEN, MAX_PAYLOAD_LEN, STX_V2, V2_HEADER_LEN};
 
 /// Writes MAVLink 2 frames from one (system, component) identity; `seq` is the sequence number
 /// of the next frame and advances (wrapping) with every frame written.
@@ -21,6 +22,10 @@ pub struct Encoder {
     pub compid: u8,
     /// Sequence number of the next frame.
     pub seq: u8,
+    /// Write frames flagged signed (`incompat_flags` 0x01, the CRC covering it), for the
+    /// node to append the 13-byte signature as each frame leaves on a link
+    /// ([`super::signing::Signing::sign_in_place`]).
+    pub signed: bool,
 }
 
 /// Largest unsigned MAVLink 2 frame the encoder writes: 10 + 255 + 2 = 267 bytes.
@@ -33,6 +38,7 @@ impl Encoder {
             sysid,
             compid,
             seq: 0,
+            signed: false,
         }
     }
 
@@ -83,7 +89,7 @@ impl Encoder {
         frame[..V2_HEADER_LEN].copy_from_slice(&[
             STX_V2,
             payload_len as u8,
-            0, // incompat_flags: unsigned
+            if self.signed { IFLAG_SIGNED } else { 0 },
             0, // compat_flags
             self.seq,
             self.sysid,

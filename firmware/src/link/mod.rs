@@ -11,6 +11,8 @@
 //!   [`Frame`]s, resynchronising after garbage, false start bytes, bad CRCs and partial frames.
 //! - [`encoder`]: [`Encoder`] writes MAVLink 2 frames (unsigned, trailing payload zeros
 //!   truncated) into caller buffers.
+//! - [`signing`]: [`Signing`] checks incoming MAVLink 2 signatures (one stream table for all
+//!   links, replay and stale checks) and signs outgoing frames.
 //! - [`queue`]: [`TxQueue`], a fixed-capacity outgoing frame queue with per-frame
 //!   [`Priority`] and a drop policy that never sacrifices `Critical` frames (HEARTBEAT,
 //!   COMMAND_ACK) for less important ones.
@@ -20,10 +22,12 @@
 pub mod encoder;
 pub mod parser;
 pub mod queue;
+pub mod signing;
 
 pub use encoder::Encoder;
 pub use parser::{lookup, Frame, MsgSpec, Parser, ParserStats, MESSAGES};
 pub use queue::{OutQueue, Priority, PushOutcome, QueueStats, TxQueue};
+pub use signing::{Refusal, SecretKey, Signing, SigningStats};
 
 /// Start byte (magic) of a MAVLink 1 frame.
 pub const STX_V1: u8 = 0xFE;

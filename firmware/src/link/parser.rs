@@ -21,8 +21,8 @@
 //! (else dropped, [`ParserStats::bad_flags`]) and its CRC-16/MCRF4XX over header and payload
 //! plus the message's CRC_EXTRA matches (else [`ParserStats::crc_errors`]). Unknown
 //! `compat_flags` are ignored. Signed frames (`incompat_flags` 0x01) are accepted with their
-//! 13-byte signature skipped: **the signature is not verified** (the vehicle does not use
-//! signing). A payload longer than the message's known length (a sender with newer extension
+//! 13-byte signature kept in [`Frame::signature`]: the parser does not verify it, the node
+//! does ([`super::signing`]). A payload longer than the message's known length (a sender with newer extension
 //! fields) is accepted; a shorter one (MAVLink 2 zero truncation, or a MAVLink 1 sender without
 //! extensions) is zero-filled: [`Frame::payload`] is always a full 255-byte zero-filled buffer.
 //!
@@ -60,7 +60,8 @@ use smh_dialect::smh::{
     MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MISSION_ITEM_DATA,
     MISSION_ITEM_INT_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_INT_DATA,
     MISSION_REQUEST_LIST_DATA, MISSION_SET_CURRENT_DATA, ODOMETRY_DATA, PARAM_REQUEST_LIST_DATA,
-    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PING_DATA, REQUEST_DATA_STREAM_DATA, SET_MODE_DATA,
+    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PING_DATA, RADIO_STATUS_DATA,
+    REQUEST_DATA_STREAM_DATA, SETUP_SIGNING_DATA, SET_MODE_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA, SMH_ACTUATORS_DATA, SMH_HIL_STATE_DATA, SYSTEM_TIME_DATA,
     TIMESYNC_DATA, VISION_POSITION_ESTIMATE_DATA,
 };
@@ -99,7 +100,7 @@ macro_rules! spec {
 /// The message ids the node accepts on input, with CRC_EXTRA and length taken from the
 /// dialect. This is the only place that decides which ids are accepted; every other id is
 /// dropped (and counted) by the parser.
-pub const MESSAGES: [MsgSpec; 31] = [
+pub const MESSAGES: [MsgSpec; 33] = [
     spec!(HEARTBEAT_DATA),
     spec!(SYSTEM_TIME_DATA),
     spec!(PING_DATA),
@@ -131,6 +132,8 @@ pub const MESSAGES: [MsgSpec; 31] = [
     spec!(ATT_POS_MOCAP_DATA),
     spec!(VISION_POSITION_ESTIMATE_DATA),
     spec!(ODOMETRY_DATA),
+    spec!(RADIO_STATUS_DATA),
+    spec!(SETUP_SIGNING_DATA),
 ];
 
 /// Looks a message id up in [`MESSAGES`].
@@ -159,6 +162,11 @@ pub struct Frame {
     pub payload: [u8; MAX_PAYLOAD_LEN],
     /// Payload length as received on the wire.
     pub payload_len: u8,
+    /// The CRC as received (checked).
+    pub checksum: u16,
+    /// The 13-byte signature trailer (link id, timestamp, signature) of a signed MAVLink 2
+    /// frame, as received (checked by [`super::signing::Signing::admit`]); zeros otherwise.
+    pub signature: [u8; SIGNATURE_LEN],
 }
 
 impl Frame {
@@ -167,7 +175,25 @@ impl Frame {
         &self.payload[..usize::from(self.payload_len)]
     }
 
-    /// Whether the frame carried a (not verified) signature.
+    /// The MAVLink 2 header as it was on the wire (magic through message id): with the
+    /// payload and CRC, what a signature covers.
+    pub fn header_v2(&self) -> [u8; V2_HEADER_LEN] {
+        let id = self.msg_id.to_le_bytes();
+        [
+            STX_V2,
+            self.payload_len,
+            self.incompat_flags,
+            self.compat_flags,
+            self.seq,
+            self.sysid,
+            self.compid,
+            id[0],
+            id[1],
+            id[2],
+        ]
+    }
+
+    /// Whether the frame carried a signature (checked by the node, not by the parser).
     pub fn is_signed(&self) -> bool {
         self.version == 2 && self.incompat_flags & IFLAG_SIGNED != 0
     }
@@ -467,6 +493,13 @@ impl Parser {
         };
         let end = header_len + usize::from(payload_len);
         payload[..usize::from(payload_len)].copy_from_slice(&b[header_len..end]);
+        let checksum = u16::from_le_bytes([b[end], b[end + 1]]);
+        let mut signature = [0u8; SIGNATURE_LEN];
+        if let Some(t) = b.get(end + CHECKSUM_LEN..end + CHECKSUM_LEN + SIGNATURE_LEN) {
+            if version == 2 && b[2] & IFLAG_SIGNED != 0 {
+                signature.copy_from_slice(t);
+            }
+        }
         if version == 2 {
             Frame {
                 version,
@@ -478,6 +511,8 @@ impl Parser {
                 msg_id: u32::from_le_bytes([b[7], b[8], b[9], 0]),
                 payload,
                 payload_len,
+                checksum,
+                signature,
             }
         } else {
             Frame {
@@ -490,6 +525,8 @@ impl Parser {
                 msg_id: u32::from(b[5]),
                 payload,
                 payload_len,
+                checksum,
+                signature,
             }
         }
     }

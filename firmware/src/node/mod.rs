@@ -12,11 +12,13 @@ mod commands;
 mod mission;
 pub mod sensors;
 mod setpoint;
+pub mod signing;
+mod storage;
 pub mod telemetry;
 
 use crate::control::{Command, Controller, SatFlags, TickOutput, VehicleState};
 use crate::flight::{FenceAction, FlightEvent, FlightManager, FlightMode, FlightOutput};
-use crate::link::{Encoder, Frame, OutQueue, Parser, ParserStats, Priority};
+use crate::link::{Encoder, Frame, OutQueue, Parser, ParserStats, Priority, Signing};
 use crate::mission::fence::Fence;
 use crate::mission::protocol::MissionService;
 use crate::params::{self, Settings, PARAMS};
@@ -116,6 +118,14 @@ pub struct Node<const Q: usize = 32> {
     hil_sensor_tick: Option<u64>,
     /// When a refused sensor sample was last reported (STATUSTEXT at most 1 Hz).
     last_sensor_text_us: Option<u64>,
+    /// MAVLink 2 signing: key, clock, stream table ([`signing`]).
+    signing: Signing,
+    /// The link clock at the last tick, for moving the signing clock.
+    signing_clock_us: Option<u64>,
+    /// When a refused (unsigned, badly signed, replayed) frame was last reported.
+    last_signing_text_us: Option<u64>,
+    /// Bumped at every key change (for a host that persists the key).
+    signing_revision: u32,
 }
 
 impl Node {
@@ -169,6 +179,10 @@ impl<const Q: usize> Node<Q> {
             estimated: false,
             hil_sensor_tick: None,
             last_sensor_text_us: None,
+            signing: Signing::new(),
+            signing_clock_us: None,
+            last_signing_text_us: None,
+            signing_revision: 0,
         }
     }
 
@@ -239,7 +253,7 @@ impl<const Q: usize> Node<Q> {
         self.now_us = self.now_us.max(now_us);
         let l = link.min(MAX_LINKS - 1);
         let mut parser = core::mem::take(&mut self.parsers[l]);
-        parser.push_slice(bytes, |f| self.handle_frame(f));
+        parser.push_slice(bytes, |f| self.accept_frame(f));
         self.parsers[l] = parser;
     }
 
@@ -249,14 +263,15 @@ impl<const Q: usize> Node<Q> {
         self.now_us = self.now_us.max(now_us);
         let l = link.min(MAX_LINKS - 1);
         let mut parser = core::mem::take(&mut self.parsers[l]);
-        parser.parse_datagram(datagram, |f| self.handle_frame(f));
+        parser.parse_datagram(datagram, |f| self.accept_frame(f));
         self.parsers[l] = parser;
     }
 
-    /// Moves queued frames into `buf` (one datagram / DMA buffer); returns the bytes written.
-    /// Give it at least 280 bytes.
+    /// Moves queued frames into `buf` (one datagram / DMA buffer) for link 0, signed when a
+    /// key is set ([`Node::transmit_on`] for another link); returns the bytes written. Give
+    /// it at least 280 bytes.
     pub fn transmit(&mut self, buf: &mut [u8]) -> usize {
-        self.queue.drain_into(buf)
+        self.transmit_on(0, buf)
     }
 
     /// Hardware in the loop: the simulated time [us] and true state of the latest SMH_HIL_STATE
@@ -306,6 +321,7 @@ impl<const Q: usize> Node<Q> {
         self.now_us = self.now_us.max(now_us);
         let now = self.now_us;
         self.state = *state;
+        self.signing_clock_tick();
         self.mission_tick();
         let input = Self::mission_input(&self.missions, self.origin);
         let out = self.flight.update_with(now, state, Some(&input));

@@ -71,7 +71,9 @@ impl<const Q: usize> Node<Q> {
         if !check.accepted() {
             let due = self
                 .last_sensor_text_us
-                .is_none_or(|t| self.now_us >= t + 1_000_000);
+                // Not `t + 1 s`: the clock can be anywhere up to u64::MAX (hardware in the loop
+                // ticks at the time stamp of the last SMH_HIL_STATE; found by fuzzing).
+                .is_none_or(|t| self.now_us.saturating_sub(t) >= 1_000_000);
             if due {
                 self.last_sensor_text_us = Some(self.now_us);
                 self.status_text(MavSeverity::MAV_SEVERITY_WARNING, check.text());

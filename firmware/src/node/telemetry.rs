@@ -343,6 +343,8 @@ impl<const Q: usize> Node<Q> {
             // Percent * 100 of the frames received that were dropped.
             drop_rate_comm: ((drops as u64 * 10_000) / total as u64).min(10_000) as u16,
             errors_comm: drops.min(u16::MAX as u32) as u16,
+            // Frames refused by signing (unsigned, bad signature, replay, stale, table full).
+            errors_count1: self.signing.stats().refused().min(u16::MAX as u32) as u16,
             ..Default::default()
         }
     }

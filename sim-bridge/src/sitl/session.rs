@@ -78,6 +78,98 @@ pub struct SitlReport {
     pub datagrams_out: u64,
     pub send_errors: u64,
     pub pacing_lag_events: u64,
+    /// HEARTBEATs the links carried (after boot; an accepted or refused command and a flight
+    /// event each add one, sent early).
+    pub heartbeats_sent: u64,
+    /// The largest simulated time between two consecutive outgoing HEARTBEATs [us].
+    pub heartbeat_max_gap_us: u64,
+    /// Simulated time of the first and the last datagram the links carried [us]: the window
+    /// the stream figures cover.
+    pub served_from_us: Option<u64>,
+    pub served_to_us: Option<u64>,
+    /// Scheduler figures of the periodic streams, from the outgoing datagrams.
+    pub streams: StreamsReport,
+    /// Learned peers over the session, all links.
+    pub peers_learned: u64,
+    pub peers_forgotten: u64,
+    pub peers_evicted: u64,
+    pub recv_errors: u64,
+    /// SYS_STATUS.errors_comm last sent (the parser's drops, saturating at 65535).
+    pub sys_status_errors_comm: u16,
+    /// The node's counters at the end (in-process vehicle only).
+    pub node: Option<NodeCounters>,
+}
+
+/// Per-stream scheduler figures over the session.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct StreamsReport {
+    pub heartbeat: StreamFigures,
+    pub sys_status: StreamFigures,
+    pub attitude: StreamFigures,
+}
+
+/// One outgoing message on simulated time: how many, when the first and the last went out,
+/// the largest and smallest time between two consecutive ones [us].
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct StreamFigures {
+    pub count: u64,
+    pub first_us: Option<u64>,
+    pub last_us: Option<u64>,
+    pub max_gap_us: u64,
+    pub min_gap_us: Option<u64>,
+}
+
+impl StreamFigures {
+    fn seen(&mut self, now_us: u64) {
+        if let Some(last) = self.last_us {
+            let gap = now_us.saturating_sub(last);
+            self.max_gap_us = self.max_gap_us.max(gap);
+            self.min_gap_us = Some(self.min_gap_us.map_or(gap, |m| m.min(gap)));
+        }
+        self.first_us.get_or_insert(now_us);
+        self.last_us = Some(now_us);
+        self.count += 1;
+    }
+}
+
+/// The node's counters (all u32, wrapping), for a soak to check how far they are from a wrap.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct NodeCounters {
+    pub frames_in: u32,
+    pub frames_not_for_us: u32,
+    pub commands: u32,
+    pub setpoints_rejected: u32,
+    pub params_rejected: u32,
+    /// Frames the send queue dropped.
+    pub tx_dropped: u32,
+    pub parser_frames_ok: u32,
+    pub parser_crc_errors: u32,
+    pub parser_unknown_id: u32,
+    pub parser_bad_flags: u32,
+    pub parser_truncated: u32,
+    pub parser_bytes_discarded: u32,
+}
+
+impl NodeCounters {
+    pub fn new(
+        node: &smh_firmware::node::NodeStats,
+        parser: &smh_firmware::link::ParserStats,
+    ) -> Self {
+        NodeCounters {
+            frames_in: node.frames_in,
+            frames_not_for_us: node.frames_not_for_us,
+            commands: node.commands,
+            setpoints_rejected: node.setpoints_rejected,
+            params_rejected: node.params_rejected,
+            tx_dropped: node.tx_dropped,
+            parser_frames_ok: parser.frames_ok,
+            parser_crc_errors: parser.crc_errors,
+            parser_unknown_id: parser.unknown_id,
+            parser_bad_flags: parser.bad_flags,
+            parser_truncated: parser.truncated,
+            parser_bytes_discarded: parser.bytes_discarded,
+        }
+    }
 }
 
 /// What the console shows, decoded from the vehicle's own telemetry (the same for SITL and
@@ -91,16 +183,24 @@ struct Watch {
     controller: Option<SMH_CONTROLLER_DATA>,
     /// Frames the vehicle dropped (bad CRC, unknown id, ...), from SYS_STATUS.errors_comm.
     rx_errors: u16,
+    /// The scheduler's output on simulated time, and the window it covers.
+    streams: StreamsReport,
+    first_us: Option<u64>,
+    last_us: Option<u64>,
 }
 
 impl Watch {
     /// Decodes the vehicle's outgoing frames with mavlink-core's full reader (the firmware's
-    /// parser only knows the vehicle's inputs).
-    fn see(&mut self, datagram: &[u8]) {
+    /// parser only knows the vehicle's inputs); `now_us` is the simulated time they go out.
+    fn see(&mut self, datagram: &[u8], now_us: u64) {
+        self.first_us.get_or_insert(now_us);
+        self.last_us = Some(now_us);
         let mut reader = MavlinkReader::new(datagram);
         while let Ok((_, msg)) = reader.read_message::<MavMessage>(MavlinkVersion::V2) {
             match msg {
+                MavMessage::ATTITUDE(_) => self.streams.attitude.seen(now_us),
                 MavMessage::HEARTBEAT(h) => {
+                    self.streams.heartbeat.seen(now_us);
                     self.custom_mode = h.custom_mode;
                     self.armed = h
                         .base_mode
@@ -121,7 +221,10 @@ impl Watch {
                     });
                 }
                 MavMessage::SMH_CONTROLLER(c) => self.controller = Some(c),
-                MavMessage::SYS_STATUS(s) => self.rx_errors = s.errors_comm,
+                MavMessage::SYS_STATUS(s) => {
+                    self.streams.sys_status.seen(now_us);
+                    self.rx_errors = s.errors_comm;
+                }
                 _ => {}
             }
         }
@@ -167,6 +270,7 @@ pub fn run(
     let mut report = SitlReport::default();
     let mut buf = vec![0u8; 65_536];
     let mut out = vec![0u8; 1500];
+    let mut resealed = vec![0u8; 1500];
     let interactive = opts.console == Console::Auto && std::io::stdout().is_terminal();
     let wall_start = Instant::now();
     let mut next_status = wall_start;
@@ -191,9 +295,14 @@ pub fn run(
             if n == 0 {
                 break;
             }
-            links.send_all(&out[..n]);
+            // One copy per link, each signed with the link's own id when a key is set.
+            links.send_on(0, &out[..n]);
+            for link in 1..links.len() {
+                let m = vehicle.reseal(link, &out[..n], &mut resealed);
+                links.send_on(link, &resealed[..m]);
+            }
             report.datagrams_out += 1;
-            watch.see(&out[..n]);
+            watch.see(&out[..n], now_us);
             if let Some(t) = tlog.as_mut() {
                 let _ = t.write_datagram_now(&out[..n]);
             }
@@ -332,6 +441,19 @@ pub fn run(
         0.0
     };
     report.pacing_lag_events = pacer.lag_events();
+    report.peers_learned = stats.peers_learned;
+    report.peers_forgotten = stats.peers_forgotten;
+    report.peers_evicted = stats.peers_evicted;
+    report.recv_errors = stats.recv_errors;
+    report.heartbeats_sent = watch.streams.heartbeat.count;
+    report.heartbeat_max_gap_us = watch.streams.heartbeat.max_gap_us;
+    report.served_from_us = watch.first_us;
+    report.served_to_us = watch.last_us;
+    report.streams = std::mem::take(&mut watch.streams);
+    report.sys_status_errors_comm = watch.rx_errors;
+    report.node = vehicle
+        .counters()
+        .map(|(node, parser)| NodeCounters::new(&node, &parser));
     Ok(report)
 }
 

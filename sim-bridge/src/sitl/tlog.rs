@@ -11,7 +11,8 @@
 //! CRCs are not checked: the log is a record of the wire. Bytes that are not part of a whole
 //! frame (garbage before a magic byte, a truncated frame at the end of a datagram) are
 //! **skipped** and counted ([`TlogWriter::skipped_bytes`]); writing them would break the
-//! timestamp/frame alignment of everything after them for the reader. Nothing here panics on
+//! timestamp/frame alignment of everything after them for the reader. SETUP_SIGNING frames
+//! are left out: they carry the signing key, which is never logged. Nothing here panics on
 //! any input.
 
 use std::fs::File;
@@ -21,6 +22,16 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 const MAGIC_V2: u8 = 0xFD;
 const MAGIC_V1: u8 = 0xFE;
+
+/// SETUP_SIGNING's message id (MAVLink 2 only).
+const SETUP_SIGNING_ID: u32 = 256;
+
+/// Whether a whole frame is a SETUP_SIGNING (which carries the secret key).
+fn is_setup_signing(frame: &[u8]) -> bool {
+    frame.len() >= 10
+        && frame[0] == MAGIC_V2
+        && u32::from_le_bytes([frame[7], frame[8], frame[9], 0]) == SETUP_SIGNING_ID
+}
 
 /// Microseconds since the Unix epoch, now (0 if the system clock is before 1970).
 pub fn unix_now_us() -> u64 {
@@ -98,6 +109,7 @@ pub struct TlogWriter<W: Write> {
     out: BufWriter<W>,
     frames: u64,
     skipped_bytes: u64,
+    redacted: u64,
 }
 
 impl TlogWriter<File> {
@@ -117,6 +129,7 @@ impl<W: Write> TlogWriter<W> {
             out: BufWriter::new(out),
             frames: 0,
             skipped_bytes: 0,
+            redacted: 0,
         }
     }
 
@@ -126,6 +139,8 @@ impl<W: Write> TlogWriter<W> {
         let mut n = 0;
         for chunk in split_frames(datagram) {
             match chunk {
+                // SETUP_SIGNING carries the signing key: never logged (counted as redacted).
+                Chunk::Frame(f) if is_setup_signing(f) => self.redacted += 1,
                 Chunk::Frame(f) => {
                     self.out.write_all(&unix_us.to_be_bytes())?;
                     self.out.write_all(f)?;
@@ -136,6 +151,11 @@ impl<W: Write> TlogWriter<W> {
             }
         }
         Ok(n)
+    }
+
+    /// SETUP_SIGNING frames left out of the log (they carry the signing key).
+    pub fn redacted(&self) -> u64 {
+        self.redacted
     }
 
     /// [`TlogWriter::write_datagram`] stamped with the system clock.

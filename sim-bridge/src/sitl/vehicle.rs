@@ -6,8 +6,9 @@ use crate::closed_loop::{StateSource, VehicleInput};
 use crate::sensors::Reading;
 use nalgebra::Vector3;
 use smh_firmware::estimator::Estimator;
+use smh_firmware::link::ParserStats;
 use smh_firmware::node::sensors::Measurement;
-use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node};
+use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, NodeStats};
 use smh_firmware::params::Settings;
 use smh_firmware::{estimator, ReferenceSample, TickOutput, VehicleState};
 use std::time::Instant;
@@ -21,6 +22,14 @@ pub trait Vehicle {
     /// Moves outgoing MAVLink bytes (whole frames) into `out`; returns the bytes written
     /// (0 = nothing pending). `out` is at least 1500 bytes.
     fn transmit(&mut self, out: &mut [u8]) -> usize;
+    /// The frames `transmit` wrote (for link 0) made ready for another `link` (signed again
+    /// with that link's id when the vehicle signs); returns the bytes written into `out`
+    /// (as long as `frames`). By default a copy: a HIL board signs for its one link itself.
+    fn reseal(&mut self, _link: usize, frames: &[u8], out: &mut [u8]) -> usize {
+        let n = frames.len().min(out.len());
+        out[..n].copy_from_slice(&frames[..n]);
+        n
+    }
     /// The reference and controller signals of the last tick, when the controller runs in this
     /// process (for the logs; a HIL vehicle reports them only through its telemetry).
     fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
@@ -29,6 +38,11 @@ pub trait Vehicle {
     /// The state estimate the last tick flew on, when the vehicle runs in this process and
     /// flies on its estimator (for the logs, beside the truth).
     fn estimate(&self) -> Option<VehicleState> {
+        None
+    }
+    /// The node's counters and its parsers' (summed over the links), when the node runs in
+    /// this process (a HIL board reports its drops only through SYS_STATUS).
+    fn counters(&self) -> Option<(NodeStats, ParserStats)> {
         None
     }
 }
@@ -73,6 +87,9 @@ impl InProcess {
     fn link_clock(&mut self) {
         let us = self.wall_start.elapsed().as_micros() as u64;
         self.node.set_link_clock(us);
+        // The host's real time keeps the signing clock with the clients' (pymavlink and
+        // MAVProxy sign with the Unix time).
+        self.node.set_signing_time(crate::sitl::tlog::unix_now_us());
     }
 }
 
@@ -103,6 +120,10 @@ impl Vehicle for InProcess {
         self.node.transmit(out)
     }
 
+    fn reseal(&mut self, link: usize, frames: &[u8], out: &mut [u8]) -> usize {
+        self.node.reseal(link, frames, out)
+    }
+
     fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
         let f = self.node.last_flight_output()?;
         Some((f.reference, *self.node.last_tick()?))
@@ -110,6 +131,10 @@ impl Vehicle for InProcess {
 
     fn estimate(&self) -> Option<VehicleState> {
         self.node.flies_estimated().then(|| *self.node.last_state())
+    }
+
+    fn counters(&self) -> Option<(NodeStats, ParserStats)> {
+        Some((self.node.stats(), self.node.link_stats()))
     }
 }
 
