@@ -33,6 +33,27 @@ fn is_setup_signing(frame: &[u8]) -> bool {
         && u32::from_le_bytes([frame[7], frame[8], frame[9], 0]) == SETUP_SIGNING_ID
 }
 
+/// `datagram` with the key field of every SETUP_SIGNING header found anywhere in it zeroed:
+/// a SETUP_SIGNING behind a false start byte sits inside another "frame" of the split, and the
+/// vehicle's parser, which re-scans, still applies it. Borrowed when there is none.
+fn redact_keys(datagram: &[u8]) -> std::borrow::Cow<'_, [u8]> {
+    // The key is payload bytes 10..42, after the 10-byte MAVLink 2 header.
+    const KEY: std::ops::Range<usize> = 20..52;
+    let hits: Vec<usize> = (0..datagram.len())
+        .filter(|&i| is_setup_signing(&datagram[i..]))
+        .collect();
+    if hits.is_empty() {
+        return std::borrow::Cow::Borrowed(datagram);
+    }
+    let mut copy = datagram.to_vec();
+    for i in hits {
+        let end = (i + KEY.end).min(copy.len());
+        let start = (i + KEY.start).min(end);
+        copy[start..end].fill(0);
+    }
+    std::borrow::Cow::Owned(copy)
+}
+
 /// Microseconds since the Unix epoch, now (0 if the system clock is before 1970).
 pub fn unix_now_us() -> u64 {
     SystemTime::now()
@@ -137,7 +158,8 @@ impl<W: Write> TlogWriter<W> {
     /// Unix epoch); returns how many frames were written.
     pub fn write_datagram(&mut self, unix_us: u64, datagram: &[u8]) -> io::Result<usize> {
         let mut n = 0;
-        for chunk in split_frames(datagram) {
+        let datagram = redact_keys(datagram);
+        for chunk in split_frames(&datagram) {
             match chunk {
                 // SETUP_SIGNING carries the signing key: never logged (counted as redacted).
                 Chunk::Frame(f) if is_setup_signing(f) => self.redacted += 1,
@@ -231,6 +253,35 @@ mod tests {
             write_v2_msg(&mut wire, header, &msg).unwrap();
         }
         wire
+    }
+
+    #[test]
+    fn setup_signing_is_never_logged_even_behind_a_false_start() {
+        let key = [0xC3u8; 32];
+        let msg = MavMessage::SETUP_SIGNING(smh_dialect::smh::SETUP_SIGNING_DATA {
+            initial_timestamp: 7,
+            target_system: 1,
+            target_component: 1,
+            secret_key: key,
+        });
+        let mut frame = Vec::new();
+        let h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        write_v2_msg(&mut frame, h, &msg).unwrap();
+        let contains_key = |log: &[u8]| log.windows(32).any(|w| w == key);
+        for prefix in [vec![], vec![0xFD, (frame.len() + 3 - 12) as u8, 0], vec![0xFE, 40]] {
+            let mut datagram = prefix.clone();
+            datagram.extend_from_slice(&frame);
+            datagram.extend_from_slice(&heartbeat(1, false));
+            let mut w = TlogWriter::new(Vec::new());
+            w.write_datagram(1, &datagram).unwrap();
+            let log = w.out.into_inner().unwrap();
+            assert!(!contains_key(&log), "key logged with prefix {prefix:02x?}");
+            assert!(log.windows(2).any(|p| p == [0xFD, 9]), "the heartbeat is logged");
+        }
     }
 
     #[test]
