@@ -57,8 +57,8 @@ pub const MAX_RECORD_LEN: usize = if PARAMS_RECORD_MAX > PLANS_RECORD_MAX {
 // Every record the firmware writes fits the length field.
 const _: () = assert!(MAX_RECORD_LEN <= OVERHEAD + MAX_PAYLOAD);
 
-/// A signing record: the key and the timestamp.
-pub const SIGNING_RECORD_LEN: usize = OVERHEAD + 32 + 8;
+/// A signing record: the key, the timestamp and a flags byte (bit 0: saved at shutdown).
+pub const SIGNING_RECORD_LEN: usize = OVERHEAD + 32 + 8 + 1;
 
 /// What a record holds; the byte at offset 5.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -69,7 +69,8 @@ pub enum RecordKind {
     /// The mission, fence and rally plans (`Node::save_plans`).
     Plans = 2,
     /// The MAVLink signing key and clock (`Node::save_signing`): 32 key bytes (all zero:
-    /// signing off) and the u64 timestamp, as PX4's 40-byte key file.
+    /// signing off), the u64 timestamp (as PX4's 40-byte key file) and a flags byte (bit 0:
+    /// written at shutdown, so the timestamp is exact).
     Signing = 3,
 }
 

@@ -722,6 +722,12 @@ fn records_round_trip_through_a_ram_storage() {
         g.node.missions().plans().mission.opaque_id
     );
     // A bit flipped in the storage: the record is refused, the node stays on its defaults.
+    // (A storage holding the plans last.)
+    let mut store = RamStorage::<8192>::new();
+    for kind in [RecordKind::Params, RecordKind::Plans] {
+        let n = g.node.save_record(kind, &mut buf).unwrap();
+        store.save(kind, &buf[..n]).unwrap();
+    }
     let last = store.used() - 10;
     store.bytes_mut()[last] ^= 0x10;
     let mut again = Gcs::new();

@@ -768,3 +768,45 @@ def test_tlog_never_holds_setup_signing_or_key(sitl):
         "logs the false frame whole, SETUP_SIGNING inside, while the vehicle's parser "
         "resynchronises and applies it; record (timestamp, false start, frame): "
         f"{data[max(0, at - 31):at + 40].hex()}")
+
+
+# --------------------------------------------------------------------------- 6. restart
+
+def test_a_restart_on_the_same_data_dir_keeps_the_key_and_refuses_old_frames(sitl_factory,
+                                                                            tmp_path):
+    data = tmp_path / "vehicle-data"
+    first = sitl_factory(extra=["--data-dir", str(data)])
+    conn = key_by_tofu(first)
+    raw = RawUdp(first)
+    try:
+        mav = signer(KEY, 31, 196)
+        captured = command_frame(mav, PROBE + 300)
+        raw.send("api", captured)
+        assert wait_ack(conn, PROBE + 300) is not None, "signed probe before the restart"
+    finally:
+        raw.close()
+    assert first.stop() == 0
+    assert (data / "signing.bin").is_file(), "no signing record written"
+    assert (data / "signing.bin").stat().st_mode & 0o077 == 0, "the key file is not 0600"
+
+    second = sitl_factory(extra=["--data-dir", str(data)])
+    # Key kept: the vehicle signs with it from the start.
+    watcher = second.connect("api")
+    watcher.setup_signing(KEY, link_id=32, allow_unsigned_callback=accept_all)
+    assert wait_heartbeat(watcher, 10.0) is not None
+    assert vehicle_key_check(watcher, KEY), "frames after the restart not signed with the key"
+    raw = RawUdp(second)
+    try:
+        # The frame captured before the restart: refused (stale: its stream is new again).
+        expect_refused(watcher, lambda: raw.send("api", captured), "stale stream refused",
+                       command=PROBE + 300)
+        # Unsigned: refused.
+        plain = udpout_client(second, "api", 198)
+        expect_refused(watcher, lambda: plain.mav.command_long_send(1, 1, PROBE + 301, 0,
+                                                                    0, 0, 0, 0, 0, 0, 0),
+                       "unsigned frames refused", command=PROBE + 301)
+        # A client on the real clock gets through.
+        raw.send("api", command_frame(signer(KEY, 33, 199), PROBE + 302))
+        assert wait_ack(watcher, PROBE + 302) is not None, "a fresh signed client refused"
+    finally:
+        raw.close()

@@ -126,6 +126,8 @@ pub struct Node<const Q: usize = 32> {
     last_signing_text_us: Option<u64>,
     /// Bumped at every key change (for a host that persists the key).
     signing_revision: u32,
+    /// The host writes its records for the last time ([`Node::prepare_shutdown`]).
+    signing_shutdown: bool,
 }
 
 impl Node {
@@ -183,6 +185,7 @@ impl<const Q: usize> Node<Q> {
             signing_clock_us: None,
             last_signing_text_us: None,
             signing_revision: 0,
+            signing_shutdown: false,
         }
     }
 

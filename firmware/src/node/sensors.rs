@@ -258,7 +258,9 @@ impl<const Q: usize> Node<Q> {
         }
         let t = self.fix_time(m.time_usec);
         let (north, east) = self.origin.ned_from_global(m.lat, m.lon);
-        let down = -((m.alt - self.origin.alt_mm) as f32) * 1e-3;
+        // In i64: any i32 altitude from the wire minus the origin's overflowed i32 (found by
+        // fuzzing).
+        let down = -((i64::from(m.alt) - i64::from(self.origin.alt_mm)) as f32) * 1e-3;
         let pos = frames::paper_from_ned(&Vector3::new(north, east, down));
         // eph/epv are HDOP/VDOP * 100 in the message; the simulator sends the 1-sigma in cm.
         let h = (m.eph as f32 * 0.01).max(0.01);

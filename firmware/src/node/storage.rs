@@ -244,17 +244,20 @@ impl<const Q: usize> Node<Q> {
     /// The signing record: the key (all zero without one) and the signing clock. The clock
     /// moves all the time, so a host comparing bytes saves it at its polling interval.
     pub fn save_signing(&self, out: &mut [u8]) -> Result<usize, StorageError> {
-        let mut payload = [0u8; 40];
+        let mut payload = [0u8; 41];
         if let Some(r) = self.signing_record() {
             payload[..32].copy_from_slice(r.key.bytes());
-            payload[32..].copy_from_slice(&r.timestamp.to_le_bytes());
+            payload[32..40].copy_from_slice(&r.timestamp.to_le_bytes());
         }
+        payload[40] = u8::from(self.signing_shutdown);
         crate::storage::encode_record(RecordKind::Signing, &payload, out)
     }
 
-    /// Loads a signing record; returns whether it held a key. The clock restarts past the
-    /// stored one by [`super::signing::restore_margin`] of [`SIGNING_SAVE_INTERVAL_US`], so
-    /// frames accepted before the restart are refused after it. A bad record changes nothing.
+    /// Loads a signing record; returns whether it held a key. The clock restarts 60 s past
+    /// the stored one ([`super::signing::restore_margin`]), plus [`SIGNING_SAVE_INTERVAL_US`]
+    /// unless the record was written at shutdown (then the stored clock is exact), so frames
+    /// accepted before the restart are stale after it, while a client on the real clock
+    /// restarting later than that is not. A bad record changes nothing.
     pub fn load_signing(&mut self, record: &[u8]) -> Result<bool, StorageError> {
         let checked = decode_record_of(RecordKind::Signing, record).and_then(|p| {
             let key: [u8; 32] = p
@@ -265,15 +268,20 @@ impl<const Q: usize> Node<Q> {
                 .get(32..40)
                 .and_then(|t| t.try_into().ok())
                 .ok_or(StorageError::BadPayload)?;
-            if p.len() != 40 {
+            if p.len() != 41 || p[40] > 1 {
                 return Err(StorageError::BadPayload);
             }
-            Ok((SecretKey::new(key), u64::from_le_bytes(ts)))
+            Ok((SecretKey::new(key), u64::from_le_bytes(ts), p[40] == 1))
         });
         match checked {
-            Ok((key, _)) if key.is_zero() => Ok(false),
-            Ok((key, timestamp)) => {
-                let margin = super::signing::restore_margin(SIGNING_SAVE_INTERVAL_US);
+            Ok((key, _, _)) if key.is_zero() => Ok(false),
+            Ok((key, timestamp, at_shutdown)) => {
+                let interval = if at_shutdown {
+                    0
+                } else {
+                    SIGNING_SAVE_INTERVAL_US
+                };
+                let margin = super::signing::restore_margin(interval);
                 self.restore_signing(&super::signing::SigningRecord { key, timestamp }, margin);
                 Ok(true)
             }
@@ -282,6 +290,13 @@ impl<const Q: usize> Node<Q> {
                 Err(e)
             }
         }
+    }
+
+    /// Says the host is about to write its records for the last time (clean shutdown): the
+    /// signing record then marks its clock exact, and the restored clock needs no save
+    /// interval of margin.
+    pub fn prepare_shutdown(&mut self) {
+        self.signing_shutdown = true;
     }
 
     /// The parameter record: every parameter of the table by name, type and value.

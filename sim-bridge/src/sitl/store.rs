@@ -389,6 +389,7 @@ impl Vehicle for PersistentVehicle {
 
 impl Drop for PersistentVehicle {
     fn drop(&mut self) {
+        self.vehicle.node.prepare_shutdown();
         self.data.save_changed(&self.vehicle.node);
     }
 }
