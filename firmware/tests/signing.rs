@@ -476,3 +476,44 @@ fn the_signing_record_round_trips_and_a_restored_vehicle_refuses_old_frames() {
     k.node.load_record(RecordKind::Signing, &rec[..n]).unwrap();
     assert!(!k.node.signing_enabled());
 }
+
+#[test]
+fn a_timestamp_near_the_48_bit_end_is_refused_so_the_clock_can_always_advance() {
+    use smh_firmware::link::signing::MAX_ACCEPTED_TIMESTAMP;
+    let (mut g, key) = keyed();
+    let f = sign(&arm_frame(&mut g), &key, 9, MAX_ACCEPTED_TIMESTAMP + 1);
+    g.send_bytes(&f);
+    assert_eq!(g.node.signing_stats().far_future, 1);
+    assert!(acks(&mut g).is_empty());
+    let f = sign(&arm_frame(&mut g), &key, 9, MAX_ACCEPTED_TIMESTAMP);
+    g.send_bytes(&f);
+    assert_eq!(acks(&mut g).len(), 1, "the last accepted timestamp");
+    // The vehicle still signs with increasing timestamps.
+    g.ticks(3);
+    assert_eq!(g.node.signing_stats().clock_exhausted, 0);
+}
+
+#[test]
+fn setting_the_same_key_again_does_not_reopen_replays() {
+    let (mut g, key) = keyed();
+    let arm = sign(&arm_frame(&mut g), &key, 0, T0 + 10);
+    g.send_bytes(&arm);
+    assert_eq!(acks(&mut g).len(), 1);
+    // MAVProxy's `signing setup` sent again: the same key, signed with it.
+    let again = sign(&setup_signing(&mut g, *key.bytes(), T0, 1), &key, 0, T0 + 11);
+    g.send_bytes(&again);
+    g.take_inbox();
+    g.send_bytes(&arm);
+    assert!(acks(&mut g).is_empty(), "replayed after the key was set again");
+    assert_eq!(g.node.signing_stats().replay, 1);
+}
+
+#[test]
+fn a_setup_signing_initial_timestamp_cannot_pin_the_clock_at_its_end() {
+    let (mut g, key) = keyed();
+    let f = sign(&setup_signing(&mut g, *key.bytes(), u64::MAX, 1), &key, 0, T0 + 1);
+    g.send_bytes(&f);
+    g.ticks(5);
+    assert_eq!(g.node.signing_stats().clock_exhausted, 0);
+    assert!(g.node.signing_stats().signed_out > 0);
+}

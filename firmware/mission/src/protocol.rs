@@ -226,7 +226,11 @@ impl MissionService {
         let Some(u) = self.upload.filter(|u| u.partner == from) else {
             // The final ACK was lost and the client sends its last item again: ack again.
             if let Some(f) = self.finished {
-                if f.partner == from && t_raw == f.t as u8 && seq + 1 == f.count {
+                // `seq` is any u16 off the wire: 65535 + 1 overflowed (found by fuzzing).
+                if f.partner == from
+                    && t_raw == f.t as u8
+                    && u32::from(seq) + 1 == u32::from(f.count)
+                {
                     let id = self.plans.opaque_id(f.t);
                     return one(Self::ack(t_raw, MissionResult::Accepted, id, from));
                 }

@@ -32,6 +32,11 @@ pub const STALE_LIMIT: u64 = 6_000_000;
 pub const EPOCH_UNIX_S: u64 = 1_420_070_400;
 /// Largest signing timestamp (48 bits).
 pub const MAX_TIMESTAMP: u64 = (1 << 48) - 1;
+/// The largest timestamp accepted from a sender (about the year 2103): a validly signed frame
+/// stamped nearer the 48-bit end would move the vehicle's clock where its own timestamps
+/// could no longer increase (found by fuzzing); 2^40 units (127 days of frames every 10 µs)
+/// stay free above it.
+pub const MAX_ACCEPTED_TIMESTAMP: u64 = MAX_TIMESTAMP - (1 << 40);
 
 /// The signing timestamp (10 µs units since 2015-01-01) of a Unix time in microseconds
 /// (0 before the epoch).
@@ -91,6 +96,8 @@ pub enum Refusal {
     Stale,
     /// A new stream while the stream table is full.
     TableFull,
+    /// Stamped after [`MAX_ACCEPTED_TIMESTAMP`].
+    FarFuture,
 }
 
 /// Signing counters (all wrap mod 2^32).
@@ -105,6 +112,9 @@ pub struct SigningStats {
     pub replay: u32,
     pub stale: u32,
     pub table_full: u32,
+    pub far_future: u32,
+    /// Frames not signed on the way out because the clock reached the 48-bit end.
+    pub clock_exhausted: u32,
     /// Frames signed on the way out.
     pub signed_out: u32,
 }
@@ -117,6 +127,7 @@ impl SigningStats {
             .wrapping_add(self.replay)
             .wrapping_add(self.stale)
             .wrapping_add(self.table_full)
+            .wrapping_add(self.far_future)
     }
 
     fn count(&mut self, r: Refusal) {
@@ -126,6 +137,7 @@ impl SigningStats {
             Refusal::Replay => &mut self.replay,
             Refusal::Stale => &mut self.stale,
             Refusal::TableFull => &mut self.table_full,
+            Refusal::FarFuture => &mut self.far_future,
         };
         *c = c.wrapping_add(1);
     }
@@ -178,6 +190,8 @@ impl Signing {
                 replay: 0,
                 stale: 0,
                 table_full: 0,
+                far_future: 0,
+                clock_exhausted: 0,
                 signed_out: 0,
             },
         }
@@ -202,21 +216,25 @@ impl Signing {
     }
 
     /// Sets the key (`None` or the all-zero key: signing off) and moves the clock to at least
-    /// `timestamp`. The stream table is emptied: streams start again under the new key.
+    /// `timestamp`. The stream table is kept: emptying it would let frames of the last 60 s be
+    /// replayed after a SETUP_SIGNING that sets the same key again (found by fuzzing).
     pub fn set_key(&mut self, key: Option<SecretKey>, timestamp: u64) {
         self.key = key.filter(|k| !k.is_zero());
-        self.streams.clear();
         self.advance_to(timestamp);
     }
 
-    /// Moves the clock forward to `timestamp` (never back).
+    /// Moves the clock forward to `timestamp` (never back, never past
+    /// [`MAX_ACCEPTED_TIMESTAMP`]: a SETUP_SIGNING's initial timestamp is any u64).
     pub fn advance_to(&mut self, timestamp: u64) {
-        self.timestamp = self.timestamp.max(timestamp.min(MAX_TIMESTAMP));
+        self.timestamp = self.timestamp.max(timestamp.min(MAX_ACCEPTED_TIMESTAMP));
     }
 
     /// Moves the clock forward by `dt_us` microseconds of the vehicle's own clock.
     pub fn advance_by_us(&mut self, dt_us: u64) {
-        self.timestamp = self.timestamp.saturating_add(dt_us / 10).min(MAX_TIMESTAMP);
+        self.timestamp = self
+            .timestamp
+            .saturating_add(dt_us / 10)
+            .min(MAX_ACCEPTED_TIMESTAMP);
     }
 
     /// Decides whether frame `f` may reach the handlers: with no key everything passes; with
@@ -258,6 +276,9 @@ impl Signing {
         let digest = h.finalize();
         if !bool::from(digest[..6].ct_eq(&t[7..13])) {
             return Err(Refusal::BadSignature);
+        }
+        if ts > MAX_ACCEPTED_TIMESTAMP {
+            return Err(Refusal::FarFuture);
         }
         let found = self
             .streams
@@ -304,6 +325,10 @@ impl Signing {
             return None;
         }
         let ts = self.timestamp.max(self.last_sent.saturating_add(1));
+        if ts > MAX_TIMESTAMP {
+            self.stats.clock_exhausted = self.stats.clock_exhausted.wrapping_add(1);
+            return None;
+        }
         self.last_sent = ts;
         let sig = signature(&key, &buf[..len], link_id, ts);
         buf[len] = link_id;

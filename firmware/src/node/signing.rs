@@ -113,6 +113,7 @@ impl<const Q: usize> Node<Q> {
             Refusal::Replay => "Signing: replayed frames refused",
             Refusal::Stale => "Signing: stale stream refused",
             Refusal::TableFull => "Signing: stream table full",
+            Refusal::FarFuture => "Signing: timestamp too far ahead",
         };
         self.status_text(MavSeverity::MAV_SEVERITY_WARNING, text);
     }
@@ -187,27 +188,34 @@ impl<const Q: usize> Node<Q> {
     }
 
     /// The frames of `frames` (as [`Node::transmit_on`] wrote them for another link) signed
-    /// again for `link`, into `out` (same length); returns the bytes written. Without a key
-    /// it copies. A host with several links drains the queue once and re-signs per link.
+    /// again for `link`, into `out`; returns the bytes written (as many as `frames` holds,
+    /// less only for a frame that could not be signed again, which is left out). Without a
+    /// key it copies. A host with several links drains the queue once and re-signs per link.
     pub fn reseal(&mut self, link: usize, frames: &[u8], out: &mut [u8]) -> usize {
-        let mut at = 0;
+        let (mut at, mut written) = (0, 0);
         while at < frames.len() {
             let rest = &frames[at..];
             let Some(size) = wire_size(rest) else {
                 break;
             };
-            let Some(dst) = out.get_mut(at..at + size) else {
+            at += size;
+            let Some(dst) = out.get_mut(written..written + size) else {
                 break;
             };
             dst.copy_from_slice(&rest[..size]);
-            if is_flagged_signed(dst) && self.signing.enabled() {
-                let _ = self
+            if is_flagged_signed(dst)
+                && self
                     .signing
-                    .sign_in_place(dst, size - SIGNATURE_LEN, link as u8);
+                    .sign_in_place(dst, size - SIGNATURE_LEN, link as u8)
+                    .is_none()
+            {
+                // No key any more, or the clock at its end: never send another link's
+                // signature.
+                continue;
             }
-            at += size;
+            written += size;
         }
-        at
+        written
     }
 }
 

@@ -272,7 +272,11 @@ mod tests {
         };
         write_v2_msg(&mut frame, h, &msg).unwrap();
         let contains_key = |log: &[u8]| log.windows(32).any(|w| w == key);
-        for prefix in [vec![], vec![0xFD, (frame.len() + 3 - 12) as u8, 0], vec![0xFE, 40]] {
+        for prefix in [
+            vec![],
+            vec![0xFD, (frame.len() + 3 - 12) as u8, 0],
+            vec![0xFE, 40],
+        ] {
             let mut datagram = prefix.clone();
             datagram.extend_from_slice(&frame);
             datagram.extend_from_slice(&heartbeat(1, false));
@@ -280,7 +284,10 @@ mod tests {
             w.write_datagram(1, &datagram).unwrap();
             let log = w.out.into_inner().unwrap();
             assert!(!contains_key(&log), "key logged with prefix {prefix:02x?}");
-            assert!(log.windows(2).any(|p| p == [0xFD, 9]), "the heartbeat is logged");
+            assert!(
+                log.windows(2).any(|p| p == [0xFD, 9]),
+                "the heartbeat is logged"
+            );
         }
     }
 
