@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs every test of the project: the Rust workspace (unit, closed-loop, CLI, dialect, HIL under
-# QEMU) and the Python end-to-end tests (pymavlink, MAVSDK, MAVProxy against real SITL and HIL
+# QEMU), the fuzz targets' regressions and a short fuzz smoke (firmware/fuzz, cargo-fuzz), and the
+# Python end-to-end tests (pymavlink, MAVSDK, MAVProxy against real SITL and HIL
 # processes), in a virtual environment it makes itself (.venv, git-ignored) from
 # tests/python/requirements.txt.
 #
@@ -24,6 +25,11 @@ fi
 echo "== cargo test (workspace)"
 bash tools/build-board.sh -q  # the image the HIL tests fly (they rebuild it too, if stale)
 cargo test --workspace --all-targets
+
+echo "== fuzzing: the regressions and seeds replayed, then a short smoke of every target"
+# The long runs (10 million executions per target) are a report: tools/fuzz.sh --runs 10000000.
+(cd firmware/fuzz && cargo test -q)
+bash tools/fuzz.sh --install --time "${SMH_FUZZ_SMOKE_S:-15}"
 
 echo "== python tests"
 venv="$repo/.venv"
