@@ -825,3 +825,29 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_retried_trajectory_command_is_accepted_without_restarting() {
+    let mut s = Sim::airborne();
+    let hover = s.outs.last().unwrap().reference.pos;
+    let kind = BuiltIn::RestToRest {
+        target: hover + Vector3::new(3.0, 0.0, 0.0),
+        duration_us: 6_000_000,
+        yaw: None,
+    };
+    s.fm.fly_trajectory(s.now, &s.state.clone(), kind).unwrap();
+    let p0 = s.run_s(0.5).trajectory_progress.unwrap().1;
+    // MAVSDK's retry 0.5 s later (its first ACK lost): accepted, the flight goes on.
+    s.fm.fly_trajectory(s.now, &s.state.clone(), kind).unwrap();
+    let p1 = s.tick().trajectory_progress.unwrap().1;
+    assert!(p1 >= p0, "restarted: progress {p0} -> {p1}");
+    // Another trajectory is a new request: it starts afresh.
+    let other = BuiltIn::RestToRest {
+        target: hover + Vector3::new(0.0, 0.1, 0.0),
+        duration_us: 6_000_000,
+        yaw: None,
+    };
+    s.fm.fly_trajectory(s.now, &s.state.clone(), other).unwrap();
+    let p2 = s.tick().trajectory_progress.unwrap().1;
+    assert!(p2 < p1, "a different request did not restart: {p1} -> {p2}");
+}

@@ -342,7 +342,19 @@ fn a_wrong_seq_is_answered_with_the_expected_request() {
     g.send(&item_int(0, &wp(1.0, 1.0, 5.0), T_MISSION));
     g.inbox.clear();
     g.send(&item_int(0, &wp(1.0, 1.0, 5.0), T_MISSION));
-    assert_eq!(requests(&g), vec![1], "a duplicate: ask for the next again");
+    assert!(
+        requests(&g).is_empty(),
+        "a stale duplicate is not answered (each answer would be duplicated in turn)"
+    );
+    // The retry timer asks again (250 ms).
+    for _ in 0..30 {
+        g.tick();
+    }
+    assert!(
+        requests(&g).contains(&1),
+        "re-requested by the timer: {:?}",
+        requests(&g)
+    );
 }
 
 #[test]

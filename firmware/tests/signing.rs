@@ -500,18 +500,31 @@ fn setting_the_same_key_again_does_not_reopen_replays() {
     g.send_bytes(&arm);
     assert_eq!(acks(&mut g).len(), 1);
     // MAVProxy's `signing setup` sent again: the same key, signed with it.
-    let again = sign(&setup_signing(&mut g, *key.bytes(), T0, 1), &key, 0, T0 + 11);
+    let again = sign(
+        &setup_signing(&mut g, *key.bytes(), T0, 1),
+        &key,
+        0,
+        T0 + 11,
+    );
     g.send_bytes(&again);
     g.take_inbox();
     g.send_bytes(&arm);
-    assert!(acks(&mut g).is_empty(), "replayed after the key was set again");
+    assert!(
+        acks(&mut g).is_empty(),
+        "replayed after the key was set again"
+    );
     assert_eq!(g.node.signing_stats().replay, 1);
 }
 
 #[test]
 fn a_setup_signing_initial_timestamp_cannot_pin_the_clock_at_its_end() {
     let (mut g, key) = keyed();
-    let f = sign(&setup_signing(&mut g, *key.bytes(), u64::MAX, 1), &key, 0, T0 + 1);
+    let f = sign(
+        &setup_signing(&mut g, *key.bytes(), u64::MAX, 1),
+        &key,
+        0,
+        T0 + 1,
+    );
     g.send_bytes(&f);
     g.ticks(5);
     assert_eq!(g.node.signing_stats().clock_exhausted, 0);

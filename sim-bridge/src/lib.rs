@@ -5,6 +5,7 @@ pub mod harness;
 pub mod hil;
 pub mod mission_report;
 pub mod plant;
+pub mod relay;
 pub mod report;
 pub mod scenario;
 pub mod sensors;

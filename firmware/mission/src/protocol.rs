@@ -242,8 +242,16 @@ impl MissionService {
             self.fail_upload();
             return one(Self::ack(t_raw, MissionResult::Error, 0, from));
         }
+        if seq < u.next {
+            // A stale copy (a duplicate, or the client's resend of an item we already have):
+            // ignored. Answering each with a request would answer every later duplicate too
+            // and double the traffic for the rest of the upload (the lossy-link tests saw 59
+            // requests for 31 items); the 250 ms retry timer asks again if ours was lost.
+            self.stats.ignored = self.stats.ignored.wrapping_add(1);
+            return Replies::new();
+        }
         if seq != u.next {
-            // A duplicate or an item from the future: ask again for the one we need.
+            // An item from the future: ask again for the one we need.
             self.upload = Some(Upload {
                 last_request_us: now_us,
                 ..u

@@ -268,8 +268,15 @@ struct Direct {
 struct Flying {
     traj: Trajectory,
     kind: BuiltInKind,
+    /// The request it was started by (a retry of the same request does not restart it).
+    request: BuiltIn,
     start_us: u64,
 }
+
+/// A request equal to the trajectory started less than this ago [us] is a client's retry
+/// (MAVSDK resends a command 3 times 0.5 s apart with the same confirmation number after a
+/// lost ACK): accepted again, not restarted.
+pub const TRAJECTORY_RETRY_WINDOW_US: u64 = 3_000_000;
 
 /// The flight-mode manager. Plain data in, plain data out; the caller owns the clock.
 #[derive(Clone, Debug)]
@@ -780,6 +787,14 @@ impl FlightManager {
         if !self.armed {
             return Err(Refusal::NotArmed);
         }
+        if let Some(f) = &self.flying {
+            let retry = self.mode == FlightMode::Trajectory
+                && f.request == kind
+                && now_us.saturating_sub(f.start_us) < TRAJECTORY_RETRY_WINDOW_US;
+            if retry {
+                return Ok(());
+            }
+        }
         if !state_finite(state) {
             return Err(Refusal::NonFiniteState);
         }
@@ -831,6 +846,7 @@ impl FlightManager {
         self.flying = Some(Flying {
             traj,
             kind: kind.kind(),
+            request: kind,
             start_us: now_us,
         });
         Ok(())
