@@ -329,7 +329,9 @@ fn bench_signing(cal: &Calibration) -> [u64; 4] {
         let c0 = cycles();
         for k in 0..50 {
             let f = &mut frames[k % 2];
-            let n = enc.encode_payload(0, 50, &payload[..payload_len], f).unwrap_or(0);
+            let n = enc
+                .encode_payload(0, 50, &payload[..payload_len], f)
+                .unwrap_or(0);
             lens[k % 2] = signer.sign_in_place(f, n, 0).unwrap_or(0);
         }
         let c1 = cycles();
