@@ -708,7 +708,7 @@ def test_duplicated_fly_trajectory_runs_once(duplicating):
     # Rest-to-rest 4 m north in 6 s: complete 6 s after the first copy was accepted.
     duration = 6.0
     t0, results = send_with_retry(conn, MAV_CMD_SMH_FLY_TRAJECTORY,
-                                  (2, duration, 0, NAN, 4.0, 0.0, -2.5))
+                                  (2, duration, 0, NAN, 4.0, 0.0, -2.5), wait=3.0)
     done = monitor.wait_text("Trajectory complete", t0, duration + 5.0)
     assert done is not None, "rest-to-rest trajectory never completed"
     took = done - t0
@@ -724,12 +724,12 @@ def test_duplicated_fly_trajectory_runs_once(duplicating):
     time.sleep(0.5)
 
     # The helix (climbs at once): the retry comes while the vehicle moves.
-    t0, results = send_with_retry(conn, MAV_CMD_SMH_FLY_TRAJECTORY, (1,))
+    t0, results = send_with_retry(conn, MAV_CMD_SMH_FLY_TRAJECTORY, (1,), wait=3.0)
     if results != [MAV_RESULT_ACCEPTED] * 4:
-        problems.append(f"helix: MAV_RESULTs of the 4 copies {results} (0 ACCEPTED, "
-                        f"1 TEMPORARILY_REJECTED), expected 4 x ACCEPTED: a client whose "
-                        f"first ACK was lost is told its running trajectory was refused "
-                        f"(STATUSTEXT: {monitor.texts_since(t0)})")
+        problems.append(f"helix: MAV_RESULTs of the 4 copies {results} (0 = ACCEPTED, "
+                        f"1 = TEMPORARILY_REJECTED), expected 4 x ACCEPTED: a client whose "
+                        f"first ACK was lost must not be told its running trajectory was "
+                        f"refused (STATUSTEXT: {monitor.texts_since(t0)})")
     conn.mav.command_long_send(1, 1, CMD_SET_MODE, 0, 1, *HOLD, 0, 0, 0, 0)
     conn.mav.command_long_send(1, 1, CMD_LAND, 0, *(NAN,) * 7)
     assert monitor.wait_heartbeat(lambda m, a: not a, t0, 60.0) is not None, "no auto-disarm"

@@ -483,17 +483,20 @@ def test_dropped_item_is_re_requested_every_250_ms(sitl_factory):
     assert 0.2 <= mean <= 0.3, f"mean re-request period {mean:.3f} s, expected 0.25 s: {periods}"
     assert all(0.15 <= p <= 0.4 for p in periods), f"re-request periods: {periods}"
 
-    # Item 0, then an item from the future and a duplicate: each re-requests item 1.
+    # Item 0, then an item from the future: re-requests item 1 at once; a stale duplicate of
+    # item 0 is not answered (each answer would be duplicated in turn on a duplicating link):
+    # the 250 ms timer asks for item 1 again.
     send_item(conn, 0, plan[0])
     m = mission_reply(conn, "MISSION_REQUEST_INT", MISSION_T, 1.0, lambda m: m.seq != 0)
     assert m is not None and m.seq == 1, f"after item 0: {m}"
-    for wrong in (2, 0):
+    for wrong, at_once in ((2, True), (0, False)):
         t0 = time.monotonic()
         send_item(conn, wrong, plan[wrong])
         m = mission_reply(conn, ["MISSION_REQUEST_INT", "MISSION_ACK"], MISSION_T, 1.0)
         assert m is not None and m.get_type() == "MISSION_REQUEST_INT" and m.seq == 1, \
             f"after a wrong-seq item {wrong}: expected a request for 1, got {m}"
-        assert time.monotonic() - t0 < 0.2, "wrong-seq item not answered at once"
+        if at_once:
+            assert time.monotonic() - t0 < 0.2, "item from the future not answered at once"
     send_item(conn, 1, plan[1])
     m = mission_reply(conn, "MISSION_REQUEST_INT", MISSION_T, 1.0, lambda m: m.seq == 2)
     assert m is not None, "no request for item 2"
