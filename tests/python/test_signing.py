@@ -32,20 +32,13 @@ limited to one a second, so each expected one is waited for at least 1.2 s.
 
 import asyncio
 import hashlib
-import os
-import queue
-import re
-import shutil
 import socket
 import struct
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 
 import pytest
 
+from test_sitl_mavproxy import MavProxy  # MAVProxy driven through a pipe
 from conftest import (command_long, command_ok, free_udp_ports, is_armed, recv_until,
                       wait_armed, wait_heartbeat)
 
@@ -528,68 +521,6 @@ def test_key_change_and_removal(sitl):
 
 
 # --------------------------------------------------------------------------- 4. MAVProxy
-
-MAVPROXY_MODULES = "link,signing,param,arm,mode,cmdlong,misc"
-
-
-class MavProxy:
-    """MAVProxy with stdin from a pipe (see test_sitl_mavproxy.py for why)."""
-
-    def __init__(self, master, workdir, extra=()):
-        exe = Path(sys.executable).parent / "mavproxy.py"
-        cmd = [sys.executable, str(exe)] if exe.is_file() else None
-        if cmd is None and shutil.which("mavproxy.py"):
-            cmd = [sys.executable, shutil.which("mavproxy.py")]
-        if cmd is None:
-            pytest.skip("mavproxy.py not installed")
-        workdir.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        env.pop("DISPLAY", None)
-        self.proc = subprocess.Popen(
-            cmd + [f"--master={master}", "--state-basedir", str(workdir),
-                   "--default-modules", MAVPROXY_MODULES, *extra],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, cwd=workdir, env=env)
-        self.lines = queue.Queue()
-        self.transcript = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-
-    def send(self, line):
-        self.transcript.append(">> " + line)
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, pattern, timeout):
-        deadline = time.monotonic() + timeout
-        rx = re.compile(pattern)
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                pytest.fail(f"MAVProxy: no line matching {pattern!r} within {timeout} s; "
-                            "output:\n" + "\n".join(self.transcript[-40:]))
-            try:
-                line = self.lines.get(timeout=left)
-            except queue.Empty:
-                continue
-            self.transcript.append(line)
-            if rx.search(line):
-                return line
-
-    def close(self, timeout=15.0):
-        try:
-            self.proc.stdin.close()
-        except OSError:
-            pass
-        try:
-            self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-
 
 async def mavsdk_arm_disarm(url, check, arm_only=False):
     """MAVSDK (native 4.x, a GROUND_STATION: system 245, component 190) arms and disarms;

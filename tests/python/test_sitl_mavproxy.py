@@ -40,12 +40,15 @@ def mavproxy_command():
 
 
 class MavProxy:
-    def __init__(self, master, workdir):
+    def __init__(self, master, workdir, extra=()):
+        """MAVProxy on `master` with state in `workdir` (created); `extra`: more options
+        (e.g. `--out=...`, `--source-system=...`)."""
+        Path(workdir).mkdir(parents=True, exist_ok=True)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env.pop("DISPLAY", None)
         self.proc = subprocess.Popen(
             mavproxy_command() + [f"--master={master}", "--state-basedir", str(workdir),
-                                  "--default-modules", MODULES],
+                                  "--default-modules", MODULES, *extra],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, cwd=workdir, env=env)
         self.lines = queue.Queue()
