@@ -64,25 +64,31 @@ def is_armed(hb):
 
 # --------------------------------------------------------------------------- sim-bridge binary
 
-_built = {}
+_built = set()
+
+
+def cargo_binary(name, env_var):
+    """Path of the sim-bridge package's binary `name` (target/release/NAME, or $ENV_VAR);
+    built once per session if it is missing."""
+    env = os.environ.get(env_var)
+    if env:
+        return Path(env)
+    path = REPO / "target" / "release" / name
+    if not path.is_file() and name not in _built:
+        _built.add(name)
+        cargo = shutil.which("cargo")
+        if cargo is None:
+            pytest.skip(f"target/release/{name} missing and cargo not found")
+        subprocess.run([cargo, "build", "--release", "-p", "sim-bridge", "--bin", name],
+                       cwd=REPO, check=True, timeout=1800)
+    if not path.is_file():
+        pytest.fail(f"{path} not found (cargo build --release -p sim-bridge)")
+    return path
 
 
 def sim_bridge_binary():
     """Path of the sim-bridge binary; builds it once per session if it is missing."""
-    env = os.environ.get("SIM_BRIDGE")
-    if env:
-        return Path(env)
-    path = REPO / "target" / "release" / "sim-bridge"
-    if not path.is_file() and "done" not in _built:
-        _built["done"] = True
-        cargo = shutil.which("cargo")
-        if cargo is None:
-            pytest.skip("target/release/sim-bridge missing and cargo not found")
-        subprocess.run([cargo, "build", "--release", "-p", "sim-bridge"], cwd=REPO,
-                       check=True, timeout=1800)
-    if not path.is_file():
-        pytest.fail(f"{path} not found (cargo build --release -p sim-bridge)")
-    return path
+    return cargo_binary("sim-bridge", "SIM_BRIDGE")
 
 
 def free_udp_ports(n):

@@ -41,8 +41,6 @@ them at other loss rates.
 import asyncio
 import json
 import math
-import os
-import shutil
 import signal
 import struct
 import subprocess
@@ -52,7 +50,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import (HOLD, LAND, OFFBOARD, POSCTL, REPO, TAKEOFF, MAV_CMD_SMH_FLY_TRAJECTORY,
+from conftest import (HOLD, LAND, OFFBOARD, POSCTL, TAKEOFF, MAV_CMD_SMH_FLY_TRAJECTORY,
+                      cargo_binary,
                       free_udp_ports, is_armed, mode_of, recv_until, wait_heartbeat)
 
 NAN = float("nan")
@@ -70,25 +69,9 @@ REAL32 = 9
 
 # --------------------------------------------------------------------------- the relay
 
-_relay_built = {}
-
-
 def relay_binary():
     """target/release/lossy-relay (or $LOSSY_RELAY); built once per session if missing."""
-    env = os.environ.get("LOSSY_RELAY")
-    if env:
-        return Path(env)
-    path = REPO / "target" / "release" / "lossy-relay"
-    if not path.is_file() and "done" not in _relay_built:
-        _relay_built["done"] = True
-        cargo = shutil.which("cargo")
-        if cargo is None:
-            pytest.skip("target/release/lossy-relay missing and cargo not found")
-        subprocess.run([cargo, "build", "--release", "-p", "sim-bridge", "--bin", "lossy-relay"],
-                       cwd=REPO, check=True, timeout=1800)
-    if not path.is_file():
-        raise RuntimeError(f"{path} not found (cargo build --release -p sim-bridge)")
-    return path
+    return cargo_binary("lossy-relay", "LOSSY_RELAY")
 
 
 class LossyRelay:
