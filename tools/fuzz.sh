@@ -7,9 +7,9 @@
 # firmware/fuzz, one after the other, on its corpus firmware/fuzz/corpus/<target> (git-ignored;
 # new inputs are added to it) plus the committed seeds firmware/fuzz/seeds/<target>, and prints
 # one line per target: executions, exec/s, coverage (libFuzzer's `cov:` edges and `ft:`
-# features of the final status line), corpus size, crashes, wall time. The figures are parsed
-# from libFuzzer's output (-print_final_stats=1); a figure that cannot be parsed is shown as "?"
-# and fails the run.
+# features of the final status line), corpus size (libFuzzer's, and the files in corpus/),
+# crashes, wall time. The figures are parsed from libFuzzer's output (-print_final_stats=1); a
+# figure that cannot be parsed is shown as "?" and fails the run.
 #
 #   --time SECONDS   run each target this long (default 60; -max_total_time)
 #   --runs N         stop each target after N executions (-runs); with --time, whichever first
@@ -95,6 +95,10 @@ limits=(-print_final_stats=1 -timeout=20)
 [ -n "$time_s" ] && limits+=("-max_total_time=$time_s")
 [ -n "$runs" ] && limits+=("-runs=$runs")
 
+# Per-target libFuzzer flags. The parser's candidate buffer is one frame (280 bytes): 1 KiB
+# inputs hold several frames and resynchronisations, and run 3 to 4 times faster than 4 KiB.
+declare -A target_flags=([parser]="-max_len=1024")
+
 rows=()
 crashed=()
 bad=0
@@ -104,9 +108,11 @@ for t in "${targets[@]}"; do
     dirs=("$corpus")
     [ -d "$FUZZ/seeds/$t" ] && dirs+=("$FUZZ/seeds/$t")
     log="$FUZZ/artifacts/logs/$t.log"
-    echo "== $t: ${limits[*]:2}"
+    # shellcheck disable=SC2206
+    flags=("${limits[@]}" ${target_flags[$t]:-})
+    echo "== $t: ${flags[*]:2}"
     t0=$(date +%s)
-    cargo fuzz run -s none "$t" "${dirs[@]}" -- "${limits[@]}" >"$log" 2>&1
+    cargo fuzz run -s none "$t" "${dirs[@]}" -- "${flags[@]}" >"$log" 2>&1
     rc=$?
     secs=$(( $(date +%s) - t0 ))
     execs=$(sed -n 's/^stat::number_of_executed_units: *\([0-9]*\).*/\1/p' "$log" | tail -1)
@@ -115,6 +121,7 @@ for t in "${targets[@]}"; do
     status=$(grep -E '^#[0-9]+[[:space:]].*cov: [0-9]+ ft: [0-9]+' "$log" | tail -1)
     cov=$(sed -n 's/.* cov: \([0-9]*\) .*/\1/p' <<<"$status")
     ft=$(sed -n 's/.* ft: \([0-9]*\) .*/\1/p' <<<"$status")
+    corp=$(sed -n 's/.* corp: \([0-9]*\)\/.*/\1/p' <<<"$status")
     files=$(find "$corpus" -type f | wc -l)
     artifact=$(sed -n 's/.*Test unit written to \(.*\)$/\1/p' "$log" | tail -1)
     ncrash=0
@@ -127,19 +134,20 @@ for t in "${targets[@]}"; do
         tail -20 "$log" >&2
         bad=1
     fi
-    for v in execs rate cov ft; do
+    for v in execs rate cov ft corp; do
         if [ -z "${!v}" ]; then
             printf -v "$v" '?'
             [ $ncrash = 0 ] && bad=1
         fi
     done
-    rows+=("$(printf '%-12s %12s %9s %6s %7s %7s %7s %6ss' "$t" "$execs" "$rate" "$cov" "$ft" "$files" "$ncrash" "$secs")")
+    rows+=("$(printf '%-12s %12s %9s %6s %7s %6s %7s %7s %6ss' "$t" "$execs" "$rate" "$cov" "$ft" "$corp" "$files" "$ncrash" "$secs")")
 done
 
 echo
-printf '%-12s %12s %9s %6s %7s %7s %7s %7s\n' target executions exec/s cov ft corpus crashes time
+printf '%-12s %12s %9s %6s %7s %6s %7s %7s %7s\n' target executions exec/s cov ft corp files crashes time
 for r in "${rows[@]}"; do echo "$r"; done
-echo "(cov: edges covered, ft: features, corpus: files in firmware/fuzz/corpus/<target>; logs in firmware/fuzz/artifacts/logs/)"
+echo "(cov: edges covered, ft: features, corp: inputs in libFuzzer's corpus at the end, files: in"
+echo " firmware/fuzz/corpus/<target> (the run's corpus plus every earlier run's); logs in firmware/fuzz/artifacts/logs/)"
 
 if [ ${#crashed[@]} -gt 0 ]; then
     echo

@@ -17,7 +17,7 @@ fn inputs(dir: &str, name: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = match fs::read_dir(&d) {
         Ok(rd) => rd
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_file())
+            .filter(|p| p.is_file() && !is_note(p))
             .filter(|p| {
                 !p.file_name()
                     .is_some_and(|n| n.to_string_lossy().starts_with('.'))
@@ -27,6 +27,15 @@ fn inputs(dir: &str, name: &str) -> Vec<PathBuf> {
     };
     v.sort();
     v
+}
+
+/// A reproducer of a bug not fixed yet (`*.known`); `*.known.md` notes are not inputs.
+fn is_known(file: &Path) -> bool {
+    file.extension().is_some_and(|e| e == "known")
+}
+
+fn is_note(file: &Path) -> bool {
+    file.extension().is_some_and(|e| e == "md")
 }
 
 fn replay(name: &str, file: &Path) {
@@ -82,7 +91,21 @@ macro_rules! replay_tests {
             #[test]
             fn regressions() {
                 for f in inputs("regressions", stringify!($name)) {
-                    replay(stringify!($name), &f);
+                    if !is_known(&f) {
+                        replay(stringify!($name), &f);
+                    }
+                }
+            }
+
+            /// regressions/<target>/*.known: a bug found and not fixed yet (its fix is
+            /// someone else's; the reason is in a `.known.md` file beside it).
+            #[test]
+            #[ignore = "known bugs, not fixed yet: see regressions/<target>/*.known.md"]
+            fn known_bugs() {
+                for f in inputs("regressions", stringify!($name)) {
+                    if is_known(&f) {
+                        replay(stringify!($name), &f);
+                    }
                 }
             }
 
