@@ -30,15 +30,20 @@ fn key_of(b: u8) -> SecretKey {
     SecretKey::new(k)
 }
 
+/// Recomputes the CRC of the MAVLink 2 frame starting `f` (header and payload as they are).
+fn fix_crc(f: &mut [u8]) {
+    let crc_at = 10 + usize::from(f[1]);
+    let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
+    let extra = smh_firmware::link::lookup(id).map_or(0, |s| s.crc_extra);
+    let crc = smh_dialect::calculate_crc(&f[1..crc_at], extra);
+    f[crc_at..crc_at + 2].copy_from_slice(&crc.to_le_bytes());
+}
+
 /// `frame` (unsigned MAVLink 2 from `wire::frame`) flagged, CRC fixed and signed.
 fn sign(frame: &[u8], key: &SecretKey, link_id: u8, ts: u64) -> Vec<u8> {
     let mut f = frame.to_vec();
     f[2] |= smh_firmware::link::IFLAG_SIGNED;
-    let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
-    let extra = smh_firmware::link::lookup(id).map_or(0, |s| s.crc_extra);
-    let n = f.len();
-    let crc = smh_dialect::calculate_crc(&f[1..n - 2], extra);
-    f[n - 2..].copy_from_slice(&crc.to_le_bytes());
+    fix_crc(&mut f);
     let sig = signature(key, &f, link_id, ts);
     f.push(link_id);
     f.extend_from_slice(&ts.to_le_bytes()[..6]);
@@ -222,12 +227,8 @@ pub fn signing(data: &[u8]) {
                         let mut g = sign(&f, &current, link_id, ts);
                         let at = 3 + input.below(g.len() - 3);
                         g[at] ^= 1 << input.below(8);
-                        let crc_at = 10 + usize::from(g[1]);
-                        if at < crc_at {
-                            let id = u32::from_le_bytes([g[7], g[8], g[9], 0]);
-                            let extra = smh_firmware::link::lookup(id).map_or(0, |s| s.crc_extra);
-                            let crc = smh_dialect::calculate_crc(&g[1..crc_at], extra);
-                            g[crc_at..crc_at + 2].copy_from_slice(&crc.to_le_bytes());
+                        if at < 10 + usize::from(g[1]) {
+                            fix_crc(&mut g);
                         }
                         h.expect(&mut input, link, g, false);
                     }
