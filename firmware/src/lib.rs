@@ -20,7 +20,9 @@ pub use smh_control::{control, model, trajectory, trig};
 pub use smh_estimator as estimator;
 /// The mission service (plan stores, protocol, paths, geofence).
 pub use smh_mission as mission;
+pub mod flash_storage;
 pub mod node;
+pub mod outputs;
 pub mod params;
 pub mod storage;
 

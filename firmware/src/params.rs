@@ -6,6 +6,9 @@
 
 use crate::control::{ControllerConfig, Decoupling, Gains, YawMode};
 use crate::flight::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
+use crate::outputs::{
+    OutputFunction, OutputParams, CHANNELS, PULSE_MAX_US, PULSE_MIN_US, RATE_MAX_HZ, RATE_MIN_HZ,
+};
 
 /// MAV_PARAM_TYPE values used on the wire.
 pub const MAV_PARAM_TYPE_INT32: u8 = 6;
@@ -47,6 +50,8 @@ pub struct Settings {
     pub controller: ControllerConfig,
     pub flight: FlightParams,
     pub telemetry: TelemetryRates,
+    /// The actuator outputs: channel map, pulse ranges, PWM rate, mixer ([`crate::outputs`]).
+    pub outputs: OutputParams,
 }
 
 impl Default for Settings {
@@ -57,6 +62,7 @@ impl Default for Settings {
             controller: ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given),
             flight: FlightParams::default(),
             telemetry: TelemetryRates::default(),
+            outputs: OutputParams::default(),
         }
     }
 }
@@ -137,6 +143,40 @@ macro_rules! real {
             max: $max,
             get: |s| s.$($path).+,
             set: |s, v| s.$($path).+ = v,
+        }
+    };
+}
+
+/// The PX4 output function of channel `$ch` (1-based), INT32: 0 disabled, 101/102 the upper
+/// and lower rotor, 201/202 the `l_x` and `l_y` servo; other numbers are refused.
+macro_rules! pwm_func {
+    ($name:literal, $ch:literal) => {
+        ParamDef {
+            name: $name,
+            kind: ParamKind::Int,
+            min: 0.0,
+            max: 202.0,
+            get: |s| s.outputs.channels[$ch - 1].function.px4() as f32,
+            set: |s, v| {
+                // `Settings::set` refuses the numbers without a function before this.
+                if let Some(f) = OutputFunction::from_px4(v as i32) {
+                    s.outputs.channels[$ch - 1].function = f;
+                }
+            },
+        }
+    };
+}
+
+/// A pulse width [us] of channel `$ch` (1-based), INT32 as PX4's `PWM_MAIN_MINn` & co.
+macro_rules! pwm_us {
+    ($name:literal, $ch:literal, $field:ident) => {
+        ParamDef {
+            name: $name,
+            kind: ParamKind::Int,
+            min: PULSE_MIN_US as f32,
+            max: PULSE_MAX_US as f32,
+            get: |s| s.outputs.channels[$ch - 1].$field as f32,
+            set: |s, v| s.outputs.channels[$ch - 1].$field = v as u16,
         }
     };
 }
@@ -319,6 +359,43 @@ pub const PARAMS: &[ParamDef] = &[
     real!("SMH_RATE_HOME", 0.0, 100.0, telemetry.home_position_hz),
     real!("SMH_RATE_ACT", 0.0, 100.0, telemetry.smh_actuators_hz),
     real!("SMH_RATE_CTRL", 0.0, 100.0, telemetry.smh_controller_hz),
+    // Actuator outputs (PX4's PWM_MAIN group; checked together by `OutputParams::validate`).
+    pwm_func!("PWM_MAIN_FUNC1", 1),
+    pwm_func!("PWM_MAIN_FUNC2", 2),
+    pwm_func!("PWM_MAIN_FUNC3", 3),
+    pwm_func!("PWM_MAIN_FUNC4", 4),
+    pwm_us!("PWM_MAIN_MIN1", 1, min_us),
+    pwm_us!("PWM_MAIN_MIN2", 2, min_us),
+    pwm_us!("PWM_MAIN_MIN3", 3, min_us),
+    pwm_us!("PWM_MAIN_MIN4", 4, min_us),
+    pwm_us!("PWM_MAIN_MAX1", 1, max_us),
+    pwm_us!("PWM_MAIN_MAX2", 2, max_us),
+    pwm_us!("PWM_MAIN_MAX3", 3, max_us),
+    pwm_us!("PWM_MAIN_MAX4", 4, max_us),
+    pwm_us!("PWM_MAIN_DIS1", 1, disarmed_us),
+    pwm_us!("PWM_MAIN_DIS2", 2, disarmed_us),
+    pwm_us!("PWM_MAIN_DIS3", 3, disarmed_us),
+    pwm_us!("PWM_MAIN_DIS4", 4, disarmed_us),
+    ParamDef {
+        // Bit n-1 reverses channel n.
+        name: "PWM_MAIN_REV",
+        kind: ParamKind::Int,
+        min: 0.0,
+        max: ((1 << CHANNELS) - 1) as f32,
+        get: |s| s.outputs.reverse as f32,
+        set: |s, v| s.outputs.reverse = v as u8,
+    },
+    ParamDef {
+        // The PWM rate of the group [Hz] (PX4's other values, OneShot and DShot, are refused).
+        name: "PWM_MAIN_TIM0",
+        kind: ParamKind::Int,
+        min: RATE_MIN_HZ as f32,
+        max: RATE_MAX_HZ as f32,
+        get: |s| s.outputs.rate_hz as f32,
+        set: |s, v| s.outputs.rate_hz = v as u16,
+    },
+    real!("SMH_MIX_KQ", 1e-3, 1.0, outputs.kq),
+    real!("SMH_MIX_TMAX", 0.5, 200.0, outputs.t_max),
 ];
 
 /// A finite value without a fractional part (no_std has no `f32::fract`).
@@ -373,6 +450,11 @@ impl Settings {
             // Flight termination: this vehicle has no parachute to deploy.
             return Err(ParamError::OutOfRange);
         }
+        if def.name.starts_with("PWM_MAIN_FUNC") && OutputFunction::from_px4(value as i32).is_none()
+        {
+            // Only the output functions this vehicle has (0, 101, 102, 201, 202).
+            return Err(ParamError::OutOfRange);
+        }
         let mut next = *self;
         (def.set)(&mut next, value);
         if !next.is_consistent() {
@@ -384,6 +466,9 @@ impl Settings {
 
     fn is_consistent(&self) -> bool {
         let l = &self.controller.limits;
-        l.thrust_min < l.thrust_max && self.controller.gains.is_valid() && self.flight.validate()
+        l.thrust_min < l.thrust_max
+            && self.controller.gains.is_valid()
+            && self.flight.validate()
+            && self.outputs.validate()
     }
 }
