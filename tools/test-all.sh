@@ -46,3 +46,7 @@ echo "== python tests against HIL (the pymavlink flow and the mission tests of p
 SMH_VEHICLE=hil SMH_STATE=truth "$venv/bin/python" -m pytest -q tests/python/test_sitl_pymavlink.py \
     tests/python/test_mission_pymavlink.py tests/python/test_mission_mavsdk.py \
     tests/python/test_mission_mavproxy.py
+
+echo "== python tests against HIL on the STM32F405 image (QEMU netduinoplus2): the pymavlink flows"
+SMH_VEHICLE=hil SMH_BOARD=stm32f405 SMH_STATE=truth "$venv/bin/python" -m pytest -q \
+    tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py

@@ -2,11 +2,11 @@
 //! the truth and then on the estimator (same sensor seed), and prints the tracking figures and the board's own figures (instructions per controller and
 //! node tick, stack high-water mark). Used by tools/firmware-report.sh.
 //!
-//! `cargo run -p sim-bridge --example hil_figures -- [IMAGE] [SEGMENT_S]`
+//! `cargo run -p sim-bridge --example hil_figures -- [--board mps2-an386|stm32f405] [IMAGE] [SEGMENT_S]`
 
 use sim_bridge::closed_loop::StateSource;
 use sim_bridge::harness::fly_helix_with;
-use sim_bridge::hil::{HilVehicle, InProcess};
+use sim_bridge::hil::{HilBoard, HilVehicle, InProcess};
 use sim_bridge::sensors::SensorProfile;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
@@ -15,12 +15,17 @@ use std::process::ExitCode;
 
 /// One helix flight in SITL and on the board, on the truth or on the estimator (same sensor
 /// seed); prints both figures and returns the HIL vehicle (for its figures).
-fn compare(image: &Path, segment: f64, source: StateSource) -> Result<HilVehicle, String> {
+fn compare(
+    board: HilBoard,
+    image: &Path,
+    segment: f64,
+    source: StateSource,
+) -> Result<HilVehicle, String> {
     let sensors = (source == StateSource::Estimated).then(|| (SensorProfile::mocap(), 1));
     let mut sitl = InProcess::with_state(1, GeoOrigin::default(), Settings::default(), source);
     let s = fly_helix_with(&mut sitl, segment, sensors.clone())
         .map_err(|e| format!("SITL flight: {e}"))?;
-    let mut hil = HilVehicle::qemu(image)?;
+    let mut hil = HilVehicle::qemu(board, image)?;
     hil.set_state_source(source, GeoOrigin::default());
     let h = fly_helix_with(&mut hil, segment, sensors).map_err(|e| format!("HIL flight: {e}"))?;
     let total = |r: &[f64; 3]| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
@@ -51,18 +56,30 @@ fn compare(image: &Path, segment: f64, source: StateSource) -> Result<HilVehicle
 }
 
 fn main() -> ExitCode {
-    let mut args = std::env::args().skip(1);
+    let mut args = std::env::args().skip(1).peekable();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut board = HilBoard::default();
+    if args.peek().map(String::as_str) == Some("--board") {
+        args.next();
+        let name = args.next().unwrap_or_default();
+        match HilBoard::from_name(&name) {
+            Some(b) => board = b,
+            None => {
+                eprintln!("--board: unknown board {name:?} (mps2-an386 or stm32f405)");
+                return ExitCode::from(2);
+            }
+        }
+    }
     let image = args
         .next()
         .map(PathBuf::from)
-        .unwrap_or_else(|| HilVehicle::default_image(&repo));
+        .unwrap_or_else(|| HilVehicle::default_image(board, &repo));
     let segment: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(20.0);
-    if let Err(e) = compare(&image, segment, StateSource::Truth) {
+    if let Err(e) = compare(board, &image, segment, StateSource::Truth) {
         eprintln!("{e}");
         return ExitCode::FAILURE;
     }
-    let hil = match compare(&image, segment, StateSource::Estimated) {
+    let hil = match compare(board, &image, segment, StateSource::Estimated) {
         Ok(h) => h,
         Err(e) => {
             eprintln!("{e}");
@@ -70,7 +87,12 @@ fn main() -> ExitCode {
         }
     };
     let f = |n: &str| hil.figures.get(n).copied().unwrap_or(-1);
-    println!("board (QEMU mps2-an386, -icount shift=0; instructions exact to 40):");
+    println!(
+        "board {} (QEMU {}, -icount shift=0; instructions exact to {}, one SysTick cycle):",
+        board.name(),
+        board.machine(),
+        (f("IPC_Q10") + 1023) / 1024
+    );
     println!(
         "  controller tick: mean {} max {} instructions (boot bench, 200 helix ticks)",
         f("CTL_INS"),
@@ -102,9 +124,14 @@ fn main() -> ExitCode {
         f("SIG_SGN255")
     );
     println!(
-        "  stack high-water mark {} B of {} B",
+        "  stack high-water mark {} B of {} B ({} B at boot, before the HIL loop)",
         f("STACK_HW"),
-        f("STACK_SZ")
+        f("STACK_SZ"),
+        f("STACK_BOOT")
+    );
+    println!(
+        "  frames from the board {}, missing from its sequence {}",
+        hil.frames_in, hil.sequence_gaps
     );
     ExitCode::SUCCESS
 }

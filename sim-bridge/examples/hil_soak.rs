@@ -1,9 +1,10 @@
 //! Lockstep soak test of the HIL link: ticks the board under QEMU N times (default 5,000) with
 //! the vehicle at rest on the ground and reports round trips, or the first failure with what
-//! the board said. `cargo run -p sim-bridge --example hil_soak -- [TICKS] [IMAGE]`
+//! the board said. `cargo run -p sim-bridge --example hil_soak -- [TICKS] [BOARD] [IMAGE]`
+//! (BOARD: mps2-an386, the default, or stm32f405)
 
 use nalgebra::Vector3;
-use sim_bridge::hil::{HilVehicle, Vehicle};
+use sim_bridge::hil::{HilBoard, HilVehicle, Vehicle};
 use smh_firmware::VehicleState;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,11 +12,21 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     let mut args = std::env::args().skip(1);
     let ticks: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(5_000);
+    let board = match args.next() {
+        None => HilBoard::default(),
+        Some(name) => match HilBoard::from_name(&name) {
+            Some(b) => b,
+            None => {
+                eprintln!("BOARD: unknown board {name:?} (mps2-an386 or stm32f405)");
+                return ExitCode::from(2);
+            }
+        },
+    };
     let image = args
         .next()
         .map(PathBuf::from)
-        .unwrap_or_else(HilVehicle::built_image);
-    let mut hil = match HilVehicle::qemu(&image) {
+        .unwrap_or_else(|| HilVehicle::built_image(board));
+    let mut hil = match HilVehicle::qemu(board, &image) {
         Ok(h) => h,
         Err(e) => {
             eprintln!("{e}");

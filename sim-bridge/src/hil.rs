@@ -39,7 +39,9 @@ use crate::sensors::Reading;
 pub use crate::sitl::vehicle::{InProcess, Vehicle};
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
-use smh_dialect::{MavlinkVersion, Message, MessageData};
+use smh_dialect::{
+    error::MessageReadError, MAVLinkMessageRaw, MavlinkReader, MavlinkVersion, MessageData,
+};
 use smh_firmware::link::Encoder;
 use smh_firmware::node::{ActuatorOutput, GeoOrigin};
 use smh_firmware::{frames, Command, SatFlags};
@@ -66,13 +68,59 @@ pub enum QemuLink {
     Pty,
 }
 
+/// The boards QEMU runs (`sim-bridge hil --qemu --board NAME`), one image each from
+/// `tools/build-board.sh`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum HilBoard {
+    /// ARM's FPGA evaluation board (QEMU `mps2-an386`, CMSDK UART0): the first image.
+    #[default]
+    #[value(name = "mps2-an386")]
+    Mps2An386,
+    /// The STM32F405 flight-controller chip (QEMU `netduinoplus2`, USART1).
+    #[value(name = "stm32f405")]
+    Stm32f405,
+}
+
+impl HilBoard {
+    pub const ALL: [HilBoard; 2] = [HilBoard::Mps2An386, HilBoard::Stm32f405];
+
+    /// The board's name (as `--board` takes it and in the image's name).
+    pub fn name(self) -> &'static str {
+        match self {
+            HilBoard::Mps2An386 => "mps2-an386",
+            HilBoard::Stm32f405 => "stm32f405",
+        }
+    }
+
+    /// QEMU's machine for the board.
+    pub fn machine(self) -> &'static str {
+        match self {
+            HilBoard::Mps2An386 => "mps2-an386",
+            HilBoard::Stm32f405 => "netduinoplus2",
+        }
+    }
+
+    /// The image `tools/build-board.sh` builds, relative to the repository root.
+    pub fn image_path(self) -> String {
+        format!("{IMAGE_DIR}/smh-board-{}", self.name())
+    }
+
+    /// A board by name (`$SMH_BOARD` in the tests).
+    pub fn from_name(name: &str) -> Option<HilBoard> {
+        Self::ALL.into_iter().find(|b| b.name() == name)
+    }
+}
+
 /// Where `sim-bridge hil` finds the flight controller.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum HilTarget {
     /// `--serial PATH [--baud N]`.
     Serial { path: String, baud: u32 },
-    /// `--qemu [IMAGE]` (None: [`HilVehicle::built_image`]).
-    Qemu { image: Option<PathBuf> },
+    /// `--qemu [IMAGE] [--board NAME]` (None: the board's [`HilVehicle::built_image`]).
+    Qemu {
+        image: Option<PathBuf>,
+        board: HilBoard,
+    },
 }
 
 impl HilVehicle {
@@ -80,9 +128,9 @@ impl HilVehicle {
     pub fn open(target: &HilTarget) -> Result<Self, String> {
         match target {
             HilTarget::Serial { path, baud } => Self::serial(path, *baud),
-            HilTarget::Qemu { image } => {
-                let image = image.clone().unwrap_or_else(Self::built_image);
-                Self::qemu(&image)
+            HilTarget::Qemu { image, board } => {
+                let image = image.clone().unwrap_or_else(|| Self::built_image(*board));
+                Self::qemu(*board, &image)
             }
         }
     }
@@ -94,11 +142,14 @@ impl<T: Read + Write + Send> Port for T {}
 
 /// The flight controller on the far side of a serial line.
 pub struct HilVehicle {
-    port: Box<dyn Port>,
+    /// The line to the board: mavlink-core's incremental reader cuts its byte stream into
+    /// CRC-checked frames (skipping garbage); writes go to the port underneath.
+    reader: MavlinkReader<Box<dyn Port>>,
     qemu: Option<Child>,
     what: String,
     encoder: Encoder,
-    rx: Vec<u8>,
+    /// Frames read and not yet sorted (reply, figures, forwarded).
+    rx: VecDeque<Vec<u8>>,
     out: VecDeque<Vec<u8>>,
     reply_timeout: Duration,
     /// Latest NAMED_VALUE_INT figures the board reported (CTL_INS, NODE_INS, STACK_HW, ...).
@@ -108,6 +159,11 @@ pub struct HilVehicle {
     /// Lockstep round trips and their total wall time.
     pub round_trips: u64,
     pub round_trip_time: Duration,
+    /// Frames received from the board, and the frames missing from its sequence numbers
+    /// (per system and component; see [`HilVehicle::count_sequence`]).
+    pub frames_in: u64,
+    pub sequence_gaps: u64,
+    last_seq: BTreeMap<(u8, u8), u8>,
     /// Replies that carried another tick's time (ignored), and the last such time [ms].
     pub stale_replies: u64,
     last_stale_ms: Option<u32>,
@@ -117,8 +173,8 @@ pub struct HilVehicle {
     origin: GeoOrigin,
 }
 
-/// The board's image built by `tools/build-board.sh` (relative to the repository root).
-pub const IMAGE_PATH: &str = "target/board/thumbv7em-none-eabihf/release/smh-board";
+/// Where `tools/build-board.sh` puts the boards' images (relative to the repository root).
+pub const IMAGE_DIR: &str = "target/board/thumbv7em-none-eabihf/release";
 
 impl HilVehicle {
     /// A board on a serial device (`/dev/ttyACM0`, a socat pty, ...).
@@ -134,27 +190,35 @@ impl HilVehicle {
         ))
     }
 
-    /// Starts QEMU (`$SMH_QEMU` or `qemu-system-arm`) with `image` and connects to its UART0
-    /// through a TCP chardev with `nodelay` (the fastest link, see the module docs).
-    pub fn qemu(image: &Path) -> Result<Self, String> {
-        Self::qemu_with(image, QemuLink::Tcp)
+    /// Starts QEMU (`$SMH_QEMU` or `qemu-system-arm`) as `board` with `image` and connects to
+    /// its first serial port (UART0, USART1) through a TCP chardev with `nodelay` (the fastest
+    /// link, see the module docs).
+    pub fn qemu(board: HilBoard, image: &Path) -> Result<Self, String> {
+        Self::qemu_with(board, image, QemuLink::Tcp)
     }
 
     /// [`HilVehicle::qemu`] with a choice of link.
-    pub fn qemu_with(image: &Path, link: QemuLink) -> Result<Self, String> {
+    pub fn qemu_with(board: HilBoard, image: &Path, link: QemuLink) -> Result<Self, String> {
         match link {
-            QemuLink::Tcp => Self::qemu_tcp(image),
-            QemuLink::Pty => Self::qemu_pty(image),
+            QemuLink::Tcp => Self::qemu_tcp(board, image),
+            QemuLink::Pty => Self::qemu_pty(board, image),
         }
     }
 
-    fn qemu_command(image: &Path) -> (String, std::process::Command) {
+    fn qemu_command(board: HilBoard, image: &Path) -> (String, std::process::Command) {
         let qemu_bin = std::env::var("SMH_QEMU").unwrap_or_else(|_| "qemu-system-arm".into());
         let mut cmd = std::process::Command::new(&qemu_bin);
-        cmd.args(["-M", "mps2-an386", "-nographic", "-monitor", "none"])
-            .args(["-icount", "shift=0", "-kernel"])
-            .arg(image)
-            .stdin(Stdio::null());
+        cmd.args([
+            "-M",
+            board.machine(),
+            "-display",
+            "none",
+            "-monitor",
+            "none",
+        ])
+        .args(["-icount", "shift=0", "-kernel"])
+        .arg(image)
+        .stdin(Stdio::null());
         // QEMU dies with the bridge even when the bridge cannot run its destructors (SIGKILL):
         // an orphaned emulator keeps a core busy forever.
         #[cfg(target_os = "linux")]
@@ -182,7 +246,7 @@ impl HilVehicle {
 
     /// UART0 on a pseudo-terminal (`-serial pty`), opened with `serialport`: the real serial
     /// path of [`HilVehicle::serial`].
-    fn qemu_pty(image: &Path) -> Result<Self, String> {
+    fn qemu_pty(board: HilBoard, image: &Path) -> Result<Self, String> {
         use std::io::BufRead;
         if !image.is_file() {
             return Err(format!(
@@ -190,7 +254,7 @@ impl HilVehicle {
                 image.display()
             ));
         }
-        let (qemu_bin, mut cmd) = Self::qemu_command(image);
+        let (qemu_bin, mut cmd) = Self::qemu_command(board, image);
         let mut child = cmd
             .args(["-serial", "pty"])
             .stdout(Stdio::piped())
@@ -249,7 +313,8 @@ impl HilVehicle {
         match Self::serial(&path, 115_200) {
             Ok(mut v) => {
                 v.qemu = Some(child);
-                v.what = format!("QEMU ({}) on {path}", image.display());
+                v.what = format!("QEMU {} ({}) on {path}", board.name(), image.display());
+                v.await_boot()?;
                 Ok(v)
             }
             Err(e) => {
@@ -260,7 +325,7 @@ impl HilVehicle {
         }
     }
 
-    fn qemu_tcp(image: &Path) -> Result<Self, String> {
+    fn qemu_tcp(board: HilBoard, image: &Path) -> Result<Self, String> {
         if !image.is_file() {
             return Err(format!(
                 "firmware image {} not found (build it with tools/build-board.sh)",
@@ -270,7 +335,7 @@ impl HilVehicle {
         let listener =
             TcpListener::bind("127.0.0.1:0").map_err(|e| format!("HIL listener: {e}"))?;
         let port = listener.local_addr().map_err(|e| e.to_string())?.port();
-        let (qemu_bin, mut cmd) = Self::qemu_command(image);
+        let (qemu_bin, mut cmd) = Self::qemu_command(board, image);
         let mut child = cmd
             .arg("-chardev")
             .arg(format!(
@@ -310,31 +375,49 @@ impl HilVehicle {
         stream
             .set_read_timeout(Some(Duration::from_millis(5)))
             .map_err(|e| e.to_string())?;
-        Ok(Self::with_port(
+        let mut v = Self::with_port(
             Box::new(stream),
             Some(child),
-            format!("QEMU ({})", image.display()),
-        ))
+            format!("QEMU {} ({})", board.name(), image.display()),
+        );
+        v.await_boot()?;
+        Ok(v)
     }
 
-    /// The image of this source tree (for `sim-bridge hil --qemu` without an IMAGE): the
-    /// repository this crate was built from, [`IMAGE_PATH`].
-    pub fn built_image() -> PathBuf {
-        Self::default_image(&Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+    /// Waits for the emulated board's first frame (its boot figures). QEMU drops what reaches
+    /// a UART before the firmware has enabled its receiver, so nothing is sent before.
+    fn await_boot(&mut self) -> Result<(), String> {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while self.rx.is_empty() {
+            if !self.fill()? || Instant::now() > deadline {
+                let c = self.cause();
+                return Err(format!(
+                    "{}: no frame from the board within 20 s{c}",
+                    self.what
+                ));
+            }
+        }
+        Ok(())
     }
 
-    /// The image in `repo`'s target folder (see [`IMAGE_PATH`]).
-    pub fn default_image(repo: &Path) -> PathBuf {
-        repo.join(IMAGE_PATH)
+    /// The board's image of this source tree (for `sim-bridge hil --qemu` without an IMAGE):
+    /// in the repository this crate was built from, [`HilBoard::image_path`].
+    pub fn built_image(board: HilBoard) -> PathBuf {
+        Self::default_image(board, &Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+    }
+
+    /// The board's image in `repo`'s target folder (see [`HilBoard::image_path`]).
+    pub fn default_image(board: HilBoard, repo: &Path) -> PathBuf {
+        repo.join(board.image_path())
     }
 
     fn with_port(port: Box<dyn Port>, qemu: Option<Child>, what: String) -> Self {
         HilVehicle {
-            port,
+            reader: MavlinkReader::new(port),
             qemu,
             what,
             encoder: Encoder::new(BRIDGE_SYS, BRIDGE_COMP),
-            rx: Vec::with_capacity(4096),
+            rx: VecDeque::new(),
             out: VecDeque::new(),
             reply_timeout: std::env::var("SMH_HIL_REPLY_TIMEOUT_MS")
                 .ok()
@@ -345,6 +428,9 @@ impl HilVehicle {
             status_texts: Vec::new(),
             round_trips: 0,
             round_trip_time: Duration::ZERO,
+            frames_in: 0,
+            sequence_gaps: 0,
+            last_seq: BTreeMap::new(),
             stale_replies: 0,
             last_stale_ms: None,
             source: StateSource::Truth,
@@ -413,32 +499,63 @@ impl HilVehicle {
     }
 
     fn write(&mut self, bytes: &[u8]) -> Result<(), String> {
-        self.port
-            .write_all(bytes)
-            .and_then(|_| self.port.flush())
+        let port = self.reader.get_mut();
+        port.write_all(bytes)
+            .and_then(|_| port.flush())
             .map_err(|e| format!("{}: write: {e}", self.what))
     }
 
-    /// Reads what is there (waiting at most the port's short timeout); false on end of stream.
+    /// Reads the next whole frame, waiting at most the port's short timeout; false on end of
+    /// stream.
     fn fill(&mut self) -> Result<bool, String> {
-        let mut buf = [0u8; 2048];
-        match self.port.read(&mut buf) {
-            Ok(0) => Ok(false),
-            Ok(n) => {
-                self.rx.extend_from_slice(&buf[..n]);
+        match self.reader.read_any_raw_message::<MavMessage>() {
+            Ok(MAVLinkMessageRaw::V2(m)) => {
+                self.rx.push_back(m.raw_bytes().to_vec());
                 Ok(true)
             }
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Ok(true),
-            Err(e) if e.kind() == ErrorKind::Interrupted => Ok(true),
-            Err(e) => Err(format!("{}: read: {e}", self.what)),
+            // The board speaks MAVLink 2 only; a MAVLink 1 frame is line noise that passed a
+            // CRC: not forwarded.
+            Ok(MAVLinkMessageRaw::V1(_)) => Ok(true),
+            Err(MessageReadError::Io(e)) => match e.kind() {
+                ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted => Ok(true),
+                ErrorKind::UnexpectedEof => Ok(false),
+                _ => Err(format!("{}: read: {e}", self.what)),
+            },
+            // Not produced for raw frames (nothing is decoded); skip it if it ever is.
+            Err(MessageReadError::Parse(_)) => Ok(true),
         }
+    }
+
+    /// Counts the frames each (system, component) of the board sent that its sequence numbers
+    /// say never arrived: what a client counting losses sees (0 on a clean line).
+    fn count_sequence(&mut self, frame: &[u8]) {
+        let (seq, key) = (frame[4], (frame[5], frame[6]));
+        if let Some(last) = self.last_seq.insert(key, seq) {
+            self.sequence_gaps += u64::from(seq.wrapping_sub(last).wrapping_sub(1));
+        }
+        self.frames_in += 1;
+    }
+
+    /// Reads and sorts what the board sends for `wait` of wall time without sending it
+    /// anything (a lost HIL link, seen from the board).
+    pub fn listen(&mut self, wait: Duration) -> Result<(), String> {
+        let until = Instant::now() + wait;
+        while Instant::now() < until {
+            if !self.fill()? {
+                let c = self.cause();
+                return Err(format!("{}: serial link closed{c}", self.what));
+            }
+            self.sort_frames(u32::MAX);
+        }
+        Ok(())
     }
 
     /// Takes the complete frames out of `rx`; returns the HIL reply among them, if any.
     fn sort_frames(&mut self, want_ms: u32) -> Option<SMH_ACTUATORS_DATA> {
         let mut reply = None;
-        while let Some(frame) = take_frame(&mut self.rx) {
+        while let Some(frame) = self.rx.pop_front() {
             let id = frame_id(&frame);
+            self.count_sequence(&frame);
             if id == SMH_ACTUATORS_DATA::ID {
                 if let Some(a) = decode::<SMH_ACTUATORS_DATA>(&frame) {
                     if a.limits.contains(SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY) {
@@ -448,8 +565,9 @@ impl HilVehicle {
                             self.stale_replies += 1;
                             self.last_stale_ms = Some(a.time_boot_ms);
                         }
-                        // A reply is link-local: not forwarded.
-                        continue;
+                        // Forwarded like every frame of the board: it is the tick's output,
+                        // and holding it back would leave a gap in the board's sequence
+                        // numbers that a client would count as a lost frame.
                     }
                 }
             } else if id == NAMED_VALUE_INT_DATA::ID {
@@ -515,12 +633,10 @@ impl Vehicle for HilVehicle {
                 let c = self.cause();
                 return Err(format!(
                     "{}: no SMH_ACTUATORS reply to the state at t = {:.2} s within {} ms{c} \
-                     ({} bytes pending: {:02x?}; stale replies {}, last for {:?} ms)",
+                     (stale replies {}, last for {:?} ms)",
                     self.what,
                     now_us as f64 * 1e-6,
                     self.reply_timeout.as_millis(),
-                    self.rx.len(),
-                    &self.rx[..self.rx.len().min(24)],
                     self.stale_replies,
                     self.last_stale_ms
                 ));
@@ -679,76 +795,86 @@ fn decode<M: MessageData>(f: &[u8]) -> Option<M> {
     M::deser(MavlinkVersion::V2, &payload[..M::ENCODED_LEN.max(len)]).ok()
 }
 
-/// Cuts the first complete, CRC-checked MAVLink 2 frame off the front of `buf`, skipping
-/// garbage and frames that fail the check (resynchronising one byte after a false start).
-fn take_frame(buf: &mut Vec<u8>) -> Option<Vec<u8>> {
-    loop {
-        let start = buf.iter().position(|&b| b == 0xFD);
-        match start {
-            None => {
-                buf.clear();
-                return None;
-            }
-            Some(s) if s > 0 => {
-                buf.drain(..s);
-            }
-            _ => {}
-        }
-        if buf.len() < 10 {
-            return None;
-        }
-        let len = buf[1] as usize;
-        let signed = buf[2] & 1 != 0;
-        let total = 10 + len + 2 + if signed { 13 } else { 0 };
-        if buf.len() < total {
-            return None;
-        }
-        let id = frame_id(buf);
-        let crc_ok = {
-            let extra = MavMessage::extra_crc(id);
-            let crc = smh_dialect::calculate_crc(&buf[1..10 + len], extra);
-            crc.to_le_bytes() == [buf[10 + len], buf[11 + len]]
-        };
-        if crc_ok {
-            return Some(buf.drain(..total).collect());
-        }
-        buf.drain(..1);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use smh_dialect::{write_v2_msg, MavHeader};
 
-    fn frame_bytes(msg: &MavMessage) -> Vec<u8> {
+    fn frame_bytes(msg: &MavMessage, sequence: u8) -> Vec<u8> {
         let mut w = Vec::new();
-        write_v2_msg(&mut w, MavHeader::default(), msg).unwrap();
+        let header = MavHeader {
+            sequence,
+            ..Default::default()
+        };
+        write_v2_msg(&mut w, header, msg).unwrap();
         w
     }
 
+    /// A port that hands out its bytes a few at a time, then times out.
+    struct Chunked {
+        data: VecDeque<u8>,
+        chunk: usize,
+    }
+
+    impl Read for Chunked {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.chunk.min(buf.len()).min(self.data.len());
+            if n == 0 {
+                return Err(ErrorKind::TimedOut.into());
+            }
+            for b in buf.iter_mut().take(n) {
+                *b = self.data.pop_front().unwrap();
+            }
+            Ok(n)
+        }
+    }
+
+    impl Write for Chunked {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
     #[test]
-    fn frames_are_cut_whole_after_garbage_false_starts_and_split_reads() {
-        let hb = frame_bytes(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+    fn frames_are_cut_whole_after_garbage_false_starts_corrupt_frames_and_split_reads() {
+        let hb = frame_bytes(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), 7);
+        let mut corrupt = frame_bytes(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), 8);
+        corrupt[12] ^= 0x40;
         let mut stream = vec![0x00, 0xFD, 0x03, 0x55];
         stream.extend_from_slice(&hb);
+        stream.extend_from_slice(&corrupt);
         stream.extend_from_slice(&hb);
-        let mut buf = Vec::new();
-        let mut got = Vec::new();
-        for chunk in stream.chunks(5) {
-            buf.extend_from_slice(chunk);
-            while let Some(f) = take_frame(&mut buf) {
-                got.push(f);
-            }
+        let port = Chunked {
+            data: stream.into(),
+            chunk: 5,
+        };
+        let mut v = HilVehicle::with_port(Box::new(port), None, "test".into());
+        for _ in 0..64 {
+            v.fill().unwrap();
         }
+        let got: Vec<_> = v.rx.iter().cloned().collect();
         assert_eq!(got, vec![hb.clone(), hb]);
     }
 
     #[test]
     fn a_missing_image_is_an_error_naming_it() {
-        let e = HilVehicle::qemu(Path::new("no/such/image"))
+        let e = HilVehicle::qemu(HilBoard::Stm32f405, Path::new("no/such/image"))
             .err()
             .expect("error");
         assert!(e.contains("no/such/image"), "{e}");
+    }
+
+    #[test]
+    fn boards_have_their_machine_and_image() {
+        assert_eq!(HilBoard::default(), HilBoard::Mps2An386);
+        assert_eq!(HilBoard::Stm32f405.machine(), "netduinoplus2");
+        assert!(HilBoard::Stm32f405
+            .image_path()
+            .ends_with("release/smh-board-stm32f405"));
+        assert_eq!(HilBoard::from_name("mps2-an386"), Some(HilBoard::Mps2An386));
+        assert_eq!(HilBoard::from_name("f405"), None);
     }
 }

@@ -128,9 +128,13 @@ struct HilArgs {
     /// Baud rate of --serial.
     #[arg(long, default_value_t = 921_600, requires = "serial")]
     baud: u32,
-    /// Start QEMU (mps2-an386) with this image [default: the image tools/build-board.sh builds].
+    /// Start QEMU with this image [default: the --board's image tools/build-board.sh builds].
     #[arg(long, value_name = "IMAGE", num_args = 0..=1)]
     qemu: Option<Option<PathBuf>>,
+    /// The board QEMU emulates (mps2-an386: QEMU mps2-an386; stm32f405: QEMU netduinoplus2)
+    /// [default: mps2-an386].
+    #[arg(long, value_enum)]
+    board: Option<sim_bridge::hil::HilBoard>,
     /// Wall-clock limit for the firmware's answer to one lockstep tick [ms].
     #[arg(long, value_name = "MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     reply_timeout: u64,
@@ -239,6 +243,9 @@ fn run_sitl(args: SitlArgs) -> ExitCode {
 }
 
 fn run_hil(args: HilArgs) -> ExitCode {
+    if args.board.is_some() && args.qemu.is_none() {
+        return usage_error("--board picks the board QEMU emulates: it needs --qemu");
+    }
     let target = match (&args.serial, &args.qemu) {
         (Some(path), _) => HilTarget::Serial {
             path: path.clone(),
@@ -246,6 +253,7 @@ fn run_hil(args: HilArgs) -> ExitCode {
         },
         (None, Some(image)) => HilTarget::Qemu {
             image: image.clone(),
+            board: args.board.unwrap_or_default(),
         },
         (None, None) => return usage_error("hil needs --serial PATH or --qemu [IMAGE]"),
     };

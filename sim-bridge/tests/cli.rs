@@ -228,3 +228,18 @@ fn mission_report_refuses_a_bad_radius_naming_it() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--acceptance-radius"));
 }
+
+#[test]
+fn hil_names_a_bad_board_and_refuses_board_without_qemu() {
+    let out = sim(&["hil", "--qemu", "--board", "f405"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--board") && err.contains("f405") && err.contains("stm32f405"),
+        "{err}"
+    );
+    let out = sim(&["hil", "--serial", "/dev/null", "--board", "stm32f405"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--qemu"), "{err}");
+}

@@ -1,18 +1,20 @@
-//! Hardware in the loop under QEMU: the Cortex-M4F image (firmware/board) flies the same
-//! MAVLink-driven helix as the in-process node, over its emulated UART in lockstep.
+//! Hardware in the loop under QEMU: each board image (firmware/boards: the mps2-an386 and the
+//! STM32F405 under netduinoplus2) flies the same MAVLink-driven helix as the in-process node,
+//! over its emulated UART in lockstep. Every flight test runs once per board (`per_board!`).
 //!
-//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target: the test builds the image
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target: the test builds the images
 //! itself (tools/build-board.sh does the same) and FAILS when either is missing.
 
 use sim_bridge::closed_loop::StateSource;
 use sim_bridge::harness::{fly_helix, fly_helix_with};
-use sim_bridge::hil::{HilVehicle, InProcess};
+use sim_bridge::hil::{HilBoard, HilVehicle, InProcess};
 use sim_bridge::sensors::SensorProfile;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Mutex, MutexGuard};
 use std::time::Duration;
 
 /// One QEMU flight at a time (the machine may have two cores), with a reply timeout that
@@ -27,14 +29,15 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Builds an image (a no-op when it is up to date); panics when the build fails.
-fn build(features: &[&str], target_dir: &str) -> Result<PathBuf, String> {
+/// Builds a board's image (a no-op when it is up to date).
+fn build(board: HilBoard, features: &[&str], target_dir: &str) -> Result<PathBuf, String> {
     let repo = repo();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let mut cmd = Command::new(cargo);
     cmd.current_dir(&repo)
         .args(["build", "--release", "--target", "thumbv7em-none-eabihf"])
-        .args(["--manifest-path", "firmware/board/Cargo.toml"])
+        .args(["--manifest-path", "firmware/boards/Cargo.toml"])
+        .args(["-p", &format!("smh-board-{}", board.name())])
         .args(["--target-dir", target_dir])
         // The outer cargo's settings must not leak into the cross build.
         .env_remove("RUSTFLAGS")
@@ -47,12 +50,14 @@ fn build(features: &[&str], target_dir: &str) -> Result<PathBuf, String> {
     let status = cmd.status().map_err(|e| format!("running cargo: {e}"))?;
     if !status.success() {
         return Err(format!(
-            "building the board image failed ({status}); needs `rustup target add thumbv7em-none-eabihf`"
+            "building the {} image failed ({status}); needs `rustup target add thumbv7em-none-eabihf`",
+            board.name()
         ));
     }
-    let img = repo
-        .join(target_dir)
-        .join("thumbv7em-none-eabihf/release/smh-board");
+    let img = repo.join(target_dir).join(format!(
+        "thumbv7em-none-eabihf/release/smh-board-{}",
+        board.name()
+    ));
     if img.is_file() {
         Ok(img)
     } else {
@@ -60,23 +65,57 @@ fn build(features: &[&str], target_dir: &str) -> Result<PathBuf, String> {
     }
 }
 
-/// The image the HIL flights use (built once per test binary).
-fn image() -> PathBuf {
-    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    BUILT
-        .get_or_init(|| build(&[], "target/board"))
+/// The image the HIL flights use (built once per board and test binary).
+fn image(board: HilBoard) -> PathBuf {
+    static BUILT: Mutex<BTreeMap<&'static str, Result<PathBuf, String>>> =
+        Mutex::new(BTreeMap::new());
+    let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
+    built
+        .entry(board.name())
+        .or_insert_with(|| build(board, &[], "target/board"))
         .clone()
         .unwrap_or_else(|e| panic!("{e}"))
 }
 
-#[test]
-fn helix_in_hil_under_qemu_tracks_within_5_percent_of_sitl_and_the_board_meets_its_budgets() {
+fn qemu(board: HilBoard) -> HilVehicle {
+    let mut hil = HilVehicle::qemu(board, &image(board)).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    hil
+}
+
+/// One `#[test]` per board for a flight test `fn(HilBoard)`.
+macro_rules! per_board {
+    ($($test:ident),* $(,)?) => {
+        $(
+            mod $test {
+                #[test]
+                fn mps2_an386() {
+                    super::$test(sim_bridge::hil::HilBoard::Mps2An386)
+                }
+                #[test]
+                fn stm32f405() {
+                    super::$test(sim_bridge::hil::HilBoard::Stm32f405)
+                }
+            }
+        )*
+    };
+}
+
+per_board!(
+    helix_tracks_within_5_percent_of_sitl_and_the_board_meets_its_budgets,
+    on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl,
+    a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe,
+    the_serial_path_through_a_qemu_pty_flies_the_same_flight,
+    a_udp_client_arms_the_board_through_the_sitl_session_loop,
+    a_mission_flown_on_the_board_matches_sitl,
+);
+
+fn helix_tracks_within_5_percent_of_sitl_and_the_board_meets_its_budgets(board: HilBoard) {
     let _one = serial_test();
     let segment = 20.0;
     let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
     let s = fly_helix(&mut sitl, segment).expect("SITL flight");
-    let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
-    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    let mut hil = qemu(board);
     let h = fly_helix(&mut hil, segment).unwrap_or_else(|e| panic!("HIL flight: {e}"));
     eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
     eprintln!(
@@ -104,10 +143,20 @@ fn helix_in_hil_under_qemu_tracks_within_5_percent_of_sitl_and_the_board_meets_i
     );
     assert!(fig("NODE_INS") > fig("CTL_INS") / 2, "{:?}", hil.figures);
     assert!(fig("STACK_HW") > 0 && fig("STACK_HW") < fig("STACK_SZ"));
+    // One sequence stream per component: every frame the board sent is in its sequence (the
+    // board's figures, its replies and the node's telemetry share the node's encoder).
+    assert!(
+        hil.frames_in > 2 * h.ticks as u64,
+        "{} frames",
+        hil.frames_in
+    );
+    assert_eq!(
+        hil.sequence_gaps, 0,
+        "frames missing from the board's sequence"
+    );
 }
 
-#[test]
-fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl() {
+fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl(board: HilBoard) {
     let _one = serial_test();
     let segment = 10.0;
     let sensors = Some((SensorProfile::mocap(), 1));
@@ -118,8 +167,7 @@ fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl() {
         StateSource::Estimated,
     );
     let s = fly_helix_with(&mut sitl, segment, sensors.clone()).expect("SITL flight");
-    let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
-    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    let mut hil = qemu(board);
     hil.set_state_source(StateSource::Estimated, GeoOrigin::default());
     let h = fly_helix_with(&mut hil, segment, sensors).unwrap_or_else(|e| panic!("HIL: {e}"));
     eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
@@ -142,22 +190,24 @@ fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl() {
 
 #[test]
 fn qemu_that_cannot_start_is_an_error_not_a_pass() {
-    let e = HilVehicle::qemu(Path::new("target/no-such-image"))
+    let e = HilVehicle::qemu(HilBoard::Stm32f405, Path::new("target/no-such-image"))
         .err()
         .expect("must fail");
     assert!(e.contains("no-such-image"), "{e}");
 }
 
-#[test]
-fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
+fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe(board: HilBoard) {
     let _one = serial_test();
     // The panic-test image panics on its 300th lockstep tick (in the climb).
-    let img = build(&["panic-test"], "target/board-panic").unwrap_or_else(|e| panic!("{e}"));
-    let mut hil = HilVehicle::qemu(&img).unwrap_or_else(|e| panic!("{e}"));
+    let img = build(board, &["panic-test"], "target/board-panic").unwrap_or_else(|e| panic!("{e}"));
+    let mut hil = HilVehicle::qemu(board, &img).unwrap_or_else(|e| panic!("{e}"));
     hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
     let e = fly_helix(&mut hil, 20.0).expect_err("the board panics");
     assert!(e.contains("panicked") && e.contains("PANIC"), "{e}");
-    assert!(e.contains("main.rs:"), "names the place: {e}");
+    assert!(
+        e.contains("lib.rs:"),
+        "names the place (the bsp's loop): {e}"
+    );
     // It keeps answering in lockstep, with the safe outputs: masses centred, rotor cut.
     let s = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, 1.0), 0.0);
     let input = sim_bridge::closed_loop::VehicleInput::of_state(10_000_000, s);
@@ -174,14 +224,14 @@ fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe() {
     );
 }
 
-#[test]
-fn the_serial_path_through_a_qemu_pty_flies_the_same_flight() {
+fn the_serial_path_through_a_qemu_pty_flies_the_same_flight(board: HilBoard) {
     use sim_bridge::hil::QemuLink;
     let _one = serial_test();
     let segment = 3.0;
     let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
     let s = fly_helix(&mut sitl, segment).expect("SITL flight");
-    let mut hil = HilVehicle::qemu_with(&image(), QemuLink::Pty).unwrap_or_else(|e| panic!("{e}"));
+    let mut hil = HilVehicle::qemu_with(board, &image(board), QemuLink::Pty)
+        .unwrap_or_else(|e| panic!("{e}"));
     hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
     let h = fly_helix(&mut hil, segment).unwrap_or_else(|e| panic!("HIL flight over the pty: {e}"));
     eprintln!(
@@ -203,10 +253,10 @@ fn the_serial_path_through_a_qemu_pty_flies_the_same_flight() {
 #[test]
 fn a_missing_qemu_is_an_error_naming_the_package() {
     let _one = serial_test();
-    let img = image();
+    let img = image(HilBoard::Mps2An386);
     // Only this test touches SMH_QEMU, under the lock every QEMU test takes.
     std::env::set_var("SMH_QEMU", "no-such-qemu-system-arm");
-    let r = HilVehicle::qemu(&img);
+    let r = HilVehicle::qemu(HilBoard::Mps2An386, &img);
     std::env::remove_var("SMH_QEMU");
     let e = r.err().expect("must fail without QEMU");
     assert!(
@@ -217,8 +267,7 @@ fn a_missing_qemu_is_an_error_naming_the_package() {
 
 /// The SITL session loop with the HIL vehicle: a UDP client sees the board's HEARTBEAT and
 /// arms it through the bridge, exactly as against SITL.
-#[test]
-fn a_udp_client_arms_the_board_through_the_sitl_session_loop() {
+fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
     use sim_bridge::scenario::PlantKind;
     use sim_bridge::sitl::links::LinkSpec;
     use sim_bridge::sitl::pacing::Speed;
@@ -255,10 +304,10 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop() {
         sensor_seed: 1,
     };
     let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let img = image();
+    let img = image(board);
     let stop2 = stop.clone();
     let bridge = std::thread::spawn(move || {
-        let mut hil = HilVehicle::qemu(&img).unwrap_or_else(|e| panic!("{e}"));
+        let mut hil = HilVehicle::qemu(board, &img).unwrap_or_else(|e| panic!("{e}"));
         hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
         session::run(&opts, &mut hil, &stop2)
     });
@@ -316,8 +365,7 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop() {
     assert!(report.ticks > 0 && report.datagrams_in > 0 && report.datagrams_out > 0);
 }
 
-#[test]
-fn a_mission_flown_on_the_board_matches_sitl() {
+fn a_mission_flown_on_the_board_matches_sitl(board: HilBoard) {
     use sim_bridge::mission_report::{fly_mission, FlyMode, MissionKind};
     use sim_bridge::scenario::PlantKind;
     let _one = serial_test();
@@ -331,8 +379,7 @@ fn a_mission_flown_on_the_board_matches_sitl() {
         None,
     )
     .expect("SITL mission");
-    let mut hil = HilVehicle::qemu(&image()).unwrap_or_else(|e| panic!("{e}"));
-    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    let mut hil = qemu(board);
     let h = fly_mission(
         &mut hil,
         MissionKind::Zigzag,
@@ -360,4 +407,119 @@ fn a_mission_flown_on_the_board_matches_sitl() {
             "closest approach HIL {a} vs SITL {b}"
         );
     }
+}
+
+/// The STM32F405 image's own hardware: the PWM outputs (TIM3, read back from its registers)
+/// are safe at boot (rotors at the disarmed pulse, servos centred), follow the mixer in
+/// flight, and go safe again when the HIL link goes silent; the IMU probe on SPI1 finds no
+/// chip under QEMU and says so; the records live in RAM under QEMU.
+#[test]
+fn the_stm32f405_outputs_are_safe_at_boot_follow_the_flight_and_go_safe_on_link_loss() {
+    let _one = serial_test();
+    let mut hil = qemu(HilBoard::Stm32f405);
+    let safe = [1000, 1000, 1500, 1500];
+    let pulses = |hil: &HilVehicle| -> Vec<i32> {
+        (1..=4)
+            .map(|i| *hil.figures.get(&format!("PWM{i}")).unwrap_or(&-1))
+            .collect()
+    };
+    hil.listen(Duration::from_millis(500)).expect("boot frames");
+    assert_eq!(pulses(&hil), safe, "at boot: {:?}", hil.figures);
+    assert_eq!(hil.figures.get("QEMU"), Some(&1));
+    assert_eq!(hil.figures.get("IMU_ID"), Some(&0), "{:?}", hil.figures);
+    assert!(
+        hil.status_texts.iter().any(|t| t.contains("WHO_AM_I")),
+        "the IMU fault is reported: {:?}",
+        hil.status_texts
+    );
+    assert!(
+        hil.status_texts
+            .iter()
+            .any(|t| t.starts_with("Records: RAM")),
+        "{:?}",
+        hil.status_texts
+    );
+    fly_helix(&mut hil, 5.0).unwrap_or_else(|e| panic!("HIL flight: {e}"));
+    let flying = pulses(&hil);
+    eprintln!("in flight: {flying:?}");
+    // Hovering rotors near 54 % throttle (1540 us at the defaults), the servos near the centre.
+    for (ch, &p) in flying.iter().enumerate().take(2) {
+        assert!((1_300..=1_800).contains(&p), "rotor ch{} at {p} us", ch + 1);
+    }
+    for (ch, &p) in flying.iter().enumerate().skip(2) {
+        assert!((1_000..=2_000).contains(&p), "servo ch{} at {p} us", ch + 1);
+    }
+    hil.listen(Duration::from_millis(1_500))
+        .expect("link-loss frames");
+    assert!(
+        hil.status_texts
+            .iter()
+            .any(|t| t.contains("HIL state lost")),
+        "{:?}",
+        hil.status_texts
+    );
+    assert_eq!(pulses(&hil), safe, "after link loss");
+    assert_eq!(hil.sequence_gaps, 0);
+}
+
+/// The STM32F405 image keeps its records through the storage trait (RAM under QEMU, flash on
+/// silicon): a parameter changed over MAVLink while disarmed is written within the 1 s check.
+#[test]
+fn the_stm32f405_saves_a_changed_parameter_to_its_records() {
+    use sim_bridge::closed_loop::VehicleInput;
+    use sim_bridge::hil::Vehicle;
+    use smh_dialect::smh::*;
+    use smh_dialect::{write_v2_msg, MavHeader};
+    let _one = serial_test();
+    let mut hil = qemu(HilBoard::Stm32f405);
+    let rest = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::zeros(), 0.0);
+    let tick_until = |hil: &mut HilVehicle, from: u64, to: u64| {
+        for k in from..to {
+            Vehicle::tick(hil, &VehicleInput::of_state(k * 10_000, rest)).expect("tick");
+        }
+    };
+    tick_until(&mut hil, 0, 210);
+    assert_eq!(
+        hil.figures.get("REC_SAVES"),
+        Some(&0),
+        "defaults are not written"
+    );
+    let mut id = [0u8; 16];
+    id[..15].copy_from_slice(b"MIS_TAKEOFF_ALT");
+    let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 3.5,
+        target_system: 1,
+        target_component: 1,
+        param_id: id.into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    });
+    let mut wire = Vec::new();
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    write_v2_msg(&mut wire, header, &set).unwrap();
+    Vehicle::receive(&mut hil, 0, &wire, 2_100_000);
+    tick_until(&mut hil, 210, 410);
+    let mut out = vec![0u8; 1 << 16];
+    let n = Vehicle::transmit(&mut hil, &mut out);
+    let mut r = smh_dialect::MavlinkReader::new(&out[..n]);
+    let mut echoed = None;
+    while let Ok((_, m)) = r.read_message::<MavMessage>(smh_dialect::MavlinkVersion::V2) {
+        if let MavMessage::PARAM_VALUE(p) = m {
+            echoed = Some(p.param_value);
+        }
+    }
+    eprintln!(
+        "board figures {:?}; texts {:?}",
+        hil.figures, hil.status_texts
+    );
+    assert_eq!(echoed, Some(3.5), "PARAM_VALUE echo of the PARAM_SET");
+    assert_eq!(
+        hil.figures.get("REC_SAVES"),
+        Some(&1),
+        "the parameters record"
+    );
+    assert_eq!(hil.figures.get("REC_ERRS"), Some(&0));
 }

@@ -314,9 +314,13 @@ class Sitl:
         self.api_url = f"udpin:127.0.0.1:{self.api_port}"
         self.gcs_url = f"udpin:127.0.0.1:{self.gcs_port}"
         self.api_mavsdk_url = f"udpin://127.0.0.1:{self.api_port}"
-        # $SMH_VEHICLE=hil runs the same tests against the Cortex-M4F image under QEMU
+        # $SMH_VEHICLE=hil runs the same tests against a Cortex-M4F image under QEMU
         # (`sim-bridge hil --qemu`): every SITL client must work unchanged against HIL.
-        mode = ["hil", "--qemu", "--reply-timeout", "5000"] if os.environ.get("SMH_VEHICLE") == "hil" else ["sitl"]
+        # $SMH_BOARD picks the board (mps2-an386, the default, or stm32f405).
+        mode = ["sitl"]
+        if os.environ.get("SMH_VEHICLE") == "hil":
+            mode = ["hil", "--qemu", "--board", os.environ.get("SMH_BOARD", "mps2-an386"),
+                    "--reply-timeout", "5000"]
         # $SMH_STATE=truth|estimated overrides the vehicle's state source (default: estimated).
         if os.environ.get("SMH_STATE"):
             mode += ["--state", os.environ["SMH_STATE"]]

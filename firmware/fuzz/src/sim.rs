@@ -201,7 +201,7 @@ impl<const Q: usize> Sim<Q> {
         out
     }
 
-    /// The board's lockstep loop (firmware/board/src/main.rs): a tick at the time of the
+    /// The board's lockstep loop (firmware/boards/bsp/src/lib.rs): a tick at the time of the
     /// latest SMH_HIL_STATE (on its state) or of the HIL_SENSOR that ended a tick (on the
     /// estimate), then the HIL reply. Both times come off the wire.
     pub fn hil_step(&mut self) {

@@ -140,6 +140,7 @@ impl Node {
 
 impl<const Q: usize> Node<Q> {
     /// [`Node::new`] with an outgoing queue of `Q` frames (1..=255).
+    #[inline(never)]
     pub fn with_queue(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
         let sysid = if sysid == 0 || sysid == 255 { 1 } else { sysid };
         Node {
@@ -383,9 +384,15 @@ impl<const Q: usize> Node<Q> {
 
     /// STATUSTEXT with `text` cut to 50 bytes.
     pub(crate) fn status_text(&mut self, severity: MavSeverity, text: &str) {
+        self.send_status_text(severity, text.as_bytes());
+    }
+
+    /// Queues a STATUSTEXT of the host's own (a board's report), `text` cut to 50 bytes, on
+    /// the node's one sequence stream: a board sends nothing through an encoder of its own.
+    pub fn send_status_text(&mut self, severity: MavSeverity, text: &[u8]) {
         let mut buf = [0u8; 50];
         let n = text.len().min(50);
-        buf[..n].copy_from_slice(&text.as_bytes()[..n]);
+        buf[..n].copy_from_slice(&text[..n]);
         let msg = STATUSTEXT_DATA {
             severity,
             text: buf.into(),
@@ -393,6 +400,26 @@ impl<const Q: usize> Node<Q> {
             chunk_seq: 0,
         };
         self.push(&msg);
+    }
+
+    /// Queues a NAMED_VALUE_INT (a board's figure: `name` cut to 10 bytes, `value`
+    /// saturated to i32) stamped with the node's time, on the node's sequence stream.
+    pub fn send_named_value_int(&mut self, name: &[u8], value: u64) {
+        let mut n = [0u8; 10];
+        let k = name.len().min(10);
+        n[..k].copy_from_slice(&name[..k]);
+        let msg = NAMED_VALUE_INT_DATA {
+            time_boot_ms: self.time_boot_ms(),
+            name: n.into(),
+            value: value.min(i32::MAX as u64) as i32,
+        };
+        self.push(&msg);
+    }
+
+    /// Sequence number of the node's next frame: a panic handler that can no longer reach the
+    /// node continues the stream from here rather than starting a second one.
+    pub fn next_sequence(&self) -> u8 {
+        self.encoder.seq
     }
 
     fn report_event(&mut self, e: &FlightEvent) {
