@@ -44,6 +44,7 @@ pub fn check_settings(sim: &Sim) {
         s.controller.gains
     );
     assert!(s.flight.validate(), "flight parameters {:?}", s.flight);
+    assert!(s.outputs.validate(), "output parameters {:?}", s.outputs);
     assert_eq!(
         sim.node.flight().params(),
         &s.flight,
