@@ -326,30 +326,68 @@ impl HilVehicle {
     }
 
     fn qemu_tcp(board: HilBoard, image: &Path) -> Result<Self, String> {
+        Self::qemu_tcp_links(board, image, false).map(|(v, _)| v)
+    }
+
+    /// [`HilVehicle::qemu`], with the board's second serial port (the STM32F405's USART2, its
+    /// telemetry radio: the node's link 1) on a TCP stream of its own, for a test to speak
+    /// MAVLink on it.
+    pub fn qemu_with_telemetry(
+        board: HilBoard,
+        image: &Path,
+    ) -> Result<(Self, std::net::TcpStream), String> {
+        let (v, telemetry) = Self::qemu_tcp_links(board, image, true)?;
+        telemetry
+            .map(|t| (v, t))
+            .ok_or_else(|| "no telemetry link".to_string())
+    }
+
+    fn qemu_tcp_links(
+        board: HilBoard,
+        image: &Path,
+        telemetry: bool,
+    ) -> Result<(Self, Option<std::net::TcpStream>), String> {
         if !image.is_file() {
             return Err(format!(
                 "firmware image {} not found (build it with tools/build-board.sh)",
                 image.display()
             ));
         }
-        let listener =
-            TcpListener::bind("127.0.0.1:0").map_err(|e| format!("HIL listener: {e}"))?;
-        let port = listener.local_addr().map_err(|e| e.to_string())?.port();
+        let listen = || {
+            let l = TcpListener::bind("127.0.0.1:0").map_err(|e| format!("HIL listener: {e}"))?;
+            let port = l.local_addr().map_err(|e| e.to_string())?.port();
+            l.set_nonblocking(true).map_err(|e| e.to_string())?;
+            Ok::<_, String>((l, port))
+        };
+        let (listener, port) = listen()?;
+        let second = if telemetry { Some(listen()?) } else { None };
         let (qemu_bin, mut cmd) = Self::qemu_command(board, image);
-        let mut child = cmd
-            .arg("-chardev")
+        cmd.arg("-chardev")
             .arg(format!(
                 "socket,id=mav,host=127.0.0.1,port={port},server=off,nodelay=on"
             ))
-            .args(["-serial", "chardev:mav"])
+            .args(["-serial", "chardev:mav"]);
+        if let Some((_, tport)) = &second {
+            cmd.arg("-chardev")
+                .arg(format!(
+                    "socket,id=tel,host=127.0.0.1,port={tport},server=off,nodelay=on"
+                ))
+                .args(["-serial", "chardev:tel"]);
+        }
+        let mut child = cmd
             .stdout(Stdio::null())
             .spawn()
             .map_err(|e| Self::spawn_error(&qemu_bin, e))?;
-        listener.set_nonblocking(true).map_err(|e| e.to_string())?;
         let deadline = Instant::now() + Duration::from_secs(20);
-        let stream = loop {
+        let mut accept = |listener: &TcpListener| loop {
             match listener.accept() {
-                Ok((s, _)) => break s,
+                Ok((s, _)) => {
+                    s.set_nonblocking(false).map_err(|e| e.to_string())?;
+                    s.set_nodelay(true).map_err(|e| e.to_string())?;
+                    s.set_read_timeout(Some(Duration::from_millis(5)))
+                        .map_err(|e| e.to_string())?;
+                    return Ok(s);
+                }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => {
                     if let Ok(Some(status)) = child.try_wait() {
                         return Err(format!(
@@ -357,31 +395,32 @@ impl HilVehicle {
                         ));
                     }
                     if Instant::now() > deadline {
-                        let _ = child.kill();
-                        let _ = child.wait();
                         return Err(format!("{qemu_bin} did not connect within 20 s"));
                     }
                     std::thread::sleep(Duration::from_millis(5));
                 }
-                Err(e) => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err(format!("HIL listener: {e}"));
-                }
+                Err(e) => return Err(format!("HIL listener: {e}")),
             }
         };
-        stream.set_nonblocking(false).map_err(|e| e.to_string())?;
-        stream.set_nodelay(true).map_err(|e| e.to_string())?;
-        stream
-            .set_read_timeout(Some(Duration::from_millis(5)))
-            .map_err(|e| e.to_string())?;
+        let links = accept(&listener).and_then(|stream| {
+            let tel = second.as_ref().map(|(l, _)| accept(l)).transpose()?;
+            Ok((stream, tel))
+        });
+        let (stream, tel) = match links {
+            Ok(l) => l,
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(e);
+            }
+        };
         let mut v = Self::with_port(
             Box::new(stream),
             Some(child),
             format!("QEMU {} ({})", board.name(), image.display()),
         );
         v.await_boot()?;
-        Ok(v)
+        Ok((v, tel))
     }
 
     /// Waits for the emulated board's first frame (its boot figures). QEMU drops what reaches

@@ -523,3 +523,74 @@ fn the_stm32f405_saves_a_changed_parameter_to_its_records() {
     );
     assert_eq!(hil.figures.get("REC_ERRS"), Some(&0));
 }
+
+/// The STM32F405's second USART is a MAVLink link of its own (a telemetry radio, the node's
+/// link 1): it carries the vehicle's frames, gap-free, and a request sent on it is answered
+/// on it.
+#[test]
+fn the_stm32f405_telemetry_usart_is_a_second_mavlink_link() {
+    use sim_bridge::closed_loop::VehicleInput;
+    use sim_bridge::hil::Vehicle;
+    use smh_dialect::smh::*;
+    use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+    use std::io::Write;
+    let _one = serial_test();
+    let board = HilBoard::Stm32f405;
+    let (mut hil, mut tel) =
+        HilVehicle::qemu_with_telemetry(board, &image(board)).unwrap_or_else(|e| panic!("{e}"));
+    hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
+    let rest = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::zeros(), 0.0);
+    for k in 0..150u64 {
+        Vehicle::tick(&mut hil, &VehicleInput::of_state(k * 10_000, rest)).expect("tick");
+    }
+    let mut id = [0u8; 16];
+    id[..15].copy_from_slice(b"MIS_TAKEOFF_ALT");
+    let req = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: id.into(),
+    });
+    let mut wire = Vec::new();
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    write_v2_msg(&mut wire, header, &req).unwrap();
+    tel.write_all(&wire).unwrap();
+    for k in 150..200u64 {
+        Vehicle::tick(&mut hil, &VehicleInput::of_state(k * 10_000, rest)).expect("tick");
+    }
+    let (mut heartbeats, mut answered, mut frames, mut gaps) = (0, false, 0u32, 0u32);
+    let mut last_seq: Option<u8> = None;
+    let mut r = MavlinkReader::new(tel);
+    loop {
+        match r.read_message::<MavMessage>(MavlinkVersion::V2) {
+            Ok((h, m)) => {
+                assert_eq!((h.system_id, h.component_id), (1, 1));
+                if let Some(l) = last_seq {
+                    gaps += u32::from(h.sequence.wrapping_sub(l).wrapping_sub(1));
+                }
+                last_seq = Some(h.sequence);
+                frames += 1;
+                match m {
+                    MavMessage::HEARTBEAT(_) => heartbeats += 1,
+                    MavMessage::PARAM_VALUE(p) => answered |= p.param_value == 2.5,
+                    _ => {}
+                }
+            }
+            Err(_) => break, // the 5 ms read timeout: everything sent so far was read
+        }
+    }
+    eprintln!("telemetry: {frames} frames, {heartbeats} heartbeats, {gaps} gaps");
+    assert!(
+        heartbeats >= 1 && frames > 200,
+        "{frames} frames, {heartbeats} heartbeats"
+    );
+    assert!(answered, "PARAM_VALUE on the telemetry link");
+    assert_eq!(
+        gaps, 0,
+        "the telemetry copy is the node's one sequence stream"
+    );
+}

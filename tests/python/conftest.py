@@ -69,18 +69,20 @@ _built = set()
 
 def cargo_binary(name, env_var):
     """Path of the sim-bridge package's binary `name` (target/release/NAME, or $ENV_VAR);
-    built once per session if it is missing."""
+    cargo brings it up to date once per session (a no-op when it is: a stale binary would
+    test old code)."""
     env = os.environ.get(env_var)
     if env:
         return Path(env)
     path = REPO / "target" / "release" / name
-    if not path.is_file() and name not in _built:
+    if name not in _built:
         _built.add(name)
         cargo = shutil.which("cargo")
-        if cargo is None:
+        if cargo is None and not path.is_file():
             pytest.skip(f"target/release/{name} missing and cargo not found")
-        subprocess.run([cargo, "build", "--release", "-p", "sim-bridge", "--bin", name],
-                       cwd=REPO, check=True, timeout=1800)
+        if cargo is not None:
+            subprocess.run([cargo, "build", "--release", "-p", "sim-bridge", "--bin", name],
+                           cwd=REPO, check=True, timeout=1800)
     if not path.is_file():
         pytest.fail(f"{path} not found (cargo build --release -p sim-bridge)")
     return path
