@@ -247,7 +247,7 @@ impl<F: NorFlash> FlashStorage<F> {
             || F::ERASE_SIZE == 0
             || Self::UNIT % F::READ_SIZE != 0
             || Self::UNIT % F::WRITE_SIZE != 0
-            || CHUNK % Self::UNIT != 0
+            || !CHUNK.is_multiple_of(Self::UNIT)
         {
             return Err(RegionError::UnsupportedFlash);
         }

@@ -99,7 +99,7 @@ impl<const R: usize, const W: usize, const E: usize> SimFlash<R, W, E> {
             self.violations += 1;
             return Err(SimError::OutOfBounds);
         }
-        if o % align != 0 || len % align != 0 {
+        if o % align != 0 || !len.is_multiple_of(align) {
             self.violations += 1;
             return Err(SimError::NotAligned);
         }

@@ -888,7 +888,7 @@ fn heartbeat_never_dropped_under_a_flood() {
             assert!(out.is_queued());
             heartbeats_pushed += 1;
         }
-        let out = if rng.next() % 2 == 0 {
+        let out = if rng.next().is_multiple_of(2) {
             let c = SMH_CONTROLLER_DATA {
                 time_boot_ms: i,
                 ..SMH_CONTROLLER_DATA::DEFAULT

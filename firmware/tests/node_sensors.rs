@@ -526,7 +526,7 @@ fn nan_accel_is_refused_counted_and_reported_at_most_once_a_second() {
     let a = (sim.now() / TICK_US + 1) * TICK_US + 4_000;
     let b = a + 100_000;
     let c = a + 1_200_000;
-    assert!(a % TICK_US != 0 && b % TICK_US != 0 && c % TICK_US != 0);
+    assert!(!a.is_multiple_of(TICK_US) && !b.is_multiple_of(TICK_US) && !c.is_multiple_of(TICK_US));
     sim.nan_at = vec![a, b, c];
     sim.inbox.clear();
     sim.run_us(200_000);

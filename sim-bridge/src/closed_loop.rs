@@ -104,7 +104,7 @@ pub fn check_sensor_timing(
     profile.validate()?;
     let step_us = (plant_dt_s * 1e6).round().max(1.0) as u64;
     let p = (1e6 / profile.imu.rate_hz).round() as u64;
-    if p == 0 || p % step_us != 0 || tick_us % p != 0 {
+    if p == 0 || !p.is_multiple_of(step_us) || !tick_us.is_multiple_of(p) {
         return Err(format!(
             "imu.rate_hz = {}: the IMU period ({p} us) must be a multiple of the plant step \
              ({step_us} us) and divide the {tick_us} us controller tick (e.g. 500 or 1000 Hz)",

@@ -565,22 +565,18 @@ fn the_stm32f405_telemetry_usart_is_a_second_mavlink_link() {
     let (mut heartbeats, mut answered, mut frames, mut gaps) = (0, false, 0u32, 0u32);
     let mut last_seq: Option<u8> = None;
     let mut r = MavlinkReader::new(tel);
-    loop {
-        match r.read_message::<MavMessage>(MavlinkVersion::V2) {
-            Ok((h, m)) => {
-                assert_eq!((h.system_id, h.component_id), (1, 1));
-                if let Some(l) = last_seq {
-                    gaps += u32::from(h.sequence.wrapping_sub(l).wrapping_sub(1));
-                }
-                last_seq = Some(h.sequence);
-                frames += 1;
-                match m {
-                    MavMessage::HEARTBEAT(_) => heartbeats += 1,
-                    MavMessage::PARAM_VALUE(p) => answered |= p.param_value == 2.5,
-                    _ => {}
-                }
-            }
-            Err(_) => break, // the 5 ms read timeout: everything sent so far was read
+    // Until the 5 ms read timeout: everything the board sent so far has been read.
+    while let Ok((h, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+        assert_eq!((h.system_id, h.component_id), (1, 1));
+        if let Some(l) = last_seq {
+            gaps += u32::from(h.sequence.wrapping_sub(l).wrapping_sub(1));
+        }
+        last_seq = Some(h.sequence);
+        frames += 1;
+        match m {
+            MavMessage::HEARTBEAT(_) => heartbeats += 1,
+            MavMessage::PARAM_VALUE(p) => answered |= p.param_value == 2.5,
+            _ => {}
         }
     }
     eprintln!("telemetry: {frames} frames, {heartbeats} heartbeats, {gaps} gaps");

@@ -56,7 +56,7 @@ pub const MESSAGE_IDS: [f32; 16] = [
 /// A command's seven parameters, biased per command.
 pub fn command_params(input: &mut Input, command: u16) -> [f32; 7] {
     let mut p: [f32; 7] = core::array::from_fn(|_| f32::NAN);
-    let shaped = input.u8() % 4 != 0;
+    let shaped = !input.u8().is_multiple_of(4);
     if !shaped {
         return core::array::from_fn(|_| input.f32());
     }
@@ -96,7 +96,7 @@ pub fn command_params(input: &mut Input, command: u16) -> [f32; 7] {
 
 /// One of the PX4 custom_mode values (`main << 16 | sub << 24`), or anything.
 pub fn custom_mode(input: &mut Input) -> u32 {
-    if input.u8() % 4 == 0 {
+    if input.u8().is_multiple_of(4) {
         return input.u32();
     }
     let m = &PX4_MODES[input.below(PX4_MODES.len())];
@@ -173,7 +173,7 @@ pub fn param_value(input: &mut Input, index: Option<usize>) -> (f32, u8) {
     let value = match def.kind {
         // An integer parameter goes bytewise (PX4), rounded to a whole number; sometimes as a
         // plain float (a client that gets it wrong).
-        ParamKind::Int if input.u8() % 4 != 0 => {
+        ParamKind::Int if !input.u8().is_multiple_of(4) => {
             let whole = if value.is_finite() {
                 value.round()
             } else {
@@ -392,12 +392,12 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.bytes[at..at + n].copy_from_slice(&v[..n]);
         }
     }
-    if input.u8() % 8 == 0 {
+    if input.u8().is_multiple_of(8) {
         return p; // unshaped
     }
     match spec.id {
         id::HEARTBEAT => {
-            if input.u8() % 4 != 0 {
+            if !input.u8().is_multiple_of(4) {
                 p.u8(off::HEARTBEAT_TYPE, 6); // MAV_TYPE_GCS
             }
         }
@@ -472,7 +472,7 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.target(off::SETCUR_TARGET, target(input));
         }
         id::COMMAND_LONG | id::COMMAND_INT => {
-            let c = if input.u8() % 8 == 0 {
+            let c = if input.u8().is_multiple_of(8) {
                 input.u16()
             } else {
                 input.pick(&COMMANDS)
@@ -480,7 +480,7 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             let params = command_params(input, c);
             let int = spec.id == id::COMMAND_INT;
             let mut q = command_payload(c, &params, target(input), int);
-            if int && input.u8() % 8 == 0 {
+            if int && input.u8().is_multiple_of(8) {
                 q.u8(off::CMD_INT_FRAME, input.u8());
             }
             p = q;
@@ -503,7 +503,7 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.target(off::SPT_TARGET, target(input));
             p.u8(
                 off::SPT_FRAME,
-                if input.u8() % 8 == 0 { input.u8() } else { 1 },
+                if input.u8().is_multiple_of(8) { input.u8() } else { 1 },
             );
         }
         id::HIL_SENSOR => {

@@ -82,7 +82,7 @@ fn misc_op<const Q: usize>(sim: &mut Sim<Q>, input: &mut Input, sel: u8) {
 pub fn node(data: &[u8]) {
     let mut input = Input::new(data);
     // A board that drains every tick may use a small queue (Node::with_queue).
-    if input.u8() % 4 == 0 {
+    if input.u8().is_multiple_of(4) {
         run_node::<3>(&mut input);
     } else {
         run_node::<32>(&mut input);
@@ -174,12 +174,12 @@ pub fn run_frames(data: &[u8]) -> Sim {
 pub fn command<const Q: usize>(sim: &mut Sim<Q>, input: &mut Input, peer: usize) {
     let c = input.pick(&gen::COMMANDS);
     let params = gen::command_params(input, c);
-    let to = if input.u8() % 8 == 0 {
+    let to = if input.u8().is_multiple_of(8) {
         gen::target(input)
     } else {
         (SYSID, 1)
     };
-    let int = input.u8() % 4 == 0;
+    let int = input.u8().is_multiple_of(4);
     let p = gen::command_payload(c, &params, to, int);
     let msg = if int {
         id::COMMAND_INT

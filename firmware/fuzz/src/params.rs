@@ -84,7 +84,7 @@ fn name_of(index: usize) -> [u8; 16] {
 fn param_set(sim: &mut Sim, input: &mut Input, peer: usize, name: [u8; 16], v: f32, ty: u8) {
     let mut p = Payload::new(23);
     p.f32(off::PS_VALUE, v);
-    let to = if input.u8() % 8 == 0 {
+    let to = if input.u8().is_multiple_of(8) {
         gen::target(input)
     } else {
         (SYSID, 1)

@@ -247,7 +247,7 @@ impl<const Q: usize> Node<Q> {
                 sigma: BARO_SIGMA,
             }));
         }
-        if imu && t % super::TICK_US == 0 {
+        if imu && t.is_multiple_of(super::TICK_US) {
             self.hil_sensor_tick = Some(t);
         }
     }
