@@ -1,5 +1,6 @@
 //! Puts memory.x where the linker finds it and links with cortex-m-rt's link.x (here rather
-//! than in .cargo/config.toml, so `--manifest-path` builds from anywhere work too).
+//! than in .cargo/config.toml, so `--manifest-path` builds from anywhere work too); rebuilds
+//! when `SMH_HSE_HZ` (the board's crystal, read by `option_env!` in main.rs) changes.
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -8,6 +9,7 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-env-changed=SMH_HSE_HZ");
     if env::var("TARGET").is_ok_and(|t| t.starts_with("thumb")) {
         println!("cargo:rustc-link-arg-bins=-Tlink.x");
     }
