@@ -358,10 +358,10 @@ pub fn run(board: &mut impl Board) -> ! {
                 panic!("panic-test");
             }
             // Disarmed only: a flash sector erase (a compaction) stalls the core for 1-2 s.
-            if hil_ticks % SAVE_EVERY == 0 && !node.flight().armed() {
+            if hil_ticks.is_multiple_of(SAVE_EVERY) && !node.flight().armed() {
                 records.save_changed(board, node, record);
             }
-            if hil_ticks % REPORT_EVERY == 0 {
+            if hil_ticks.is_multiple_of(REPORT_EVERY) {
                 let (hw, size) = stack_high_water();
                 for (name, v) in [
                     (&b"CTL_INS"[..], ctl_mean),
@@ -498,7 +498,7 @@ pub fn on_fault(board: &mut impl Board, what: &[&[u8]]) -> ! {
             }
         });
         if let Some(ms) = time_ms {
-            if answered % 100 == 0 {
+            if answered.is_multiple_of(100) {
                 status(board, &mut enc, what);
             }
             answered = answered.wrapping_add(1);
