@@ -503,7 +503,11 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.target(off::SPT_TARGET, target(input));
             p.u8(
                 off::SPT_FRAME,
-                if input.u8().is_multiple_of(8) { input.u8() } else { 1 },
+                if input.u8().is_multiple_of(8) {
+                    input.u8()
+                } else {
+                    1
+                },
             );
         }
         id::HIL_SENSOR => {
