@@ -951,3 +951,61 @@ fn offboard_watchdog_does_not_fire_falsely_when_the_simulation_runs_faster_than_
     }
     assert_eq!(g.custom_mode(), MODE_HOLD);
 }
+
+/// `Node::init_in` (how a board builds its node in place, in static RAM) gives the node
+/// `with_queue` returns: the same state, and the same frames for the same traffic; with
+/// invalid flight parameters too (both fall back to the defaults).
+#[test]
+fn a_node_built_in_place_is_the_node_with_queue_returns() {
+    use smh_firmware::flight::FlightManager;
+    use smh_firmware::node::{GeoOrigin, Node};
+    let mut bad = Settings::default();
+    bad.flight.dt_s = -1.0;
+    for settings in [Settings::default(), bad] {
+        let mut a = Node::<16>::with_queue(0, GeoOrigin::default(), settings);
+        let mut slot = Box::new(core::mem::MaybeUninit::<Node<16>>::uninit());
+        let b = Node::<16>::init_in(&mut slot, 0, GeoOrigin::default(), settings);
+        assert_eq!(b.sysid(), 1);
+        assert_eq!(a.settings(), b.settings());
+        assert_eq!(format!("{:?}", a.flight()), format!("{:?}", b.flight()));
+        assert_eq!(
+            format!("{:?}", a.estimator()),
+            format!("{:?}", b.estimator())
+        );
+        if settings == bad {
+            let defaults = FlightManager::new(Default::default(), Default::default(), 0.0);
+            assert_eq!(
+                format!("{:?}", b.flight()),
+                format!("{:?}", defaults.unwrap())
+            );
+        }
+        let mut wire = Vec::new();
+        let header = smh_dialect::MavHeader {
+            system_id: GCS_SYS as _,
+            component_id: GCS_COMP as _,
+            sequence: 0,
+        };
+        let msg = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        });
+        smh_dialect::write_v2_msg(&mut wire, header, &msg).unwrap();
+        let state = smh_firmware::VehicleState::at_rest(Default::default(), 0.0);
+        for k in 0..40u64 {
+            let t = k * 10_000;
+            if k == 3 {
+                a.receive_stream(0, &wire, t);
+                b.receive_stream(0, &wire, t);
+            }
+            assert_eq!(a.tick(t, &state), b.tick(t, &state));
+            let (mut fa, mut fb) = ([0u8; 1500], [0u8; 1500]);
+            loop {
+                let (na, nb) = (a.transmit(&mut fa), b.transmit(&mut fb));
+                assert_eq!(fa[..na], fb[..nb], "tick {k}");
+                if na == 0 {
+                    break;
+                }
+            }
+        }
+    }
+}

@@ -303,6 +303,23 @@ pub fn wrap_pi(a: f32) -> f32 {
     w
 }
 
+/// `x.clamp(lo, hi)` without its panic path: `f32::clamp` asserts `lo <= hi` with a message
+/// that formats both bounds, which links core::fmt's float formatting (about 11 KB of flash)
+/// into the board images (tools/check-firmware-symbols.sh). The same value as `f32::clamp`
+/// whenever that does not panic (a NaN `x` stays NaN); with `lo > hi` or a NaN bound it
+/// returns a value instead of panicking.
+#[inline]
+pub fn clampf(x: f32, lo: f32, hi: f32) -> f32 {
+    let mut x = x;
+    if x < lo {
+        x = lo;
+    }
+    if x > hi {
+        x = hi;
+    }
+    x
+}
+
 /// The controller: configuration plus its state (`zeta`, two filters, `psi*_prev`,
 /// the applied `l`).
 #[derive(Clone, Debug)]
@@ -360,7 +377,7 @@ impl Controller {
                     let zeta = (pd - g.ki[i] * ig * ig * ig * g.kp[i] * e[i] - before) / coef;
                     let m = config.limits.zeta_max[i];
                     if zeta.is_finite() {
-                        self.zeta[i] = zeta.clamp(-m, m);
+                        self.zeta[i] = clampf(zeta, -m, m);
                     }
                 }
             }
@@ -387,7 +404,11 @@ impl Controller {
     pub fn set_zeta(&mut self, zeta: [f32; 6]) {
         for (i, z) in zeta.iter().enumerate() {
             let m = self.config.limits.zeta_max[i];
-            self.zeta[i] = if z.is_finite() { z.clamp(-m, m) } else { 0.0 };
+            self.zeta[i] = if z.is_finite() {
+                clampf(*z, -m, m)
+            } else {
+                0.0
+            };
         }
     }
 
@@ -524,7 +545,7 @@ impl Controller {
                     continue;
                 }
                 let m = cfg.limits.zeta_max[i];
-                self.zeta[i] = (self.zeta[i] + cfg.ts * g.kp[i] * e * inv_g(&cfg, i)).clamp(-m, m);
+                self.zeta[i] = clampf(self.zeta[i] + cfg.ts * g.kp[i] * e * inv_g(&cfg, i), -m, m);
             }
         }
 
@@ -582,14 +603,14 @@ impl Controller {
         let u_z = u.z.max(C_MIN * lim.thrust_min);
         let tilt = trig::cos(state.eta.x) * trig::cos(state.eta.y);
         let t_raw = u_z / tilt.max(C_MIN);
-        let thrust = t_raw.clamp(lim.thrust_min, lim.thrust_max);
+        let thrust = clampf(t_raw, lim.thrust_min, lim.thrust_max);
         flags.set(SatFlags::THRUST, thrust != t_raw || u_z != u.z);
         let s_max = trig::sin(lim.tilt_max);
         let (sp, cp) = trig::sin_cos(psi_ik);
         let a = (u.x * sp - u.y * cp) / thrust;
-        let phi_ref = a.clamp(-s_max, s_max).asin();
+        let phi_ref = clampf(a, -s_max, s_max).asin();
         let b = (u.x * cp + u.y * sp) / (thrust * trig::cos(phi_ref));
-        let theta_ref = b.clamp(-s_max, s_max).asin();
+        let theta_ref = clampf(b, -s_max, s_max).asin();
         flags.set(SatFlags::TILT, a.abs() > s_max || b.abs() > s_max);
         ThrustAim {
             thrust,
@@ -630,7 +651,7 @@ impl Controller {
         };
         let lim = &cfg.limits;
         let clamp = |v: f32, m: f32, bit: u8, flags: &mut SatFlags| {
-            let c = v.clamp(-m, m);
+            let c = clampf(v, -m, m);
             flags.set(bit, c != v);
             c
         };

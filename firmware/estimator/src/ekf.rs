@@ -38,7 +38,7 @@
 //! against the cost of PX4's delayed horizon, and the estimate needs no output predictor.
 
 use crate::config::EstimatorConfig;
-use crate::math::{absf, atan2, sqrt, v3_bits, v3_finite, wrap_pi, Quat, V3};
+use crate::math::{absf, atan2, clampf, sqrt, v3_bits, v3_finite, wrap_pi, Quat, V3};
 use crate::types::*;
 use crate::{HeightFix, ImuSample, MagSample, PositionFix, VelocityFix, YawFix};
 use nalgebra::Matrix3;
@@ -730,7 +730,7 @@ impl Estimator {
         }
         self.bg = if self.cfg.align_gyro_bias_from_rest {
             let l = self.cfg.gyro_bias_limit;
-            a.gyro.map(|b| b.clamp(-l, l))
+            a.gyro.map(|b| clampf(b, -l, l))
         } else {
             V3::zeros()
         };
@@ -898,7 +898,7 @@ impl Estimator {
             let k = blk(i);
             let d = self.p[i][i];
             self.p[i][i] = if d.is_finite() {
-                d.clamp(VAR_MIN[k], VAR_MAX[k])
+                clampf(d, VAR_MIN[k], VAR_MAX[k])
             } else {
                 d
             };
@@ -983,8 +983,8 @@ impl Estimator {
         let lg = self.cfg.gyro_bias_limit;
         let la = self.cfg.accel_bias_limit;
         for i in 0..3 {
-            self.bg[i] = (self.bg[i] + dx[BG + i]).clamp(-lg, lg);
-            self.ba[i] = (self.ba[i] + dx[BA + i]).clamp(-la, la);
+            self.bg[i] = clampf(self.bg[i] + dx[BG + i], -lg, lg);
+            self.ba[i] = clampf(self.ba[i] + dx[BA + i], -la, la);
         }
     }
 

@@ -23,6 +23,8 @@ pub fn atan2(y: f32, x: f32) -> f32 {
 pub fn asin(x: f32) -> f32 {
     ComplexField::asin(x)
 }
+/// `f32::clamp` without its panic path (which would link core::fmt's float formatting).
+pub use smh_control::control::clampf;
 #[inline]
 pub fn absf(x: f32) -> f32 {
     if x < 0.0 {

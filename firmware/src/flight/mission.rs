@@ -170,6 +170,46 @@ impl Default for MissionRun {
     }
 }
 
+impl MissionRun {
+    /// Back to [`MissionRun::default`], in place (a new value would be built on the stack
+    /// first: 4.7 KB). Every field is named: one added must be reset here too.
+    pub(crate) fn reset(&mut self) {
+        let MissionRun {
+            section,
+            current,
+            state,
+            phase,
+            jumps,
+            cruise,
+            opaque_id,
+            reached,
+            changed,
+            total,
+        } = self;
+        let Section {
+            path,
+            start_us,
+            events,
+            fired,
+            end,
+        } = section;
+        *path = Path::EMPTY;
+        *start_us = 0;
+        events.clear();
+        *fired = 0;
+        *end = SectionEnd::Complete;
+        *current = 0;
+        *state = MissionState::NoMission;
+        *phase = Phase::Idle;
+        *jumps = [0; MISSION_CAPACITY];
+        *cruise = None;
+        *opaque_id = 0;
+        reached.clear();
+        *changed = true;
+        *total = 0;
+    }
+}
+
 /// Context a tick of the mission works in.
 pub(super) struct Ctx<'a> {
     pub now_us: u64,

@@ -335,22 +335,26 @@ impl FlightManager {
     /// A disarmed manager on the ground in Hold, with home at `home` (heading `home_yaw`).
     /// Refused if the parameters do not validate or the home is not finite.
     pub fn new(params: FlightParams, home: Vector3<f32>, home_yaw: f32) -> Result<Self, Refusal> {
-        if !params.validate() {
-            return Err(Refusal::InvalidParams);
-        }
-        if !(finite3(&home) && home_yaw.is_finite()) {
-            return Err(Refusal::NonFiniteState);
-        }
-        let reference = ReferenceSample::hold(home, wrap_pi(home_yaw));
-        let shaper = Shaper::new(params.shaper, params.dt_s, &reference)
-            .map_err(|_| Refusal::InvalidParams)?;
-        Ok(FlightManager {
+        let mut m = Self::blank();
+        m.reinit(params, home, home_yaw)?;
+        Ok(m)
+    }
+
+    /// A placeholder that [`FlightManager::reinit`] overwrites: valid, its parameters the
+    /// defaults but not checked, at rest at the origin. Plain values only (no calls that
+    /// could fail, no loops), so that it can be written straight into its destination: the
+    /// node is built in place in static RAM (`Node::init_in`).
+    #[inline(always)]
+    pub(crate) fn blank() -> Self {
+        let params = FlightParams::default();
+        let home = Vector3::zeros();
+        FlightManager {
             params,
-            shaper,
-            reference,
+            shaper: Shaper::blank(params.shaper, params.dt_s),
+            reference: ReferenceSample::hold(home, 0.0),
             mode: FlightMode::Hold,
             rtl_phase: RtlPhase::Climb,
-            rtl_alt: home.z,
+            rtl_alt: 0.0,
             rtl_target: home,
             flying: None,
             direct: None,
@@ -362,7 +366,7 @@ impl FlightManager {
             landed_at_us: None,
             ground_since_us: None,
             home,
-            home_yaw: wrap_pi(home_yaw),
+            home_yaw: 0.0,
             last_setpoint: None,
             link_now_us: None,
             rejected: 0,
@@ -374,7 +378,89 @@ impl FlightManager {
             last_gcs: None,
             link_lost: false,
             nav_ok: true,
-        })
+        }
+    }
+
+    /// Re-initialises this manager in place to what [`FlightManager::new`] returns for the
+    /// same arguments; refused (and unchanged) if `new` would refuse them.
+    pub(crate) fn reinit(
+        &mut self,
+        params: FlightParams,
+        home: Vector3<f32>,
+        home_yaw: f32,
+    ) -> Result<(), Refusal> {
+        if !params.validate() {
+            return Err(Refusal::InvalidParams);
+        }
+        if !(finite3(&home) && home_yaw.is_finite()) {
+            return Err(Refusal::NonFiniteState);
+        }
+        let reference = ReferenceSample::hold(home, wrap_pi(home_yaw));
+        let shaper = Shaper::new(params.shaper, params.dt_s, &reference)
+            .map_err(|_| Refusal::InvalidParams)?;
+        // Field by field, the big ones cleared in place (`*self = ..` would build the whole
+        // value on the stack first: 7 KB). Every field is named: one added must be set here.
+        let FlightManager {
+            params: m_params,
+            shaper: m_shaper,
+            reference: m_reference,
+            mode,
+            rtl_phase,
+            rtl_alt,
+            rtl_target,
+            flying,
+            direct,
+            armed,
+            failsafe,
+            on_ground,
+            flown,
+            armed_at_us,
+            landed_at_us,
+            ground_since_us,
+            home: m_home,
+            home_yaw: m_home_yaw,
+            last_setpoint,
+            link_now_us,
+            rejected,
+            pending,
+            mission,
+            fence,
+            fence_latched,
+            rally,
+            last_gcs,
+            link_lost,
+            nav_ok,
+        } = self;
+        *m_params = params;
+        *m_shaper = shaper;
+        *m_reference = reference;
+        *mode = FlightMode::Hold;
+        *rtl_phase = RtlPhase::Climb;
+        *rtl_alt = home.z;
+        *rtl_target = home;
+        *flying = None;
+        *direct = None;
+        *armed = false;
+        *failsafe = false;
+        *on_ground = true;
+        *flown = false;
+        *armed_at_us = 0;
+        *landed_at_us = None;
+        *ground_since_us = None;
+        *m_home = home;
+        *m_home_yaw = wrap_pi(home_yaw);
+        *last_setpoint = None;
+        *link_now_us = None;
+        *rejected = 0;
+        pending.clear();
+        mission.reset();
+        fence.clear();
+        *fence_latched = false;
+        rally.clear();
+        *last_gcs = None;
+        *link_lost = false;
+        *nav_ok = true;
+        Ok(())
     }
 
     pub fn params(&self) -> &FlightParams {
@@ -1340,5 +1426,41 @@ impl FlightManager {
         {
             self.do_disarm(DisarmReason::AutoPreflight);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::format;
+
+    /// `reinit` (how the node sets up its flight manager in place) leaves exactly the manager
+    /// `new` returns, whatever the manager held before.
+    #[test]
+    fn reinit_gives_what_new_gives() {
+        let mut m = FlightManager::new(FlightParams::default(), Vector3::zeros(), 0.0).unwrap();
+        let state = VehicleState::at_rest(Vector3::new(1.0, 2.0, 0.0), 0.3);
+        m.set_link_clock(7);
+        m.gcs_heartbeat(5);
+        m.set_rally_points(&[Vector3::new(3.0, 4.0, 5.0)]);
+        m.arm(10, &state, true).unwrap();
+        let _ = m.update(20_000, &state);
+        assert!(m.armed());
+        let params = FlightParams {
+            dt_s: 0.02,
+            ..Default::default()
+        };
+        let (home, yaw) = (Vector3::new(-1.0, 0.5, 2.0), 4.0);
+        m.reinit(params, home, yaw).unwrap();
+        let fresh = FlightManager::new(params, home, yaw).unwrap();
+        assert_eq!(format!("{m:?}"), format!("{fresh:?}"));
+        // Refused as `new` refuses, the manager unchanged.
+        let before = format!("{m:?}");
+        assert_eq!(
+            m.reinit(params, Vector3::new(f32::NAN, 0.0, 0.0), 0.0),
+            Err(Refusal::NonFiniteState)
+        );
+        assert_eq!(format!("{m:?}"), before);
     }
 }

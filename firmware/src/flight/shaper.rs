@@ -39,7 +39,7 @@
 //! state is kept wrapped to `(-pi, pi]`, so the output angle jumps by `2 pi` when it crosses
 //! `+-pi` (the controller wraps its yaw error).
 
-use crate::control::wrap_pi;
+use crate::control::{clampf, wrap_pi};
 use crate::trajectory::ReferenceSample;
 #[allow(unused_imports)]
 use nalgebra::{ComplexField, RealField, Vector3};
@@ -216,10 +216,10 @@ fn step_axis(s: AxisState, goal: Goal, lim: &AxisLimits, dt: f32, wrap: bool) ->
         }
         Goal::Velocity(v) => v,
     };
-    let v_des = v_des.clamp(-lim.v_neg, lim.v_pos);
-    let a_des = (w * (v_des - s.vel)).clamp(-lim.acc, lim.acc);
+    let v_des = clampf(v_des, -lim.v_neg, lim.v_pos);
+    let a_des = clampf(w * (v_des - s.vel), -lim.acc, lim.acc);
     let jm = lim.jerk;
-    let mut j = (3.0 * w * (a_des - s.acc)).clamp(-jm, jm);
+    let mut j = clampf(3.0 * w * (a_des - s.acc), -jm, jm);
     // Keep |a| within the limit, approaching it at no more than the jerk limit.
     j = j.min(((lim.acc - s.acc) / dt).max(-jm));
     j = j.max(((-lim.acc - s.acc) / dt).min(jm));
@@ -302,6 +302,19 @@ impl Shaper {
         };
         s.reset(&hold)?;
         Ok(s)
+    }
+
+    /// A shaper at rest at the origin with `limits` and `dt` taken as they are (not checked):
+    /// the placeholder of `FlightManager::blank`, never run before it is replaced.
+    #[inline(always)]
+    pub(crate) fn blank(limits: ShaperLimits, dt: f32) -> Self {
+        Shaper {
+            limits,
+            dt,
+            axes: [AxisState::default(); 4],
+            goals: [Goal::Velocity(0.0); 4],
+            scale: [1.0; 2],
+        }
     }
 
     pub fn limits(&self) -> &ShaperLimits {
@@ -515,7 +528,7 @@ impl Shaper {
                     e.abs() <= pos_tol && s.vel.abs() <= vel_tol && still
                 }
                 Goal::Velocity(v) => {
-                    (v.clamp(-lim.v_neg, lim.v_pos) - s.vel).abs() <= vel_tol && still
+                    (clampf(v, -lim.v_neg, lim.v_pos) - s.vel).abs() <= vel_tol && still
                 }
             }
         })

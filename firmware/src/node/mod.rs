@@ -58,6 +58,14 @@ const PARAMS_PER_TICK: usize = 8;
 
 pub use crate::frames::GeoOrigin;
 
+/// The parameter table, through one function that is not generic: read directly in the
+/// methods of `Node<Q>` (generic, instantiated in the crate that picks `Q`), the `PARAMS`
+/// constant is emitted again in that crate (2.1 KB of flash per copy).
+#[inline(never)]
+pub(crate) fn param_table() -> &'static [params::ParamDef] {
+    PARAMS
+}
+
 /// Counters the node reports (SYS_STATUS, console, tests).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct NodeStats {
@@ -140,24 +148,47 @@ impl Node {
 
 impl<const Q: usize> Node<Q> {
     /// [`Node::new`] with an outgoing queue of `Q` frames (1..=255).
-    #[inline(never)]
     pub fn with_queue(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
+        let mut node = Self::blank(sysid, origin, settings);
+        node.init_flight();
+        node
+    }
+
+    /// [`Node::with_queue`] built in `slot` rather than returned, for a node in static RAM: a
+    /// returned node is built on the stack and then copied (29 KB on a board, its boot's
+    /// stack peak). The node is written as plain values the compiler mostly stores straight
+    /// into `slot` (no fallible calls, no loops: the flight manager is a placeholder), then
+    /// the flight manager is set up in place. What is still built on the stack first is the
+    /// compiler's choice (on the boards about 9 KB: parts of the estimator and of the mission
+    /// state, which the optimiser copies rather than writes directly).
+    pub fn init_in(
+        slot: &mut core::mem::MaybeUninit<Self>,
+        sysid: u8,
+        origin: GeoOrigin,
+        settings: Settings,
+    ) -> &mut Self {
+        let node = slot.write(Self::blank(sysid, origin, settings));
+        node.init_flight();
+        node
+    }
+
+    /// The node of [`Node::with_queue`] but for its flight manager, a placeholder until
+    /// [`Node::init_flight`].
+    #[inline(always)]
+    fn blank(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
         let sysid = if sysid == 0 || sysid == 255 { 1 } else { sysid };
         Node {
             sysid,
             origin,
-            flight: FlightManager::new(settings.flight, Vector3::zeros(), 0.0).unwrap_or_else(
-                |_| {
-                    FlightManager::new(Default::default(), Vector3::zeros(), 0.0)
-                        .expect("defaults are valid")
-                },
-            ),
+            flight: FlightManager::blank(),
             controller: Controller::new(settings.controller),
             settings,
-            parsers: core::array::from_fn(|_| Parser::new()),
+            // Whole constants (a repeat expression would be a loop, which the optimiser
+            // does not write straight into `slot`; see `Node::init_in`).
+            parsers: const { [const { Parser::new() }; MAX_LINKS] },
             encoder: Encoder::new(sysid, COMP_ID),
-            queue: OutQueue::new(),
-            scheduler: Scheduler::default(),
+            queue: const { OutQueue::new() },
+            scheduler: Scheduler::EMPTY,
             stats: NodeStats::default(),
             now_us: 0,
             state: VehicleState::at_rest(Vector3::zeros(), 0.0),
@@ -182,11 +213,21 @@ impl<const Q: usize> Node<Q> {
             estimated: false,
             hil_sensor_tick: None,
             last_sensor_text_us: None,
-            signing: Signing::new(),
+            signing: const { Signing::new() },
             signing_clock_us: None,
             last_signing_text_us: None,
             signing_revision: 0,
             signing_shutdown: false,
+        }
+    }
+
+    /// The flight manager of the settings (of the default flight parameters if they do not
+    /// validate), re-initialised in place.
+    fn init_flight(&mut self) {
+        let home = Vector3::zeros();
+        if self.flight.reinit(self.settings.flight, home, 0.0).is_err() {
+            let defaults = self.flight.reinit(Default::default(), home, 0.0);
+            debug_assert!(defaults.is_ok(), "the default flight parameters are valid");
         }
     }
 
@@ -580,7 +621,7 @@ impl<const Q: usize> Node<Q> {
     }
 
     fn param_value_msg(&self, index: usize) -> Option<PARAM_VALUE_DATA> {
-        let def = PARAMS.get(index)?;
+        let def = param_table().get(index)?;
         let value = self.settings.get(index)?;
         let mut id = [0u8; 16];
         id[..def.name.len()].copy_from_slice(def.name.as_bytes());

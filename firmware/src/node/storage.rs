@@ -306,7 +306,7 @@ impl<const Q: usize> Node<Q> {
             .ok_or(StorageError::BufferTooSmall)?;
         let mut w = Writer { buf: body, len: 0 };
         w.bytes(&(PARAMS.len() as u16).to_le_bytes())?;
-        for (i, def) in PARAMS.iter().enumerate() {
+        for (i, def) in super::param_table().iter().enumerate() {
             let value = self.settings.get(i).unwrap_or(0.0);
             let name = def.name.as_bytes();
             w.bytes(&[name.len() as u8])?;

@@ -117,14 +117,18 @@ pub struct Scheduler {
 
 impl Default for Scheduler {
     fn default() -> Self {
-        Scheduler {
-            overrides: [Override::Default; STREAMS.len()],
-            next_due_us: [0; STREAMS.len()],
-        }
+        Self::EMPTY
     }
 }
 
 impl Scheduler {
+    /// Every stream at its rate parameter, none due yet (a constant: the node writes it in
+    /// place, see `Node::init_in`).
+    pub const EMPTY: Scheduler = Scheduler {
+        overrides: [Override::Default; STREAMS.len()],
+        next_due_us: [0; STREAMS.len()],
+    };
+
     /// The interval in force [us], or `None` when the stream is off.
     pub fn interval_us(&self, s: Stream, rates: &TelemetryRates) -> Option<u64> {
         match self.overrides[s.index()] {

@@ -29,6 +29,7 @@ pub struct Calibration {
 }
 
 impl Calibration {
+    #[inline(never)]
     pub fn measure() -> Self {
         const N: u32 = 2_000_000;
         let c0 = cycles();
@@ -82,6 +83,7 @@ pub fn stack_high_water() -> (u32, u32) {
 /// Mean and max guest instructions of the controller alone, over [`BENCH_TICKS`] ticks on
 /// scenario B's helix with the vehicle off the reference, tilted and turning (so every term
 /// of the law works).
+#[inline(never)]
 pub fn bench_controller(cal: &Calibration) -> (u64, u64) {
     let mut c = Controller::new(ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given));
     let helix = Helix::scenario_b(Vector3::zeros());
@@ -162,6 +164,7 @@ pub fn bench_estimator(
 /// Mean guest instructions of one `sin_cos` over 100 angles in [-0.5, 0.5) rad (attitudes in
 /// flight): `libm`'s (through nalgebra; its f32 kernels compute in f64, soft-float on this
 /// FPU) and the core's f32 [`smh_firmware::trig::sin_cos`], which the controller uses.
+#[inline(never)]
 pub fn bench_sin_cos(cal: &Calibration) -> (u64, u64) {
     use nalgebra::ComplexField;
     let x = |k: u32| core::hint::black_box(k as f32 * 0.01 - 0.5);
@@ -183,6 +186,7 @@ pub fn bench_sin_cos(cal: &Calibration) -> (u64, u64) {
 /// Mean guest instructions to verify one signed frame and to sign one, each over 50 frames:
 /// a HEARTBEAT (9-byte payload, 2 SHA-256 blocks with the key) and a 255-byte payload
 /// (6 blocks). Returns (verify HB, sign HB, verify 255, sign 255).
+#[inline(never)]
 pub fn bench_signing(cal: &Calibration) -> [u64; 4] {
     use smh_firmware::link::{Parser, SecretKey, Signing};
     let mut out = [0u64; 4];

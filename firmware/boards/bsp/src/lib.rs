@@ -27,10 +27,11 @@ use smh_dialect::smh::STATUSTEXT_DATA;
 use smh_dialect::smh::{MavSeverity, SmhLimitFlags, SMH_ACTUATORS_DATA, SMH_HIL_STATE_DATA};
 use smh_dialect::MessageData;
 use smh_firmware::link::{Encoder, Parser};
-use smh_firmware::node::{GeoOrigin, Node, COMP_ID};
+use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, COMP_ID};
 use smh_firmware::outputs::{pulses_us, safe_pulses_us, OutputParams};
 use smh_firmware::params::Settings;
 use smh_firmware::storage::{crc32, RecordKind, Storage, StorageError, MAX_RECORD_LEN};
+use smh_firmware::VehicleState;
 
 /// System id of the vehicle.
 pub const SYSID: u8 = 1;
@@ -135,15 +136,35 @@ fn go_safe(board: &mut impl Board, params: &OutputParams) {
     board.set_pulses(safe, params.rate_hz);
 }
 
-/// Builds the node into its static slot. Not inlined: whatever the constructor builds on the
-/// stack is freed when this returns (in `run`, which never returns, it would stay).
+/// Builds the node into its static slot, in place (`Node::init_in`: no copy of the node on
+/// the stack). Not inlined: whatever the construction keeps on the stack is freed when this
+/// returns (in `run`, which never returns, it would stay).
 #[inline(never)]
 fn init_node(slot: &'static mut core::mem::MaybeUninit<BoardNode>) -> &'static mut BoardNode {
-    slot.write(BoardNode::with_queue(
-        SYSID,
-        GeoOrigin::default(),
-        Settings::default(),
-    ))
+    BoardNode::init_in(slot, SYSID, GeoOrigin::default(), Settings::default())
+}
+
+/// What the node does with received bytes (parsing, every message handler) runs in this
+/// frame, freed on return; inlined, it would stay on `run`'s for good. Likewise [`node_tick`].
+#[inline(never)]
+fn receive(node: &mut BoardNode, link: usize, bytes: &[u8], now_us: u64) {
+    node.receive_stream(link, bytes, now_us);
+}
+
+/// The estimator back to its boot state after the bench: out of line, as [`receive`] (its
+/// reset builds part of the estimator, a 2.5 KB history, on the stack first).
+#[inline(never)]
+fn reset_estimator(node: &mut BoardNode) {
+    node.estimator_mut().reset();
+}
+
+/// One node tick: on the simulator's truth (`state`) or on the estimator.
+#[inline(never)]
+fn node_tick(node: &mut BoardNode, t: u64, state: Option<&VehicleState>) -> ActuatorOutput {
+    match state {
+        Some(s) => node.tick(t, s),
+        None => node.tick_estimated(t, None),
+    }
 }
 
 /// Drains the node's queue onto the link, and a copy signed for it onto the telemetry link.
@@ -193,6 +214,7 @@ struct Records {
 
 impl Records {
     /// Loads every stored record into the node; remembers what the node holds afterwards.
+    #[inline(never)]
     fn load(board: &mut impl Board, node: &mut BoardNode, buf: &mut [u8]) -> Records {
         let mut r = Records {
             crc: [None; 3],
@@ -217,6 +239,7 @@ impl Records {
     }
 
     /// Saves the records whose bytes changed; a failed save is reported and retried later.
+    #[inline(never)]
     fn save_changed(&mut self, board: &mut impl Board, node: &mut BoardNode, buf: &mut [u8]) {
         for (i, kind) in RecordKind::ALL.into_iter().enumerate() {
             let Ok(n) = node.save_record(kind, buf) else {
@@ -251,11 +274,10 @@ pub fn run(board: &mut impl Board) -> ! {
     let sig = figures::bench_signing(&cal);
 
     // SAFETY: `run` runs once and never returns: this is the only reference to NODE.
-    let node: &'static mut BoardNode =
-        unsafe { init_node(core::hint::black_box(&mut *core::ptr::addr_of_mut!(NODE))) };
+    let node: &'static mut BoardNode = unsafe { init_node(&mut *core::ptr::addr_of_mut!(NODE)) };
     let boot_stack = stack_high_water().0;
     let (est_mean, est_max) = figures::bench_estimator(node.estimator_mut(), &cal);
-    node.estimator_mut().reset();
+    reset_estimator(node);
     let mut tx = [0u8; 300];
     // The boot figures, once (the host may not be listening yet on a real board).
     for (name, v) in [
@@ -319,12 +341,12 @@ pub fn run(board: &mut impl Board) -> ! {
             0
         };
         if m > 0 {
-            node.receive_stream(LINK_TELEMETRY, &telemetry[..m], next);
+            receive(node, LINK_TELEMETRY, &telemetry[..m], next);
         }
         if n > 0 {
             // Bytes between two lockstep ticks belong to the next tick, as in the SITL loop
             // (which hands datagrams to the node at the time of the tick that follows).
-            node.receive_stream(LINK_SERIAL, &rx[..n], next);
+            receive(node, LINK_SERIAL, &rx[..n], next);
         }
         // A lockstep tick: SMH_HIL_STATE (the truth) or the IMU sample that ends the tick
         // (HIL_SENSOR stamped on a tick boundary: the estimator flies).
@@ -336,10 +358,7 @@ pub fn run(board: &mut impl Board) -> ! {
             now_us = t;
             TICK_IN_PROGRESS_MS.store((t / 1000) as u32, Ordering::Relaxed);
             let c0 = clock::cycles();
-            let out = match state {
-                Some(s) => node.tick(t, &s),
-                None => node.tick_estimated(t, None),
-            };
+            let out = node_tick(node, t, state.as_ref());
             let dc = clock::cycles() - c0;
             let params = node.settings().outputs;
             remember_safe(safe_pulses_us(&params));
