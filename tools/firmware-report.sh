@@ -23,7 +23,7 @@ for board in ${SMH_BOARDS:-mps2-an386 stm32f405}; do
             printf "static RAM (.data + .bss + .uninit): %d B = %.1f KiB\n", data + bss + un, (data + bss + un) / 1024
         }'
     echo "largest symbols (flash):"
-    "$bin/llvm-nm" --print-size --size-sort --radix=d -C "$image" | grep -i ' [tr] ' | tail -8 |
+    "$bin/llvm-nm" --print-size --size-sort --radix=d -C "$image" | grep -i ' [tr] ' | tail -8 | tac |
         awk '{ n = $2 + 0; $1 = ""; $2 = ""; $3 = ""; sub(/^ +/, ""); printf "  %7d B  %s\n", n, substr($0, 1, 90) }'
     cargo run -q --release -p sim-bridge --example hil_figures -- --board "$board" "$image" 20
 done
