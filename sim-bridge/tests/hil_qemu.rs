@@ -208,6 +208,13 @@ fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe(board: HilBoard)
         e.contains("lib.rs:"),
         "names the place (the bsp's loop): {e}"
     );
+    if board == HilBoard::Stm32f405 {
+        // The panic path put the PWM outputs in the safe state: read back from TIM3.
+        hil.listen(Duration::from_millis(300))
+            .expect("frames after the panic");
+        let pwm: Vec<i32> = (1..=4).map(|i| hil.figures[&format!("PWM{i}")]).collect();
+        assert_eq!(pwm, [1000, 1000, 1500, 1500], "PWM after the panic");
+    }
     // It keeps answering in lockstep, with the safe outputs: masses centred, rotor cut.
     let s = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, 1.0), 0.0);
     let input = sim_bridge::closed_loop::VehicleInput::of_state(10_000_000, s);

@@ -484,6 +484,19 @@ pub fn on_fault(board: &mut impl Board, what: &[&[u8]]) -> ! {
     let mut enc = Encoder::new(SYSID, COMP_ID);
     enc.seq = NEXT_SEQ.load(Ordering::Relaxed);
     status(board, &mut enc, what);
+    // What the output hardware holds now, read back (boards with outputs).
+    if let Some(p) = board.read_back_pulses() {
+        for (name, v) in [b"PWM1", b"PWM2", b"PWM3", b"PWM4"].iter().zip(p) {
+            let mut n = [0u8; 10];
+            n[..4].copy_from_slice(&name[..]);
+            let msg = smh_dialect::smh::NAMED_VALUE_INT_DATA {
+                time_boot_ms: 0,
+                name: n.into(),
+                value: v as i32,
+            };
+            send(board, &mut enc, &msg);
+        }
+    }
     let mut limits = SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY;
     let motors_on = SAFE_THRUST == SafeThrust::Hover;
     if !motors_on {

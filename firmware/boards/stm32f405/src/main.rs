@@ -161,9 +161,7 @@ impl Board for F405 {
         set_pulses_raw(pulses);
     }
     fn read_back_pulses(&self) -> Option<[u16; 4]> {
-        // SAFETY: reads of TIM3's compare registers, which only `set_pulses` writes.
-        let tim = unsafe { &*pac::TIM3::ptr() };
-        Some(core::array::from_fn(|i| tim.ccr(i).read().bits() as u16))
+        Some(read_back_pulses_raw())
     }
     fn storage(&mut self) -> &mut dyn Storage {
         match &mut self.records {
@@ -195,6 +193,13 @@ impl Board for F405 {
         };
         node.send_status_text(MavSeverity::MAV_SEVERITY_INFO, text);
     }
+}
+
+/// The four compare registers of TIM3 [us].
+fn read_back_pulses_raw() -> [u16; 4] {
+    // SAFETY: reads of TIM3's compare registers, which only `set_pulses_raw` writes.
+    let tim = unsafe { &*pac::TIM3::ptr() };
+    core::array::from_fn(|i| tim.ccr(i).read().bits() as u16)
 }
 
 /// Writes the four compare registers of TIM3 (1 tick = 1 us).
@@ -334,6 +339,9 @@ impl Board for PanicBoard {
     }
     fn set_pulses(&mut self, pulses: [u16; 4], _rate_hz: u16) {
         set_pulses_raw(pulses);
+    }
+    fn read_back_pulses(&self) -> Option<[u16; 4]> {
+        Some(read_back_pulses_raw())
     }
     fn storage(&mut self) -> &mut dyn Storage {
         unreachable_storage()
