@@ -66,6 +66,32 @@ pub(crate) fn param_table() -> &'static [params::ParamDef] {
     PARAMS
 }
 
+/// A STATUSTEXT with `text` cut to 50 bytes (the node's, and a board's panic path that can no
+/// longer reach the node).
+pub fn status_text_msg(severity: MavSeverity, text: &[u8]) -> STATUSTEXT_DATA {
+    let mut buf = [0u8; 50];
+    let n = text.len().min(50);
+    buf[..n].copy_from_slice(&text[..n]);
+    STATUSTEXT_DATA {
+        severity,
+        text: buf.into(),
+        id: 0,
+        chunk_seq: 0,
+    }
+}
+
+/// A NAMED_VALUE_INT: `name` cut to 10 bytes, `value` saturated to i32.
+pub fn named_value_int_msg(time_boot_ms: u32, name: &[u8], value: u64) -> NAMED_VALUE_INT_DATA {
+    let mut n = [0u8; 10];
+    let k = name.len().min(10);
+    n[..k].copy_from_slice(&name[..k]);
+    NAMED_VALUE_INT_DATA {
+        time_boot_ms,
+        name: n.into(),
+        value: value.min(i32::MAX as u64) as i32,
+    }
+}
+
 /// Counters the node reports (SYS_STATUS, console, tests).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct NodeStats {
@@ -431,30 +457,13 @@ impl<const Q: usize> Node<Q> {
     /// Queues a STATUSTEXT of the host's own (a board's report), `text` cut to 50 bytes, on
     /// the node's one sequence stream: a board sends nothing through an encoder of its own.
     pub fn send_status_text(&mut self, severity: MavSeverity, text: &[u8]) {
-        let mut buf = [0u8; 50];
-        let n = text.len().min(50);
-        buf[..n].copy_from_slice(&text[..n]);
-        let msg = STATUSTEXT_DATA {
-            severity,
-            text: buf.into(),
-            id: 0,
-            chunk_seq: 0,
-        };
-        self.push(&msg);
+        self.push(&status_text_msg(severity, text));
     }
 
     /// Queues a NAMED_VALUE_INT (a board's figure: `name` cut to 10 bytes, `value`
     /// saturated to i32) stamped with the node's time, on the node's sequence stream.
     pub fn send_named_value_int(&mut self, name: &[u8], value: u64) {
-        let mut n = [0u8; 10];
-        let k = name.len().min(10);
-        n[..k].copy_from_slice(&name[..k]);
-        let msg = NAMED_VALUE_INT_DATA {
-            time_boot_ms: self.time_boot_ms(),
-            name: n.into(),
-            value: value.min(i32::MAX as u64) as i32,
-        };
-        self.push(&msg);
+        self.push(&named_value_int_msg(self.time_boot_ms(), name, value));
     }
 
     /// Sequence number of the node's next frame: a panic handler that can no longer reach the

@@ -23,11 +23,12 @@ pub mod figures;
 use core::panic::PanicInfo;
 use core::sync::atomic::{AtomicU32, AtomicU8, Ordering};
 use figures::{stack_high_water, Calibration};
-use smh_dialect::smh::STATUSTEXT_DATA;
 use smh_dialect::smh::{MavSeverity, SmhLimitFlags, SMH_ACTUATORS_DATA, SMH_HIL_STATE_DATA};
 use smh_dialect::MessageData;
 use smh_firmware::link::{Encoder, Parser};
-use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, COMP_ID};
+use smh_firmware::node::{
+    named_value_int_msg, status_text_msg, ActuatorOutput, GeoOrigin, Node, COMP_ID,
+};
 use smh_firmware::outputs::{pulses_us, safe_pulses_us, OutputParams};
 use smh_firmware::params::Settings;
 use smh_firmware::storage::{crc32, RecordKind, Storage, StorageError, MAX_RECORD_LEN};
@@ -439,12 +440,7 @@ fn status(board: &mut impl Board, enc: &mut Encoder, parts: &[&[u8]]) {
             k += 1;
         }
     }
-    let msg = STATUSTEXT_DATA {
-        severity: MavSeverity::MAV_SEVERITY_EMERGENCY,
-        text: text.into(),
-        id: 0,
-        chunk_seq: 0,
-    };
+    let msg = status_text_msg(MavSeverity::MAV_SEVERITY_EMERGENCY, &text[..k]);
     send(board, enc, &msg);
 }
 
@@ -487,14 +483,11 @@ pub fn on_fault(board: &mut impl Board, what: &[&[u8]]) -> ! {
     // What the output hardware holds now, read back (boards with outputs).
     if let Some(p) = board.read_back_pulses() {
         for (name, v) in [b"PWM1", b"PWM2", b"PWM3", b"PWM4"].iter().zip(p) {
-            let mut n = [0u8; 10];
-            n[..4].copy_from_slice(&name[..]);
-            let msg = smh_dialect::smh::NAMED_VALUE_INT_DATA {
-                time_boot_ms: 0,
-                name: n.into(),
-                value: v as i32,
-            };
-            send(board, &mut enc, &msg);
+            send(
+                board,
+                &mut enc,
+                &named_value_int_msg(0, &name[..], v as u64),
+            );
         }
     }
     let mut limits = SmhLimitFlags::SMH_LIMIT_FLAGS_HIL_REPLY;
