@@ -9,8 +9,8 @@
 //! substep. The vehicle clock is `now_us`, an integer count of microseconds.
 
 use crate::ground::apply_ground;
-use crate::plant::{Actuation, Disturbance, Plant, TrueState};
-use crate::scenario::{make_plant, DisturbanceStep, PlantKind};
+use crate::plant::{Actuation, Disturbance, Plant, PlantModel, TrueState};
+use crate::scenario::{make_plant_with, DisturbanceStep, PlantKind};
 use crate::sensors::{Reading, SensorProfile, SensorSuite, SensorTruth};
 use nalgebra::Vector3;
 use smh_firmware::node::ActuatorOutput;
@@ -60,6 +60,8 @@ pub struct LoopConfig {
     pub disturbance: Option<DisturbanceStep>,
     /// Simulated sensors and their seed; `None` when the vehicle flies on the truth.
     pub sensors: Option<(SensorProfile, u64)>,
+    /// The simulated vehicle's physics.
+    pub model: PlantModel,
 }
 
 impl LoopConfig {
@@ -78,6 +80,7 @@ impl LoopConfig {
             tick_us: crate::scenario::CONTROL_PERIOD_US,
             disturbance: None,
             sensors,
+            model: PlantModel::nominal(),
         }
     }
 }
@@ -147,8 +150,8 @@ impl ClosedLoop {
     /// (every sample must fall on a plant step, and every tick on a sample: HIL's lockstep
     /// starts the board's tick with the IMU sample stamped on it).
     pub fn new(cfg: &LoopConfig) -> Result<Self, String> {
-        let params = Params::<f64>::paper();
-        let mut plant = make_plant(cfg.plant, &cfg.initial);
+        let params = cfg.model.params;
+        let mut plant = make_plant_with(cfg.plant, &cfg.model, &cfg.initial);
         if let Some(z) = cfg.ground_z {
             apply_ground(plant.as_mut(), z);
         }
@@ -255,7 +258,7 @@ impl ClosedLoop {
         let step = self.disturbance;
         let t0 = self.flight_start_us as f64 * 1e-6;
         let disturbance = move |t: f64| match step {
-            Some(d) if t - t0 >= d.start_s => Disturbance::uniform(d.value),
+            Some(d) if t - t0 >= d.start_s => d.applied(),
             _ => Disturbance::default(),
         };
         let h_us = self.tick_us / self.substeps;

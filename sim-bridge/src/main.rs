@@ -473,7 +473,7 @@ fn parse_disturbance(s: &str) -> Result<Disturbance, String> {
             "VALUE and TIME must be finite and TIME >= 0, got `{s}`"
         ));
     }
-    Ok(Disturbance::Step(DisturbanceStep { value, start_s }))
+    Ok(Disturbance::Step(DisturbanceStep::uniform(value, start_s)))
 }
 
 fn spec_from(args: &ScenarioArgs, controller: ControllerKind) -> Result<RunSpec, String> {

@@ -22,6 +22,103 @@ impl Disturbance {
     }
 }
 
+/// The simulated vehicle's physics, which a robustness sweep moves away from the controller's
+/// nominal model: masses and stroke (`params`), inertia, rotor constants, servo lag. The
+/// nominal values give bit-identical flights to the unscaled plants (every factor is 1.0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantModel {
+    pub params: Params<f64>,
+    /// Factors on the body inertia's `Ixx`, `Iyy`, `Izz` (`Ixy` by `sqrt(sx sy)`, so `J` stays
+    /// symmetric positive definite).
+    pub inertia_scale: [f64; 3],
+    /// Rotor thrust constant error: the thrust the rotors make per thrust commanded.
+    pub thrust_gain: f64,
+    /// Rotor drag constant error: the yaw moment made per yaw moment commanded.
+    pub yaw_moment_gain: f64,
+    /// First-order servo time constant of the rigid plant [s] (the paper plant has no lag).
+    pub servo_tau_s: f64,
+}
+
+impl Default for PlantModel {
+    fn default() -> Self {
+        PlantModel::nominal()
+    }
+}
+
+impl PlantModel {
+    /// The paper's vehicle, exact rotors, the spec's 20 ms servo lag on the rigid plant.
+    pub fn nominal() -> Self {
+        PlantModel {
+            params: Params::paper(),
+            inertia_scale: [1.0; 3],
+            thrust_gain: 1.0,
+            yaw_moment_gain: 1.0,
+            servo_tau_s: RigidPlant::SERVO_TAU,
+        }
+    }
+
+    /// `J` scaled by `inertia_scale`.
+    pub fn scale_inertia(&self, j: &Matrix3<f64>) -> Matrix3<f64> {
+        let [sx, sy, sz] = self.inertia_scale;
+        let sxy = (sx * sy).sqrt();
+        Matrix3::new(
+            j.m11 * sx,
+            j.m12 * sxy,
+            j.m13,
+            j.m21 * sxy,
+            j.m22 * sy,
+            j.m23,
+            j.m31,
+            j.m32,
+            j.m33 * sz,
+        )
+    }
+
+    /// What the rotors make of an applied command.
+    fn rotor_output(&self, input: &Actuation) -> Actuation {
+        Actuation {
+            thrust: input.thrust * self.thrust_gain,
+            m_psi: input.m_psi * self.yaw_moment_gain,
+            ..*input
+        }
+    }
+
+    /// Checks the factors; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let p = &self.params;
+        let positive = |v: f64, name: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a finite number > 0, got {v}"))
+            }
+        };
+        positive(p.mass_total, "mass")?;
+        positive(p.mass_swash, "mass_swash")?;
+        positive(p.stroke, "stroke")?;
+        positive(p.gravity, "gravity")?;
+        if 4.0 * p.mass_swash >= p.mass_total {
+            return Err(format!(
+                "the four swash masses ({} kg) must weigh less than the vehicle ({} kg)",
+                4.0 * p.mass_swash,
+                p.mass_total
+            ));
+        }
+        for (v, n) in self.inertia_scale.iter().zip(["ixx", "iyy", "izz"]) {
+            positive(*v, n)?;
+        }
+        positive(self.thrust_gain, "thrust_gain")?;
+        positive(self.yaw_moment_gain, "yaw_gain")?;
+        if !(self.servo_tau_s.is_finite() && self.servo_tau_s >= 0.0) {
+            return Err(format!(
+                "servo_tau must be a finite number >= 0 s, got {}",
+                self.servo_tau_s
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The command as the plant applies it: thrust in `[0, T_max]`, `l` within `+-L`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Actuation {
@@ -146,14 +243,27 @@ fn put3<const N: usize>(x: &mut SVector<f64, N>, i: usize, v: &Vector3<f64>) {
 #[derive(Clone, Debug)]
 pub struct PaperPlant {
     pub params: Params<f64>,
+    model: PlantModel,
     x: SVector<f64, 12>,
     servo: Vector2<f64>,
 }
 
 impl PaperPlant {
     pub fn new(params: Params<f64>, initial: &TrueState) -> Self {
+        PaperPlant::with_model(
+            &PlantModel {
+                params,
+                ..PlantModel::nominal()
+            },
+            initial,
+        )
+    }
+
+    /// A paper plant with the physics of `model` (its servo lag is not used: no lag here).
+    pub fn with_model(model: &PlantModel, initial: &TrueState) -> Self {
         let mut p = PaperPlant {
-            params,
+            params: model.params,
+            model: *model,
             x: SVector::zeros(),
             servo: Vector2::zeros(),
         };
@@ -170,8 +280,12 @@ impl PaperPlant {
         let trig = model::Trig::new(&v3(x, 6));
         let eta_dot = v3(x, 9);
         let acc = model::translational_accel(&self.params, &trig, input.thrust, &d.force);
-        let eta_ddot = model::paper_euler_accel(
+        let j = self
+            .model
+            .scale_inertia(&self.params.inertia(input.l_x, input.l_y));
+        let eta_ddot = model::paper_euler_accel_with_inertia(
             &self.params,
+            &j,
             &trig,
             &eta_dot,
             input.thrust,
@@ -209,6 +323,7 @@ impl Plant for PaperPlant {
         disturbance: &dyn Fn(f64) -> Disturbance,
     ) {
         self.servo = Vector2::new(input.l_x, input.l_y);
+        let input = &self.model.rotor_output(input);
         self.x = rk4(&self.x, t, h, |ts, x| {
             self.derivative(x, input, &disturbance(ts))
         });
@@ -234,6 +349,7 @@ pub struct RigidPlant {
     pub params: Params<f64>,
     /// Servo time constant [s]; 0 makes the servos ideal (the input is applied at once).
     pub servo_tau: f64,
+    model: PlantModel,
     x: SVector<f64, 14>,
 }
 
@@ -242,9 +358,22 @@ impl RigidPlant {
     pub const SERVO_TAU: f64 = 0.02;
 
     pub fn new(params: Params<f64>, servo_tau: f64, initial: &TrueState) -> Self {
+        RigidPlant::with_model(
+            &PlantModel {
+                params,
+                servo_tau_s: servo_tau,
+                ..PlantModel::nominal()
+            },
+            initial,
+        )
+    }
+
+    /// A rigid plant with the physics of `model`.
+    pub fn with_model(model: &PlantModel, initial: &TrueState) -> Self {
         let mut p = RigidPlant {
-            params,
-            servo_tau,
+            params: model.params,
+            servo_tau: model.servo_tau_s,
+            model: *model,
             x: SVector::zeros(),
         };
         p.set_state(initial);
@@ -265,7 +394,10 @@ impl RigidPlant {
         let dyy = 2.0 * k * ly * l_dot.y;
         let dxy = m_beta * (l_dot.x * ly + lx * l_dot.y);
         let j_dot = Matrix3::new(dxx, dxy, 0.0, dxy, dyy, 0.0, 0.0, 0.0, dxx + dyy);
-        (j, j_dot)
+        (
+            self.model.scale_inertia(&j),
+            self.model.scale_inertia(&j_dot),
+        )
     }
 
     fn servo_rate(&self, l: &Vector2<f64>, input: &Actuation) -> Vector2<f64> {
@@ -336,6 +468,7 @@ impl Plant for RigidPlant {
             self.x[12] = input.l_x;
             self.x[13] = input.l_y;
         }
+        let input = &self.model.rotor_output(input);
         self.x = rk4(&self.x, t, h, |ts, x| {
             self.derivative(x, input, &disturbance(ts))
         });

@@ -3,15 +3,15 @@
 //! the truth (optionally noisy) or on the on-board estimator fed by the simulated sensors.
 
 use crate::closed_loop::{ClosedLoop, LoopConfig, StateSource, VehicleInput};
-use crate::plant::{Actuation, PaperPlant, Plant, RigidPlant, TrueState};
+use crate::plant::{Actuation, PaperPlant, Plant, PlantModel, RigidPlant, TrueState};
 use crate::sensors::SensorProfile;
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use smh_firmware::trajectory::{Helix, Quintic};
 use smh_firmware::{
-    Controller, ControllerConfig, Decoupling, Gains, Params, ReferenceSample, TickOutput,
-    Trajectory, VehicleState, YawMode,
+    Controller, ControllerConfig, Decoupling, Gains, ReferenceSample, TickOutput, Trajectory,
+    VehicleState, YawMode,
 };
 
 /// Controller period [us]: 100 Hz.
@@ -70,11 +70,37 @@ impl PlantKind {
     }
 }
 
-/// A step disturbance: `value` in all six channels from `start` seconds on.
+/// A step disturbance: `value` times `channels` (x, y, z force; phi, theta, psi Euler
+/// acceleration) from `start_s` seconds on. The paper's has `value` in all six channels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DisturbanceStep {
     pub value: f64,
     pub start_s: f64,
+    pub channels: [f64; 6],
+}
+
+impl DisturbanceStep {
+    /// Every channel (the paper's form).
+    pub const ALL: [f64; 6] = [1.0; 6];
+
+    /// `value` in all six channels from `start_s` on.
+    pub fn uniform(value: f64, start_s: f64) -> Self {
+        DisturbanceStep {
+            value,
+            start_s,
+            channels: Self::ALL,
+        }
+    }
+
+    /// The disturbance it applies once started.
+    pub fn applied(&self) -> crate::plant::Disturbance {
+        let c = self.channels;
+        let v = self.value;
+        crate::plant::Disturbance {
+            force: Vector3::new(v * c[0], v * c[1], v * c[2]),
+            euler_accel: Vector3::new(v * c[3], v * c[4], v * c[5]),
+        }
+    }
 }
 
 /// Standard deviations of additive Gaussian sensor noise (zero disables a channel).
@@ -104,6 +130,8 @@ pub struct RunSpec {
     /// The simulated sensors and their seed (used with [`StateSource::Estimated`]).
     pub sensors: SensorProfile,
     pub sensor_seed: u64,
+    /// The simulated vehicle's physics (the controller keeps its nominal model).
+    pub model: PlantModel,
 }
 
 impl RunSpec {
@@ -112,13 +140,7 @@ impl RunSpec {
     pub fn paper(scenario: ScenarioKind) -> Self {
         let (disturbance, duration_s) = match scenario {
             ScenarioKind::RestToRest => (None, 10.0),
-            ScenarioKind::Helix => (
-                Some(DisturbanceStep {
-                    value: 0.8,
-                    start_s: 20.0,
-                }),
-                60.0,
-            ),
+            ScenarioKind::Helix => (Some(DisturbanceStep::uniform(0.8, 20.0)), 60.0),
         };
         RunSpec {
             scenario,
@@ -132,6 +154,7 @@ impl RunSpec {
             state: StateSource::Truth,
             sensors: SensorProfile::mocap(),
             sensor_seed: 1,
+            model: PlantModel::nominal(),
         }
     }
 
@@ -184,7 +207,11 @@ impl RunSpec {
                     "--disturbance must be VALUE@TIME with finite numbers, TIME >= 0".into(),
                 );
             }
+            if !d.channels.iter().all(|c| c.is_finite()) {
+                return Err("disturbance channels must be finite".into());
+            }
         }
+        self.model.validate()?;
         if self.state == StateSource::Estimated {
             crate::closed_loop::check_sensor_timing(
                 &self.sensors,
@@ -301,6 +328,8 @@ pub struct Flight {
     pub noise: SensorNoise,
     /// `Some`: the controller flies on the on-board estimator fed by these sensors (seed).
     pub sensors: Option<(SensorProfile, u64)>,
+    /// The simulated vehicle's physics.
+    pub model: PlantModel,
 }
 
 impl RunSpec {
@@ -316,15 +345,21 @@ impl RunSpec {
             noise: self.noise,
             sensors: (self.state == StateSource::Estimated)
                 .then(|| (self.sensors.clone(), self.sensor_seed)),
+            model: self.model,
         }
     }
 }
 
+/// The nominal plant of a kind.
 pub fn make_plant(kind: PlantKind, initial: &TrueState) -> Box<dyn Plant> {
-    let params = Params::<f64>::paper();
+    make_plant_with(kind, &PlantModel::nominal(), initial)
+}
+
+/// A plant of a kind with the physics of `model`.
+pub fn make_plant_with(kind: PlantKind, model: &PlantModel, initial: &TrueState) -> Box<dyn Plant> {
     match kind {
-        PlantKind::Paper => Box::new(PaperPlant::new(params, initial)),
-        PlantKind::Rigid => Box::new(RigidPlant::new(params, RigidPlant::SERVO_TAU, initial)),
+        PlantKind::Paper => Box::new(PaperPlant::with_model(model, initial)),
+        PlantKind::Rigid => Box::new(RigidPlant::with_model(model, initial)),
     }
 }
 
@@ -398,6 +433,7 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
         plant_dt_s: flight.plant_dt_s,
         tick_us: period_us,
         disturbance: flight.disturbance,
+        model: flight.model,
         // Fault times count from the flight's t = 0, after the alignment.
         sensors: flight.sensors.as_ref().map(|(p, seed)| {
             let mut p = p.clone();

@@ -2,7 +2,7 @@
 //! limits on every tick, hover, per-channel characteristic response, disturbance rejection.
 
 use nalgebra::Vector3;
-use sim_bridge::plant::TrueState;
+use sim_bridge::plant::{PlantModel, TrueState};
 use sim_bridge::scenario::{
     self, ControllerKind, DecouplingKind, DisturbanceStep, Flight, FlightStats, PlantKind, RunSpec,
     ScenarioKind, SensorNoise, TickRecord,
@@ -167,6 +167,7 @@ fn hold_flight(
         plant_dt_s: 0.001,
         noise: SensorNoise::default(),
         sensors: None,
+        model: PlantModel::nominal(),
     }
 }
 
@@ -361,10 +362,7 @@ fn robust_loop_rejects_a_constant_matched_disturbance_on_both_plants() {
                 if robust { 80.0 } else { 40.0 },
             );
             f.trajectory = Trajectory::Hold(ReferenceSample::hold(Vector3::zeros(), 0.0));
-            f.disturbance = Some(DisturbanceStep {
-                value: 0.8,
-                start_s: 2.0,
-            });
+            f.disturbance = Some(DisturbanceStep::uniform(0.8, 2.0));
             let mut last = None;
             let (mut at_40, mut env_30_40, mut env_70_80) = (Vector3::zeros(), 0.0f64, 0.0f64);
             scenario::fly(&f, |r| {

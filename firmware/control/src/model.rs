@@ -233,10 +233,37 @@ pub fn paper_euler_accel<T: RealField + Copy>(
     m_psi: T,
     d_r: &Vector3<T>,
 ) -> Option<Vector3<T>> {
+    paper_euler_accel_with_inertia(
+        params,
+        &params.inertia(l_x, l_y),
+        a,
+        eta_dot,
+        thrust,
+        l_x,
+        l_y,
+        m_psi,
+        d_r,
+    )
+}
+
+/// [`paper_euler_accel`] with a given body inertia `j` (a simulated vehicle whose inertia is
+/// off the model's: robustness sweeps).
+#[allow(clippy::too_many_arguments)]
+pub fn paper_euler_accel_with_inertia<T: RealField + Copy>(
+    params: &Params<T>,
+    j: &Matrix3<T>,
+    a: &Trig<T>,
+    eta_dot: &Vector3<T>,
+    thrust: T,
+    l_x: T,
+    l_y: T,
+    m_psi: T,
+    d_r: &Vector3<T>,
+) -> Option<Vector3<T>> {
     if a.c_theta == T::zero() {
         return None;
     }
-    let j = params.inertia(l_x, l_y);
+    let j = *j;
     let e = euler_e(a);
     let e_dot = euler_e_dot(a, eta_dot.x, eta_dot.y);
     let w = euler_w(a);

@@ -252,6 +252,7 @@ pub fn run(
         disturbance: None,
         sensors: (opts.state == StateSource::Estimated)
             .then(|| (opts.sensors.clone(), opts.sensor_seed)),
+        model: crate::plant::PlantModel::nominal(),
     })?;
     let mut pacer = Pacer::new(opts.speed);
     let end_us = opts.duration_s.map(|d| (d * 1e6) as u64);
