@@ -257,11 +257,43 @@ impl ClosedLoop {
     pub fn advance(&mut self, applied: &Actuation) {
         let step = self.disturbance;
         let t0 = self.flight_start_us as f64 * 1e-6;
+        let started = move |t: f64| step.is_some_and(|d| t - t0 >= d.start_s);
         let disturbance = move |t: f64| match step {
-            Some(d) if t - t0 >= d.start_s => d.applied(),
+            Some(d) if started(t) => d.applied(),
             _ => Disturbance::default(),
         };
         let h_us = self.tick_us / self.substeps;
+        if self.ground_z.is_none() && self.sensors.is_none() {
+            // Nothing looks at the substeps: the plant takes them in runs with the disturbance
+            // constant (a step that starts it on a stage time in between goes alone).
+            let mut s = 0;
+            while s < self.substeps {
+                let t = (self.now_us + s * h_us) as f64 * 1e-6;
+                let on = started(t);
+                if on != started(t + self.h) {
+                    self.plant.step(applied, t, self.h, &disturbance);
+                    s += 1;
+                    continue;
+                }
+                let mut n = 1;
+                while s + n < self.substeps {
+                    let tn = (self.now_us + (s + n) * h_us) as f64 * 1e-6;
+                    if started(tn) != on || started(tn + self.h) != on {
+                        break;
+                    }
+                    n += 1;
+                }
+                let d = if on {
+                    disturbance(t)
+                } else {
+                    Disturbance::default()
+                };
+                self.plant.step_held(applied, self.h, n as u32, &d);
+                s += n;
+            }
+            self.now_us += self.tick_us;
+            return;
+        }
         for s in 0..self.substeps {
             let t = (self.now_us + s * h_us) as f64 * 1e-6;
             let before = self.plant.state();

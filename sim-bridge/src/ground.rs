@@ -146,6 +146,10 @@ impl<P: Plant + ?Sized> Plant for Box<P> {
         (**self).step(input, t, h, disturbance)
     }
 
+    fn step_held(&mut self, input: &Actuation, h: f64, n: u32, d: &Disturbance) {
+        (**self).step_held(input, h, n, d)
+    }
+
     fn measures_servo(&self) -> bool {
         (**self).measures_servo()
     }
