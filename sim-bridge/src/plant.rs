@@ -246,99 +246,23 @@ fn put3<const N: usize>(x: &mut SVector<f64, N>, i: usize, v: &Vector3<f64>) {
     x[i + 2] = v.z;
 }
 
-/// Sines and cosines of the three Euler angles, carried from one RK4 stage to the next by the
-/// angle-addition formulas instead of three `sin_cos` per stage: the stage angles differ from
-/// the step's by `c h eta'` (a milliradian), whose sine and cosine short series give to
-/// rounding. Resynchronised with `sin_cos` at the start of every [`PaperPlant::step_held`]
-/// run (one controller tick) and every single [`Plant::step`], so rounding cannot build up.
-#[derive(Clone, Copy, Debug)]
-struct AngleTrig {
-    s: [f64; 3],
-    c: [f64; 3],
-}
-
-impl AngleTrig {
-    fn of(eta: &[f64; 3]) -> Self {
-        let mut t = AngleTrig {
-            s: [0.0; 3],
-            c: [0.0; 3],
-        };
-        for i in 0..3 {
-            (t.s[i], t.c[i]) = eta[i].sin_cos();
-        }
-        t
-    }
-
-    /// The angles `eta + d` (`eta` the angles of `self`; `eta_plus_d` is their rounded sum,
-    /// used when an increment is too large for the series).
-    fn add(&self, d: &[f64; 3], eta_plus_d: impl Fn(usize) -> f64) -> Self {
-        let mut t = *self;
-        for i in 0..3 {
-            match sin_cosm1_small(d[i]) {
-                Some((sd, cm1)) => {
-                    // sin(a + d) = sin a + (sin a (cos d - 1) + cos a sin d), likewise cos.
-                    let (sa, ca) = (self.s[i], self.c[i]);
-                    t.s[i] = sa + (sa * cm1 + ca * sd);
-                    t.c[i] = ca + (ca * cm1 - sa * sd);
-                }
-                None => (t.s[i], t.c[i]) = eta_plus_d(i).sin_cos(),
-            }
-        }
-        t
-    }
-
-    fn trig(&self) -> model::Trig<f64> {
-        model::Trig {
-            s_phi: self.s[0],
-            c_phi: self.c[0],
-            s_theta: self.s[1],
-            c_theta: self.c[1],
-            s_psi: self.s[2],
-            c_psi: self.c[2],
-        }
-    }
-}
-
-/// `(sin d, cos d - 1)` by their Taylor series for `|d| <= 2^-5` (the first term left out is
-/// below 1e-19), `None` beyond. Shorter series for `|d| <= 2^-10` (the usual step of RK4's
-/// third stage and of the step's end from the stage before).
-#[inline]
-fn sin_cosm1_small(d: f64) -> Option<(f64, f64)> {
-    let a = d.abs();
-    let d2 = d * d;
-    if a <= 1.0 / 1024.0 {
-        // Omitted: d^5/120, d^6/720 (below 8e-18).
-        let s = d + d * d2 * (-1.0 / 6.0);
-        let cm1 = d2 * (-0.5 + d2 * (1.0 / 24.0));
-        Some((s, cm1))
-    } else if a <= 1.0 / 32.0 {
-        // Omitted: d^9/9!, d^10/10! (below 1e-19).
-        let s = d + d * d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0)));
-        let cm1 = d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40_320.0))));
-        Some((s, cm1))
-    } else {
-        None
-    }
-}
-
-/// What the paper plant holds over a step (the input and `J` are constant over a controller
-/// tick, spec 3.3: `J' = 0` under the zero-order hold), computed once per held input.
+/// What the paper plant holds over a step (the input, so `J` too: `J' = 0` under the
+/// zero-order hold, spec 3.3), computed once per held input instead of at every RK4 stage.
 #[derive(Clone, Copy, Debug)]
 struct PaperHeld {
     thrust: f64,
     /// `tau_B = (beta T1 l_x, -beta T1 l_y, M_psi)` (spec 3.4).
     tau_b: [f64; 3],
-    /// `J` (spec 3.2, scaled by the plant model): `Ixx, Ixy, Iyy, Izz`.
+    /// `J` (spec 3.2, scaled by the plant model): `Ixx, Ixy, Iyy, Izz`, and `det` of its
+    /// `x-y` block.
     ixx: f64,
     ixy: f64,
     iyy: f64,
     izz: f64,
-    /// `J^-1`: the inverse of the `x-y` block and `1/Izz`; NaN when `J` is singular.
-    inv_xx: f64,
-    inv_xy: f64,
-    inv_yy: f64,
-    inv_zz: f64,
-    inv_mass: f64,
+    det: f64,
+    /// `J` is singular: `eta''` is NaN (as `model::solve_inertia` gives `None`).
+    singular: bool,
+    mass: f64,
     gravity: f64,
 }
 
@@ -348,8 +272,6 @@ impl PaperHeld {
         let j = model.scale_inertia(&params.inertia(input.l_x, input.l_y));
         let tau = model::swash_torque_body(params, input.thrust, input.l_x, input.l_y, input.m_psi);
         let det = j.m11 * j.m22 - j.m12 * j.m21;
-        let ok = det > 0.0 && j.m33 > 0.0;
-        let nan_unless_ok = |v: f64| if ok { v } else { f64::NAN };
         PaperHeld {
             thrust: input.thrust,
             tau_b: [tau.x, tau.y, tau.z],
@@ -357,79 +279,90 @@ impl PaperHeld {
             ixy: j.m12,
             iyy: j.m22,
             izz: j.m33,
-            inv_xx: nan_unless_ok(j.m22 / det),
-            inv_xy: nan_unless_ok(-j.m12 / det),
-            inv_yy: nan_unless_ok(j.m11 / det),
-            inv_zz: nan_unless_ok(1.0 / j.m33),
-            inv_mass: 1.0 / params.mass_total,
+            det,
+            singular: det <= 0.0 || j.m33 <= 0.0,
+            mass: params.mass_total,
             gravity: params.gravity,
         }
     }
 
-    /// `(p'', eta'')` of the paper plant at the angles `tr`, Euler rates `ed`, disturbance `d`:
-    /// spec 3.1 and 3.5 written out entry by entry, skipping the zeros of `E'` and `W` and
-    /// sharing the products (the same values as `model::translational_accel` and
-    /// `model::paper_euler_accel_with_inertia`, to rounding).
+    /// `(p'', eta'')` of the paper plant at the angles' trig `a`, Euler rates `ed` and
+    /// disturbance `d`: `model::translational_accel` (spec 3.1) and
+    /// `model::paper_euler_accel_with_inertia` (spec 3.5) written out entry by entry. Only the
+    /// products with the zeros and ones of `E`, `E'`, `W` and `J` are left out, and every
+    /// other operation is done in the order nalgebra does it there (matrix-vector products
+    /// column by column, `tr_mul` as dot products from the first row), so the values are
+    /// bit-identical: the f32 controller turns a one-ulp difference into 1e-7 by the end of a
+    /// flight (see README, Speed).
     #[inline(always)]
-    fn accel(&self, tr: &AngleTrig, ed: &[f64; 3], d: &Disturbance) -> ([f64; 3], [f64; 3]) {
-        let [s, st, sp] = tr.s;
-        let [c, ct, cp] = tr.c;
+    fn accel(&self, a: &model::Trig<f64>, ed: &[f64; 3], d: &Disturbance) -> ([f64; 3], [f64; 3]) {
+        let (sf, cf, st, ct, sp, cp) = (a.s_phi, a.c_phi, a.s_theta, a.c_theta, a.s_psi, a.c_psi);
         let [pd, td, yd] = *ed;
-        if ct == 0.0 {
-            return ([f64::NAN; 3], [f64::NAN; 3]);
-        }
-        // 3.1: p'' = (T1 R e3 + d_t) / m_t - g e3, R e3 the third column of R (spec 2).
-        let st_c = st * c;
-        let re3 = [cp * st_c + sp * s, sp * st_c - cp * s, ct * c];
+        // R (spec 2), its third column is R e3.
+        let (cp_st, sp_st) = (cp * st, sp * st);
+        let r = [
+            [cp * ct, cp_st * sf - sp * cf, cp_st * cf + sp * sf],
+            [sp * ct, sp_st * sf + cp * cf, sp_st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ];
+        // 3.1: p'' = (T1 R e3 + d_t) / m_t - g e3.
         let f = &d.force;
         let acc = [
-            (re3[0] * self.thrust + f.x) * self.inv_mass,
-            (re3[1] * self.thrust + f.y) * self.inv_mass,
-            (re3[2] * self.thrust + f.z) * self.inv_mass - self.gravity,
+            (r[0][2] * self.thrust + f.x) / self.mass,
+            (r[1][2] * self.thrust + f.y) / self.mass,
+            (r[2][2] * self.thrust + f.z) / self.mass - self.gravity,
         ];
-        // 3.4: Mc tau = R tau_B, applied one elementary rotation at a time (R = Rz Ry Rx).
-        let [tx, ty, tz] = self.tau_b;
-        let (y1, z1) = (c * ty - s * tz, s * ty + c * tz);
-        let (x2, z2) = (ct * tx + st * z1, ct * z1 - st * tx);
-        let torque = [cp * x2 - sp * y1, sp * x2 + cp * y1, z2];
-        // 3.5 as in model::paper_euler_accel:
-        //   eta'' = W J^-1 W^T (R tau_B - E'^T J omega) - W E' eta' + d_r,  omega = E eta'.
-        let q = 1.0 / ct;
-        let t = st * q;
-        let q2 = q * q;
-        let (s_pd, c_pd, s_td, c_td) = (s * pd, c * pd, s * td, c * td);
-        // omega = E eta' (E of spec 2): a = s theta' + c psi'.
-        let a = s_td + c * yd;
-        let om = [pd + t * a, c_td - s * yd, q * a];
+        if ct == 0.0 || self.singular {
+            return (acc, [f64::NAN; 3]);
+        }
+        // 3.5: eta'' = W J^-1 W^T (R tau_B - E'^T J omega) - W E' eta' + d_r, omega = E eta'.
+        // E (spec 2) and E' = dE/dphi phi' + dE/dtheta theta' (spec 3.3); their first
+        // columns are (1, 0, 0) and 0.
+        let tt = st / ct;
+        let (sf_ct, cf_ct) = (sf / ct, cf / ct);
+        let c2 = ct * ct;
+        let (e01, e02) = (sf * tt, cf * tt);
+        let (e21, e22) = (sf_ct, cf_ct);
+        let ed01 = (cf * tt) * pd + (sf / c2) * td;
+        let ed02 = (-sf * tt) * pd + (cf / c2) * td;
+        let ed11 = -sf * pd;
+        let ed12 = -cf * pd;
+        let ed21 = cf_ct * pd + (sf * st / c2) * td;
+        let ed22 = (-sf_ct) * pd + (cf * st / c2) * td;
+        // W = E^-1 (spec 2).
+        let (w02, w12, w22) = (-st, sf * ct, cf * ct);
+        let om = [
+            pd + e01 * td + e02 * yd,
+            cf * td + (-sf) * yd,
+            e21 * td + e22 * yd,
+        ];
         let jw = [
             self.ixx * om[0] + self.ixy * om[1],
             self.ixy * om[0] + self.iyy * om[1],
             self.izz * om[2],
         ];
-        // E' = dE/dphi phi' + dE/dtheta theta' (spec 3.3): its first column is zero.
-        let e01 = t * c_pd + q2 * s_td;
-        let e02 = q2 * c_td - t * s_pd;
-        let (e11, e12) = (-s_pd, -c_pd);
-        let e21 = q * (c_pd + t * s_td);
-        let e22 = q * (t * c_td - s_pd);
-        // r = R tau_B - E'^T J omega; v = W^T r.
-        let r0 = torque[0];
-        let r1 = torque[1] - (e01 * jw[0] + e11 * jw[1] + e21 * jw[2]);
-        let r2 = torque[2] - (e02 * jw[0] + e12 * jw[1] + e22 * jw[2]);
-        let (s_ct, c_ct) = (s * ct, c * ct);
+        // R tau_B - E'^T J omega.
+        let [tx, ty, tz] = self.tau_b;
+        let torque = |row: &[f64; 3]| row[0] * tx + row[1] * ty + row[2] * tz;
+        let r0 = torque(&r[0]);
+        let r1 = torque(&r[1]) - (ed01 * jw[0] + ed11 * jw[1] + ed21 * jw[2]);
+        let r2 = torque(&r[2]) - (ed02 * jw[0] + ed12 * jw[1] + ed22 * jw[2]);
+        // v = W^T (...), then J^-1 v as model::solve_inertia.
         let v0 = r0;
-        let v1 = c * r1 - s * r2;
-        let v2 = s_ct * r1 + c_ct * r2 - st * r0;
-        // y = J^-1 v - E' eta'.
-        let y0 = self.inv_xx * v0 + self.inv_xy * v1 - (e01 * td + e02 * yd);
-        let y1 = self.inv_xy * v0 + self.inv_yy * v1 - (e11 * td + e12 * yd);
-        let y2 = self.inv_zz * v2 - (e21 * td + e22 * yd);
-        // eta'' = W y + d_r.
+        let v1 = cf * r1 + (-sf) * r2;
+        let v2 = w02 * r0 + w12 * r1 + w22 * r2;
+        let x0 = (self.iyy * v0 - self.ixy * v1) / self.det;
+        let x1 = (self.ixx * v1 - self.ixy * v0) / self.det;
+        let x2 = v2 / self.izz;
+        // y = J^-1 v - E' eta', eta'' = W y + d_r.
+        let y0 = x0 - (ed01 * td + ed02 * yd);
+        let y1 = x1 - (ed11 * td + ed12 * yd);
+        let y2 = x2 - (ed21 * td + ed22 * yd);
         let dr = &d.euler_accel;
         let edd = [
-            y0 - st * y2 + dr.x,
-            c * y1 + s_ct * y2 + dr.y,
-            c_ct * y2 - s * y1 + dr.z,
+            (y0 + w02 * y2) + dr.x,
+            (cf * y1 + w12 * y2) + dr.y,
+            ((-sf) * y1 + w22 * y2) + dr.z,
         ];
         (acc, edd)
     }
@@ -468,18 +401,11 @@ impl PaperPlant {
         p
     }
 
-    /// One classic RK4 step (the stage order and sums of [`rk4`]) with the disturbances `d` at
-    /// `t`, `t + h/2` and `t + h`. The state splits: `p` and `p'` do not feed back, so only
-    /// the stage velocities are formed; `eta` enters through `tr` (the step's angles' trig,
-    /// carried to each stage). Returns the trig of the new angles.
+    /// One classic RK4 step, the stages and sums of [`rk4`] in the same order, with the
+    /// disturbances `d` at `t`, `t + h/2` and `t + h`. `p` does not enter the derivative, so
+    /// the stage positions are not formed.
     #[inline(always)]
-    fn rk4_step(
-        &mut self,
-        held: &PaperHeld,
-        tr: &AngleTrig,
-        h: f64,
-        d: &[Disturbance; 3],
-    ) -> AngleTrig {
+    fn rk4_step(&mut self, held: &PaperHeld, h: f64, d: &[Disturbance; 3]) {
         let x = &mut self.x;
         let v = [x[3], x[4], x[5]];
         let eta = [x[6], x[7], x[8]];
@@ -488,25 +414,15 @@ impl PaperPlant {
         let lin = |base: &[f64; 3], k: &[f64; 3], c: f64| {
             [base[0] + k[0] * c, base[1] + k[1] * c, base[2] + k[2] * c]
         };
-        let at = |delta: [f64; 3]| move |i: usize| eta[i] + delta[i];
+        let trig = |e: [f64; 3]| model::Trig::new(&Vector3::from(e));
 
-        let (a1, dd1) = held.accel(tr, &ed, &d[0]);
+        let (a1, dd1) = held.accel(&trig(eta), &ed, &d[0]);
         let (v2, ed2) = (lin(&v, &a1, hh), lin(&ed, &dd1, hh));
-        let del2 = [ed[0] * hh, ed[1] * hh, ed[2] * hh];
-        let tr2 = tr.add(&del2, at(del2));
-        let (a2, dd2) = held.accel(&tr2, &ed2, &d[1]);
+        let (a2, dd2) = held.accel(&trig(lin(&eta, &ed, hh)), &ed2, &d[1]);
         let (v3, ed3) = (lin(&v, &a2, hh), lin(&ed, &dd2, hh));
-        let del3 = [ed2[0] * hh, ed2[1] * hh, ed2[2] * hh];
-        // Stage 3's angles are stage 2's plus (h/2)^2 eta'': a tiny rotation from tr2.
-        let tr3 = tr2.add(
-            &[del3[0] - del2[0], del3[1] - del2[1], del3[2] - del2[2]],
-            at(del3),
-        );
-        let (a3, dd3) = held.accel(&tr3, &ed3, &d[1]);
+        let (a3, dd3) = held.accel(&trig(lin(&eta, &ed2, hh)), &ed3, &d[1]);
         let (v4, ed4) = (lin(&v, &a3, h), lin(&ed, &dd3, h));
-        let del4 = [ed3[0] * h, ed3[1] * h, ed3[2] * h];
-        let tr4 = tr.add(&del4, at(del4));
-        let (a4, dd4) = held.accel(&tr4, &ed4, &d[2]);
+        let (a4, dd4) = held.accel(&trig(lin(&eta, &ed3, h)), &ed4, &d[2]);
 
         let h6 = h / 6.0;
         let comb = |k1: f64, k2: f64, k3: f64, k4: f64| (k1 + k2 * 2.0 + k3 * 2.0 + k4) * h6;
@@ -516,30 +432,17 @@ impl PaperPlant {
             x[6 + i] += comb(ed[i], ed2[i], ed3[i], ed4[i]);
             x[9 + i] += comb(dd1[i], dd2[i], dd3[i], dd4[i]);
         }
-        // The new angles: stage 4's plus a small rotation.
-        let new_eta = [x[6], x[7], x[8]];
-        let e = [
-            (new_eta[0] - eta[0]) - del4[0],
-            (new_eta[1] - eta[1]) - del4[1],
-            (new_eta[2] - eta[2]) - del4[2],
-        ];
-        tr4.add(&e, |i| new_eta[i])
-    }
-
-    fn eta(&self) -> [f64; 3] {
-        [self.x[6], self.x[7], self.x[8]]
     }
 
     /// `n` RK4 steps of `h` with `input` and the disturbance `d` held: one controller tick of
     /// [`crate::closed_loop::ClosedLoop`]. The same as `n` calls of [`Plant::step`] with a
-    /// constant disturbance (to rounding), with the held input's constants computed once.
+    /// constant disturbance (bit for bit), with the held input's constants computed once.
     pub fn step_held(&mut self, input: &Actuation, h: f64, n: u32, d: &Disturbance) {
         self.servo = Vector2::new(input.l_x, input.l_y);
         let held = PaperHeld::new(&self.params, &self.model, input);
         let d = [*d; 3];
-        let mut tr = AngleTrig::of(&self.eta());
         for _ in 0..n {
-            tr = self.rk4_step(&held, &tr, h, &d);
+            self.rk4_step(&held, h, &d);
         }
     }
 }
@@ -566,8 +469,7 @@ impl Plant for PaperPlant {
         let held = PaperHeld::new(&self.params, &self.model, input);
         // The stage times of rk4.
         let d = [disturbance(t), disturbance(t + 0.5 * h), disturbance(t + h)];
-        let tr = AngleTrig::of(&self.eta());
-        self.rk4_step(&held, &tr, h, &d);
+        self.rk4_step(&held, h, &d);
     }
 
     fn step_held(&mut self, input: &Actuation, h: f64, n: u32, d: &Disturbance) {
