@@ -527,67 +527,177 @@ impl RigidPlant {
         p
     }
 
-    /// Exact inertia about the CM (spec 8) and its rate for servo rates `l'`.
-    fn inertia(&self, l: &Vector2<f64>, l_dot: &Vector2<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
-        let p = &self.params;
-        let k = p.mass_swash * (0.5 - p.beta());
-        let m_beta = p.mass_swash * p.beta();
-        let (lx, ly) = (l.x, l.y);
-        let ixx = p.i0() + k * lx * lx;
-        let iyy = p.i0() + k * ly * ly;
-        let ixy = m_beta * lx * ly;
-        let j = Matrix3::new(ixx, ixy, 0.0, ixy, iyy, 0.0, 0.0, 0.0, ixx + iyy);
-        let dxx = 2.0 * k * lx * l_dot.x;
-        let dyy = 2.0 * k * ly * l_dot.y;
-        let dxy = m_beta * (l_dot.x * ly + lx * l_dot.y);
-        let j_dot = Matrix3::new(dxx, dxy, 0.0, dxy, dyy, 0.0, 0.0, 0.0, dxx + dyy);
-        (
-            self.model.scale_inertia(&j),
-            self.model.scale_inertia(&j_dot),
-        )
-    }
-
-    fn servo_rate(&self, l: &Vector2<f64>, input: &Actuation) -> Vector2<f64> {
-        if self.servo_tau > 0.0 {
-            (Vector2::new(input.l_x, input.l_y) - l) / self.servo_tau
-        } else {
-            Vector2::zeros()
+    /// One classic RK4 step, the stages and sums of [`rk4`] in the same order (see
+    /// [`RigidHeld::deriv`]), disturbances `d` at `t`, `t + h/2`, `t + h`.
+    #[inline(always)]
+    fn rk4_step(&mut self, held: &RigidHeld, h: f64, d: &[Disturbance; 3]) {
+        let x: [f64; 14] = self.x.into();
+        let hh = 0.5 * h;
+        let stage =
+            |k: &[f64; 14], c: f64| -> [f64; 14] { std::array::from_fn(|i| x[i] + k[i] * c) };
+        let k1 = held.deriv(&x, &d[0]);
+        let k2 = held.deriv(&stage(&k1, hh), &d[1]);
+        let k3 = held.deriv(&stage(&k2, hh), &d[1]);
+        let k4 = held.deriv(&stage(&k3, h), &d[2]);
+        let h6 = h / 6.0;
+        for i in 0..14 {
+            self.x[i] = x[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * h6;
         }
     }
 
-    fn derivative(
-        &self,
-        x: &SVector<f64, 14>,
-        input: &Actuation,
-        d: &Disturbance,
-    ) -> SVector<f64, 14> {
-        let p = &self.params;
-        let eta = v3(x, 6);
-        let omega = v3(x, 9);
-        let l = Vector2::new(x[12], x[13]);
-        let l_dot = self.servo_rate(&l, input);
-        let (j, j_dot) = self.inertia(&l, &l_dot);
-        let trig = model::Trig::new(&eta);
-        let acc = model::translational_accel(p, &trig, input.thrust, &d.force);
-        let tau_t = Vector3::new(
-            p.beta() * input.thrust * l.x,
-            -p.beta() * input.thrust * l.y,
-            0.0,
-        );
-        let w = model::euler_w(&trig);
-        let rhs =
-            tau_t + Vector3::new(0.0, 0.0, input.m_psi) - omega.cross(&(j * omega)) - j_dot * omega
-                + j * (w * d.euler_accel);
-        let omega_dot = model::solve_inertia(&j, &rhs).unwrap_or(Vector3::repeat(f64::NAN));
-        let eta_dot = model::euler_e(&trig) * omega;
-        let mut dx = SVector::<f64, 14>::zeros();
-        put3(&mut dx, 0, &v3(x, 3));
-        put3(&mut dx, 3, &acc);
-        put3(&mut dx, 6, &eta_dot);
-        put3(&mut dx, 9, &omega_dot);
-        dx[12] = l_dot.x;
-        dx[13] = l_dot.y;
-        dx
+    /// `n` RK4 steps of `h` with `input` and the disturbance `d` held (one controller tick):
+    /// the same as `n` calls of [`Plant::step`] with a constant disturbance, bit for bit.
+    pub fn step_held(&mut self, input: &Actuation, h: f64, n: u32, d: &Disturbance) {
+        self.apply_ideal_servos(input);
+        let held = RigidHeld::new(self, input);
+        let d = [*d; 3];
+        for _ in 0..n {
+            self.rk4_step(&held, h, &d);
+        }
+    }
+
+    /// With ideal servos (`servo_tau <= 0`) the masses are where the input puts them.
+    fn apply_ideal_servos(&mut self, input: &Actuation) {
+        if self.servo_tau <= 0.0 {
+            self.x[12] = input.l_x;
+            self.x[13] = input.l_y;
+        }
+    }
+}
+
+/// What the rigid plant holds over a step: the rotor output, the servo targets and the
+/// constants of the inertia (spec 8), computed once per held input.
+#[derive(Clone, Copy, Debug)]
+struct RigidHeld {
+    thrust: f64,
+    /// `beta T1` and `-beta T1`: the torque arms' factors.
+    beta_t: f64,
+    neg_beta_t: f64,
+    m_psi: f64,
+    l_in: [f64; 2],
+    servo_tau: f64,
+    /// `J = J0 + ...`: `m L^2/2`, `m (1/2 - beta)`, `2 m (1/2 - beta)`, `m beta`.
+    i0: f64,
+    k: f64,
+    two_k: f64,
+    m_beta: f64,
+    /// [`PlantModel::scale_inertia`]'s factors `sx, sqrt(sx sy), sy, sz`.
+    scale: [f64; 4],
+    mass: f64,
+    gravity: f64,
+}
+
+impl RigidHeld {
+    fn new(plant: &RigidPlant, input: &Actuation) -> Self {
+        let p = &plant.params;
+        let input = plant.model.rotor_output(input);
+        let [sx, sy, sz] = plant.model.inertia_scale;
+        let k = p.mass_swash * (0.5 - p.beta());
+        RigidHeld {
+            thrust: input.thrust,
+            beta_t: p.beta() * input.thrust,
+            neg_beta_t: -p.beta() * input.thrust,
+            m_psi: input.m_psi,
+            l_in: [input.l_x, input.l_y],
+            servo_tau: plant.servo_tau,
+            i0: p.i0(),
+            k,
+            two_k: 2.0 * k,
+            m_beta: p.mass_swash * p.beta(),
+            scale: [sx, (sx * sy).sqrt(), sy, sz],
+            mass: p.mass_total,
+            gravity: p.gravity,
+        }
+    }
+
+    /// The derivative of `(p, v, eta, omega_B, l)` (spec 8): Newton-Euler
+    /// `J omega' = tau_T + M_psi e3 - omega x J omega - J' omega + J W d_r` with the exact
+    /// point-mass `J(l)` about the CM, `eta' = E omega`, first-order servos. Written out entry
+    /// by entry in nalgebra's operation order (matrix-vector products column by column, the
+    /// structural zeros and ones of `J`, `J'`, `E`, `W` left out), so bit-identical to the
+    /// matrix form; see [`PaperHeld::accel`] for why that matters.
+    #[inline(always)]
+    fn deriv(&self, x: &[f64; 14], d: &Disturbance) -> [f64; 14] {
+        let (wx, wy, wz) = (x[9], x[10], x[11]);
+        let (lx, ly) = (x[12], x[13]);
+        let (ldx, ldy) = if self.servo_tau > 0.0 {
+            (
+                (self.l_in[0] - lx) / self.servo_tau,
+                (self.l_in[1] - ly) / self.servo_tau,
+            )
+        } else {
+            (0.0, 0.0)
+        };
+        // J(l) and J'(l, l') about the CM, scaled by the plant model.
+        let [sx, sxy, sy, sz] = self.scale;
+        let ixx = self.i0 + self.k * lx * lx;
+        let iyy = self.i0 + self.k * ly * ly;
+        let ixy = self.m_beta * lx * ly;
+        let (jxx, jxy, jyy, jzz) = (ixx * sx, ixy * sxy, iyy * sy, (ixx + iyy) * sz);
+        let dxx = self.two_k * lx * ldx;
+        let dyy = self.two_k * ly * ldy;
+        let dxy = self.m_beta * (ldx * ly + lx * ldy);
+        let (dxx_s, dxy_s, dyy_s, dzz_s) = (dxx * sx, dxy * sxy, dyy * sy, (dxx + dyy) * sz);
+
+        let a = model::Trig::new(&Vector3::new(x[6], x[7], x[8]));
+        let (sf, cf, st, ct, sp, cp) = (a.s_phi, a.c_phi, a.s_theta, a.c_theta, a.s_psi, a.c_psi);
+        // 3.1: p'' = (T1 R e3 + d_t) / m_t - g e3.
+        let re3 = [cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf];
+        let f = &d.force;
+        // Right-hand side of Newton-Euler.
+        let jw = [jxx * wx + jxy * wy, jxy * wx + jyy * wy, jzz * wz];
+        let cross = [
+            wy * jw[2] - wz * jw[1],
+            wz * jw[0] - wx * jw[2],
+            wx * jw[1] - wy * jw[0],
+        ];
+        let jdw = [dxx_s * wx + dxy_s * wy, dxy_s * wx + dyy_s * wy, dzz_s * wz];
+        // W d_r, W = E^-1 (spec 2).
+        let dr = &d.euler_accel;
+        let wd = [
+            dr.x + dr.z * -st,
+            cf * dr.y + (sf * ct) * dr.z,
+            (-sf) * dr.y + (cf * ct) * dr.z,
+        ];
+        let jwd = [
+            jxx * wd[0] + jxy * wd[1],
+            jxy * wd[0] + jyy * wd[1],
+            jzz * wd[2],
+        ];
+        let rhs = [
+            self.beta_t * lx - cross[0] - jdw[0] + jwd[0],
+            self.neg_beta_t * ly - cross[1] - jdw[1] + jwd[1],
+            self.m_psi - cross[2] - jdw[2] + jwd[2],
+        ];
+        // omega' = J^-1 rhs as model::solve_inertia.
+        let det = jxx * jyy - jxy * jxy;
+        let omega_dot = if det <= 0.0 || jzz <= 0.0 {
+            [f64::NAN; 3]
+        } else {
+            [
+                (jyy * rhs[0] - jxy * rhs[1]) / det,
+                (jxx * rhs[1] - jxy * rhs[0]) / det,
+                rhs[2] / jzz,
+            ]
+        };
+        // eta' = E omega.
+        let tt = st / ct;
+        [
+            x[3],
+            x[4],
+            x[5],
+            (re3[0] * self.thrust + f.x) / self.mass,
+            (re3[1] * self.thrust + f.y) / self.mass,
+            (re3[2] * self.thrust + f.z) / self.mass - self.gravity,
+            wx + (sf * tt) * wy + (cf * tt) * wz,
+            cf * wy + (-sf) * wz,
+            (sf / ct) * wy + (cf / ct) * wz,
+            omega_dot[0],
+            omega_dot[1],
+            omega_dot[2],
+            ldx,
+            ldy,
+        ]
     }
 }
 
@@ -611,14 +721,15 @@ impl Plant for RigidPlant {
         h: f64,
         disturbance: &dyn Fn(f64) -> Disturbance,
     ) {
-        if self.servo_tau <= 0.0 {
-            self.x[12] = input.l_x;
-            self.x[13] = input.l_y;
-        }
-        let input = &self.model.rotor_output(input);
-        self.x = rk4(&self.x, t, h, |ts, x| {
-            self.derivative(x, input, &disturbance(ts))
-        });
+        self.apply_ideal_servos(input);
+        let held = RigidHeld::new(self, input);
+        // The stage times of rk4.
+        let d = [disturbance(t), disturbance(t + 0.5 * h), disturbance(t + h)];
+        self.rk4_step(&held, h, &d);
+    }
+
+    fn step_held(&mut self, input: &Actuation, h: f64, n: u32, d: &Disturbance) {
+        RigidPlant::step_held(self, input, h, n, d)
     }
 
     fn measures_servo(&self) -> bool {
