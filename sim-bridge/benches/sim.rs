@@ -1,4 +1,5 @@
-//! Benchmarks: one controller tick, one plant RK4 step (both plants), and the whole 60 s
+//! Benchmarks: one controller tick, one plant RK4 step (both plants), one controller tick's
+//! ten held plant steps (`step_held`, what the closed loop calls), and the whole 60 s
 //! scenario B run. The throughput of the last is reported in "elements" = simulated seconds,
 //! so criterion's `thrpt` line is the real-time factor (e.g. 5 Kelem/s = 5,000x real time).
 
@@ -39,6 +40,16 @@ fn plant_step(c: &mut Criterion) {
     let mut rigid = RigidPlant::new(params, RigidPlant::SERVO_TAU, &initial);
     c.bench_function("plant_rk4_step_rigid", |b| {
         b.iter(|| rigid.step(black_box(&input), 0.0, 0.001, &d))
+    });
+    // One 10 ms tick at 1 kHz with the input and disturbance held.
+    let dist = Disturbance::uniform(0.8);
+    let mut paper = PaperPlant::new(params, &initial);
+    c.bench_function("plant_tick_10_steps_paper", |b| {
+        b.iter(|| paper.step_held(black_box(&input), 0.001, 10, &dist))
+    });
+    let mut rigid = RigidPlant::new(params, RigidPlant::SERVO_TAU, &initial);
+    c.bench_function("plant_tick_10_steps_rigid", |b| {
+        b.iter(|| rigid.step_held(black_box(&input), 0.001, 10, &dist))
     });
 }
 
