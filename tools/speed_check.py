@@ -87,7 +87,8 @@ def run(binary, args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("baseline")
-    ap.add_argument("new", nargs="?", default="target/release/sim-bridge")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    ap.add_argument("new", nargs="?", default=os.path.join(root, "target/release/sim-bridge"))
     ap.add_argument("--rel", type=float, default=1e-9)
     ap.add_argument("--abs", type=float, default=1e-12, dest="abs_tol")
     a = ap.parse_args()

@@ -23,6 +23,8 @@ fn controller_tick(c: &mut Criterion) {
     });
 }
 
+/// Every iteration starts from the same state: left to run on, the held input spins the
+/// vehicle up until the angles are huge and libm's `sin_cos` takes its slow path.
 fn plant_step(c: &mut Criterion) {
     let params = Params::<f64>::paper();
     let initial = TrueState::at_rest(Vector3::zeros(), Vector3::new(0.05, -0.03, 0.5));
@@ -35,21 +37,33 @@ fn plant_step(c: &mut Criterion) {
     let d = |_t: f64| Disturbance::uniform(0.8);
     let mut paper = PaperPlant::new(params, &initial);
     c.bench_function("plant_rk4_step_paper", |b| {
-        b.iter(|| paper.step(black_box(&input), 0.0, 0.001, &d))
+        b.iter(|| {
+            paper.set_state(&initial);
+            paper.step(black_box(&input), 0.0, 0.001, &d)
+        })
     });
     let mut rigid = RigidPlant::new(params, RigidPlant::SERVO_TAU, &initial);
     c.bench_function("plant_rk4_step_rigid", |b| {
-        b.iter(|| rigid.step(black_box(&input), 0.0, 0.001, &d))
+        b.iter(|| {
+            rigid.set_state(&initial);
+            rigid.step(black_box(&input), 0.0, 0.001, &d)
+        })
     });
     // One 10 ms tick at 1 kHz with the input and disturbance held.
     let dist = Disturbance::uniform(0.8);
     let mut paper = PaperPlant::new(params, &initial);
     c.bench_function("plant_tick_10_steps_paper", |b| {
-        b.iter(|| paper.step_held(black_box(&input), 0.001, 10, &dist))
+        b.iter(|| {
+            paper.set_state(&initial);
+            paper.step_held(black_box(&input), 0.001, 10, &dist)
+        })
     });
     let mut rigid = RigidPlant::new(params, RigidPlant::SERVO_TAU, &initial);
     c.bench_function("plant_tick_10_steps_rigid", |b| {
-        b.iter(|| rigid.step_held(black_box(&input), 0.001, 10, &dist))
+        b.iter(|| {
+            rigid.set_state(&initial);
+            rigid.step_held(black_box(&input), 0.001, 10, &dist)
+        })
     });
 }
 
