@@ -22,6 +22,8 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+mod sweep_cli;
+
 #[derive(Parser)]
 #[command(
     name = "sim-bridge",
@@ -46,6 +48,11 @@ enum Command {
     /// Fly a test mission closed loop over MAVLink (in-process firmware, lockstep plant) and
     /// report the tracking RMSE and the closest approach to each waypoint.
     Mission(MissionArgs),
+    /// Monte-Carlo robustness sweeps: many scenario runs over distributions or grids of the
+    /// model, disturbance, noise and gains, on all cores; `sweep merge` joins shards.
+    Sweep(sweep_cli::SweepArgs),
+    /// Flight-log tools for tlogs (the SITL's --log, MAVProxy's, QGC's): stats, dump, plot.
+    Log(sim_bridge::logtool::LogArgs),
 }
 
 /// What the flight controller flies on, and the simulated sensors.
@@ -164,10 +171,10 @@ struct SitlArgs {
     #[arg(long, value_name = "ADDR")]
     bind: Option<String>,
     /// Write sitl.tlog (every MAVLink frame in and out) and sitl.csv (true state, reference,
-    /// command at the controller rate) into this folder.
+    /// command at the controller rate) into this folder (DIR/<sysid>/ with --instances).
     #[arg(long, value_name = "DIR")]
     log: Option<PathBuf>,
-    /// Draw the flight into this SVG at exit.
+    /// Draw the flight into this SVG at exit (FILE-<sysid>.svg with --instances).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
     /// No status line or log lines (errors only).
@@ -186,11 +193,151 @@ struct SitlArgs {
     #[arg(long)]
     json: bool,
     /// Keep the vehicle's parameters and mission/fence/rally plans in this folder across
-    /// restarts (params.bin, plans.bin; created if missing). sitl only: a HIL board keeps its own.
+    /// restarts (params.bin, plans.bin; created if missing; DIR/<sysid>/ with --instances).
+    /// sitl only: a HIL board keeps its own.
     #[arg(long, value_name = "DIR")]
     data_dir: Option<PathBuf>,
+    /// Fly N vehicles in one lockstep session, PX4 multi-instance style: instance i (0-based)
+    /// is sysid --sysid + i, binds GCS 18570+i -> 14550 and API 14580+i -> 14540+i (with
+    /// --gcs/--api/--udp: bind port + i, API and --udp remote port + i). sitl only.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    instances: u32,
+    /// Start offset between consecutive instances [m East]: instance i's home is i*M East of
+    /// --home (each flies in its own local frame from its own home) [default: 3, as PX4's
+    /// gazebo-classic sitl_multiple_run.sh spaces its vehicles].
+    #[arg(long, value_name = "M", allow_negative_numbers = true)]
+    spacing: Option<f64>,
+    /// The home of one instance relative to --home, NORTH,EAST [m]; give it once per
+    /// instance, in order (replaces --spacing).
+    #[arg(long, value_name = "NORTH,EAST", allow_hyphen_values = true, value_parser = parse_offset)]
+    offset: Vec<(f64, f64)>,
     #[command(flatten)]
     sensing: SensingArgs,
+}
+
+/// Default East spacing of the instances [m].
+const DEFAULT_SPACING_M: f64 = 3.0;
+
+fn parse_offset(s: &str) -> Result<(f64, f64), String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [n, e] = parts[..] else {
+        return Err(format!("expected NORTH,EAST in metres, got `{s}`"));
+    };
+    let num = |v: &str| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && x.abs() <= 100_000.0)
+            .ok_or(format!("`{v}` is not a number of metres within 100 km"))
+    };
+    Ok((num(n)?, num(e)?))
+}
+
+/// One vehicle of a `sitl` session as the command line places it.
+struct InstancePlan {
+    sysid: u8,
+    home: GeoOrigin,
+    links: Vec<LinkSpec>,
+    log_dir: Option<PathBuf>,
+    plot: Option<PathBuf>,
+    sensor_seed: u64,
+}
+
+/// The sysids of the instances: --sysid, --sysid + 1, ... (all within 1-254).
+fn instance_sysids(args: &SitlArgs) -> Result<Vec<u8>, String> {
+    if args.sysid == 0 || args.sysid == 255 {
+        return Err(format!("--sysid must be 1-254, got {}", args.sysid));
+    }
+    let n = args.instances;
+    if n == 0 {
+        return Err("--instances must be at least 1, got 0".into());
+    }
+    let last = args.sysid as u32 + n - 1;
+    if last > 254 {
+        return Err(format!(
+            "--instances {n} from --sysid {} needs sysids up to {last}: MAVLink system ids end at 254",
+            args.sysid
+        ));
+    }
+    Ok((args.sysid..=last as u8).collect())
+}
+
+/// Where each instance is: its links (PX4's port rule), its home (offset from --home), its
+/// logs (one subfolder per sysid when there are several).
+fn instance_plans(
+    args: &SitlArgs,
+    base_links: &[LinkSpec],
+    base_home: GeoOrigin,
+) -> Result<Vec<InstancePlan>, String> {
+    let sysids = instance_sysids(args)?;
+    let several = sysids.len() > 1;
+    if !args.offset.is_empty() {
+        if args.spacing.is_some() {
+            return Err("--offset and --spacing both place the instances: give one".into());
+        }
+        if args.offset.len() != sysids.len() {
+            return Err(format!(
+                "--offset given {} times for --instances {}: give it once per instance",
+                args.offset.len(),
+                sysids.len()
+            ));
+        }
+    }
+    let spacing = args.spacing.unwrap_or(DEFAULT_SPACING_M);
+    if !(spacing.is_finite() && spacing.abs() <= 10_000.0) {
+        return Err(format!(
+            "--spacing must be a number of metres within 10 km, got {spacing}"
+        ));
+    }
+    // A per-vehicle file: DIR/<sysid>/NAME, FILE-<sysid>.svg.
+    let sub_dir = |dir: &PathBuf, sysid: u8| {
+        if several {
+            dir.join(sysid.to_string())
+        } else {
+            dir.clone()
+        }
+    };
+    let mut plans = Vec::with_capacity(sysids.len());
+    for (i, &sysid) in sysids.iter().enumerate() {
+        let mut links = Vec::with_capacity(base_links.len());
+        for (k, l) in base_links.iter().enumerate() {
+            // Link 0 is the GCS link: every vehicle reports to the one ground station.
+            let shifted = l.for_instance(i as u16, k != 0).map_err(|e| {
+                let arg = match k {
+                    0 => "--gcs".to_string(),
+                    1 => "--api".to_string(),
+                    _ => "--udp".to_string(),
+                };
+                format!("{arg} with --instances {}: {e}", sysids.len())
+            })?;
+            links.push(shifted);
+        }
+        let (north, east) = match args.offset.get(i) {
+            Some(&o) => o,
+            None => (0.0, spacing * i as f64),
+        };
+        let (lat_e7, lon_e7) = base_home.global_from_ned(north as f32, east as f32);
+        plans.push(InstancePlan {
+            sysid,
+            home: GeoOrigin {
+                lat_e7,
+                lon_e7,
+                alt_mm: base_home.alt_mm,
+            },
+            links,
+            log_dir: args.log.as_ref().map(|d| sub_dir(d, sysid)),
+            plot: args.plot.as_ref().map(|p| {
+                if several {
+                    let stem = p.file_stem().unwrap_or_default().to_string_lossy();
+                    let ext = p.extension().map(|e| format!(".{}", e.to_string_lossy()));
+                    p.with_file_name(format!("{stem}-{sysid}{}", ext.unwrap_or_default()))
+                } else {
+                    p.clone()
+                }
+            }),
+            sensor_seed: args.sensing.sensor_seed.wrapping_add(i as u64),
+        });
+    }
+    Ok(plans)
 }
 
 fn parse_home(s: &str) -> Result<GeoOrigin, String> {
@@ -221,21 +368,32 @@ fn parse_home(s: &str) -> Result<GeoOrigin, String> {
 }
 
 fn run_sitl(args: SitlArgs) -> ExitCode {
-    let (sysid, home) = (args.sysid, args.home.unwrap_or_default());
     let source = args.sensing.source(StateSource::Estimated);
-    // The data directory is opened (created) before anything starts; loaded into the node
-    // when it is built, before the links open; saved by the vehicle (store.rs).
-    let data = match &args.data_dir {
-        Some(dir) => match FileStorage::open(dir) {
-            Ok(s) => Some(DataDir::new(s)),
-            Err(e) => return usage_error(&format!("--data-dir {}: {e}", dir.display())),
-        },
-        None => None,
+    let sysids = match instance_sysids(&args) {
+        Ok(s) => s,
+        Err(e) => return usage_error(&e),
     };
+    // The data directories are opened (created) before anything starts; loaded into the node
+    // when it is built, before the links open; saved by the vehicle (store.rs). Several
+    // vehicles keep theirs in DIR/<sysid>.
+    let mut data = Vec::new();
+    if let Some(base) = &args.data_dir {
+        for &sysid in &sysids {
+            let dir = if sysids.len() > 1 {
+                base.join(sysid.to_string())
+            } else {
+                base.clone()
+            };
+            match FileStorage::open(&dir) {
+                Ok(s) => data.push(Some(DataDir::new(s))),
+                Err(e) => return usage_error(&format!("--data-dir {}: {e}", dir.display())),
+            }
+        }
+    }
     let verbose = !args.quiet;
-    run_session(args, move |settings| {
-        let vehicle = InProcess::with_state(sysid, home, settings, source);
-        Ok(match data {
+    run_session(args, move |i, plan, settings| {
+        let vehicle = InProcess::with_state(plan.sysid, plan.home, settings, source);
+        Ok(match data.get_mut(i).and_then(Option::take) {
             Some(d) => Box::new(PersistentVehicle::load(vehicle, d, verbose)),
             None => Box::new(vehicle),
         })
@@ -271,7 +429,13 @@ fn run_hil(args: HilArgs) -> ExitCode {
             "--home with hil: the board keeps its own (default) home; HIL_GPS would disagree",
         );
     }
-    run_session(args.session, move |_| {
+    if args.session.instances != 1 {
+        return usage_error("--instances is for sitl: hil flies the one board on the serial line");
+    }
+    if args.session.spacing.is_some() || !args.session.offset.is_empty() {
+        return usage_error("--spacing/--offset place several sitl vehicles: not for hil");
+    }
+    run_session(args.session, move |_, _, _| {
         HilVehicle::open(&target).map(|mut v| {
             v.set_reply_timeout(timeout);
             v.set_state_source(source, GeoOrigin::default());
@@ -282,7 +446,7 @@ fn run_hil(args: HilArgs) -> ExitCode {
 
 fn run_session(
     args: SitlArgs,
-    make_vehicle: impl FnOnce(Settings) -> Result<Box<dyn Vehicle>, String>,
+    mut make_vehicle: impl FnMut(usize, &InstancePlan, Settings) -> Result<Box<dyn Vehicle>, String>,
 ) -> ExitCode {
     let bind_ip = match args.bind.as_deref().map(links::parse_bind_ip).transpose() {
         Ok(ip) => ip.unwrap_or(links::DEFAULT_BIND_IP),
@@ -315,9 +479,10 @@ fn run_session(
             ));
         }
     }
-    if args.sysid == 0 || args.sysid == 255 {
-        return usage_error(&format!("--sysid must be 1-254, got {}", args.sysid));
-    }
+    let plans = match instance_plans(&args, &specs, args.home.unwrap_or_default()) {
+        Ok(p) => p,
+        Err(e) => return usage_error(&e),
+    };
     let mut settings = Settings::default();
     settings.controller.decoupling = match args.plant {
         PlantKind::Paper => Decoupling::Paper,
@@ -328,15 +493,17 @@ fn run_session(
         Ok(p) => p,
         Err(e) => return usage_error(&e),
     };
+    // The session's common options; the links, logs, plot and seed here are the first
+    // vehicle's (each member below brings its own).
     let opts = SitlOptions {
         state,
         sensors,
-        sensor_seed: args.sensing.sensor_seed,
+        sensor_seed: plans[0].sensor_seed,
         plant: args.plant,
         speed: args.speed,
-        links: specs,
-        log_dir: args.log,
-        plot: args.plot,
+        links: plans[0].links.clone(),
+        log_dir: plans[0].log_dir.clone(),
+        plot: plans[0].plot.clone(),
         console: if args.quiet {
             Console::Quiet
         } else {
@@ -352,27 +519,49 @@ fn run_session(
             eprintln!("warning: no Ctrl-C handler: {e}");
         }
     }
-    let mut vehicle = match make_vehicle(settings) {
-        Ok(v) => v,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
+    let mut vehicles = Vec::with_capacity(plans.len());
+    for (i, plan) in plans.iter().enumerate() {
+        match make_vehicle(i, plan, settings) {
+            Ok(v) => vehicles.push(v),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
         }
-    };
-    if !args.quiet {
-        print_connect_help(&opts);
     }
-    match session::run(&opts, vehicle.as_mut(), &stop) {
-        Ok(report) => {
+    if !args.quiet {
+        print_connect_help(&opts, &plans);
+    }
+    let members = vehicles
+        .iter_mut()
+        .zip(&plans)
+        .map(|(v, p)| session::Member {
+            vehicle: v.as_mut(),
+            links: p.links.clone(),
+            log_dir: p.log_dir.clone(),
+            plot: p.plot.clone(),
+            sensor_seed: p.sensor_seed,
+            label: p.sysid.to_string(),
+        })
+        .collect();
+    match session::run_group(&opts, members, &stop) {
+        Ok(reports) => {
             if args.json {
-                println!(
-                    "{}",
-                    serde_json::to_string(&report).expect("report serialises")
-                );
+                // One vehicle: its report as it always was; several: the common figures
+                // and one report per vehicle, with its sysid.
+                let value = match &reports[..] {
+                    [one] => serde_json::to_value(one),
+                    all => group_json(all, &plans),
+                };
+                println!("{}", value.expect("report serialises"));
             } else if !args.quiet {
+                let (datagrams_in, datagrams_out) = reports.iter().fold((0, 0), |(i, o), r| {
+                    (i + r.datagrams_in, o + r.datagrams_out)
+                });
+                let r = &reports[0];
                 println!(
                     "stopped: {:.1} s simulated in {:.1} s ({:.1}x real time), {} datagrams in, {} out",
-                    report.sim_seconds, report.wall_seconds, report.achieved_speed, report.datagrams_in, report.datagrams_out
+                    r.sim_seconds, r.wall_seconds, r.achieved_speed, datagrams_in, datagrams_out
                 );
             }
             ExitCode::SUCCESS
@@ -384,19 +573,70 @@ fn run_session(
     }
 }
 
-fn print_connect_help(opts: &SitlOptions) {
+/// The `--json` report of several vehicles: the group's clock figures, then one report per
+/// vehicle (the single-vehicle report with its `sysid`).
+fn group_json(
+    reports: &[session::SitlReport],
+    plans: &[InstancePlan],
+) -> Result<serde_json::Value, serde_json::Error> {
+    let mut vehicles = Vec::with_capacity(reports.len());
+    for (r, p) in reports.iter().zip(plans) {
+        let mut v = serde_json::to_value(r)?;
+        v["sysid"] = p.sysid.into();
+        vehicles.push(v);
+    }
+    let r = &reports[0];
+    Ok(serde_json::json!({
+        "instances": reports.len(),
+        "sim_seconds": r.sim_seconds,
+        "wall_seconds": r.wall_seconds,
+        "achieved_speed": r.achieved_speed,
+        "pacing_lag_events": r.pacing_lag_events,
+        "vehicles": vehicles,
+    }))
+}
+
+fn print_connect_help(opts: &SitlOptions, plans: &[InstancePlan]) {
     println!(
         "SMH SITL: {:?} plant, speed {}, vehicle compid 1 (PX4 flavour)",
         opts.plant, opts.speed
     );
-    for l in &opts.links {
-        println!("  link {l}");
+    if let [one] = plans {
+        for l in &one.links {
+            println!("  link {l}");
+        }
+        println!("Connect with:");
+        println!("  pymavlink : mavutil.mavlink_connection('udpin:0.0.0.0:14540')");
+        println!("  MAVSDK    : System().connect(system_address='udpin://0.0.0.0:14540')");
+        println!("  MAVProxy  : mavproxy.py --master=udpin:0.0.0.0:14550");
+        println!("  QGC       : listens on 14550 by default");
+    } else {
+        println!("{} vehicles:", plans.len());
+        for p in plans {
+            let (lat, lon) = (p.home.lat_e7 as f64 * 1e-7, p.home.lon_e7 as f64 * 1e-7);
+            println!("  sysid {} (home {lat:.7}, {lon:.7}):", p.sysid);
+            for l in &p.links {
+                println!("    link {l}");
+            }
+            if let Some(port) = p.links.get(1).and_then(|l| l.remote).map(|r| r.port()) {
+                println!(
+                    "    MAVSDK: System().connect(system_address='udpin://0.0.0.0:{port}'), \
+                     pymavlink: 'udpin:0.0.0.0:{port}'"
+                );
+            }
+        }
+        if let Some(port) = plans[0]
+            .links
+            .first()
+            .and_then(|l| l.remote)
+            .map(|r| r.port())
+        {
+            println!(
+                "MAVProxy (mavproxy.py --master=udpin:0.0.0.0:{port}) and QGC on {port} see \
+                 every vehicle."
+            );
+        }
     }
-    println!("Connect with:");
-    println!("  pymavlink : mavutil.mavlink_connection('udpin:0.0.0.0:14540')");
-    println!("  MAVSDK    : System().connect(system_address='udpin://0.0.0.0:14540')");
-    println!("  MAVProxy  : mavproxy.py --master=udpin:0.0.0.0:14550");
-    println!("  QGC       : listens on 14550 by default");
     println!("Ctrl-C stops and flushes the logs.");
 }
 
@@ -408,6 +648,30 @@ struct ScenarioArgs {
     /// Controller: robust (IDA-PBC + PI outer loop) or plain ida-pbc.
     #[arg(long, value_enum, default_value = "robust")]
     controller: ControllerKind,
+    #[command(flatten)]
+    flight: FlightArgs,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write every controller tick (time, state, reference, command) to this CSV file.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Draw the paper's figure panels (states, inputs, top view) into this SVG file.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print exactly one JSON object with the run's figures.
+    #[arg(long)]
+    json: bool,
+    /// Run both controllers and print Table 1's layout with the paper's numbers beside ours.
+    #[arg(long)]
+    compare: bool,
+    #[command(flatten)]
+    sensing: SensingArgs,
+}
+
+/// The options of one flight that `scenario` and `sweep` share.
+#[derive(Args, Clone)]
+struct FlightArgs {
     /// Plant: the paper's model or the rigid-body model with servo lag.
     #[arg(long, value_enum, default_value = "paper")]
     plant: PlantKind,
@@ -428,23 +692,6 @@ struct ScenarioArgs {
     /// per second, angles a tenth in rad, rates the same in rad/s); 0 = off.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     noise: f64,
-    /// Seed of the sensor noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Write every controller tick (time, state, reference, command) to this CSV file.
-    #[arg(long)]
-    csv: Option<PathBuf>,
-    /// Draw the paper's figure panels (states, inputs, top view) into this SVG file.
-    #[arg(long)]
-    plot: Option<PathBuf>,
-    /// Print exactly one JSON object with the run's figures.
-    #[arg(long)]
-    json: bool,
-    /// Run both controllers and print Table 1's layout with the paper's numbers beside ours.
-    #[arg(long)]
-    compare: bool,
-    #[command(flatten)]
-    sensing: SensingArgs,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -476,11 +723,17 @@ fn parse_disturbance(s: &str) -> Result<Disturbance, String> {
     Ok(Disturbance::Step(DisturbanceStep::uniform(value, start_s)))
 }
 
-fn spec_from(args: &ScenarioArgs, controller: ControllerKind) -> Result<RunSpec, String> {
-    let mut spec = RunSpec::paper(args.scenario);
-    spec.state = args.sensing.source(StateSource::Truth);
-    spec.sensors = args.sensing.profile()?;
-    spec.sensor_seed = args.sensing.sensor_seed;
+fn spec_from(
+    scenario: ScenarioKind,
+    args: &FlightArgs,
+    sensing: &SensingArgs,
+    controller: ControllerKind,
+    seed: u64,
+) -> Result<RunSpec, String> {
+    let mut spec = RunSpec::paper(scenario);
+    spec.state = sensing.source(StateSource::Truth);
+    spec.sensors = sensing.profile()?;
+    spec.sensor_seed = sensing.sensor_seed;
     if spec.state == StateSource::Estimated && args.noise != 0.0 {
         return Err("--noise adds noise to the truth; with --state estimated use --sensor".into());
     }
@@ -501,7 +754,7 @@ fn spec_from(args: &ScenarioArgs, controller: ControllerKind) -> Result<RunSpec,
         vel_m_s: args.noise,
         angle_rad: args.noise * 0.1,
         rate_rad_s: args.noise * 0.1,
-        seed: args.seed,
+        seed,
     };
     Ok(spec)
 }
@@ -512,10 +765,10 @@ fn usage_error(msg: &str) -> ExitCode {
 }
 
 fn run_scenario(args: ScenarioArgs) -> ExitCode {
-    if !(args.noise.is_finite() && args.noise >= 0.0) {
+    if !(args.flight.noise.is_finite() && args.flight.noise >= 0.0) {
         return usage_error(&format!(
             "--noise must be a finite number >= 0, got {}",
-            args.noise
+            args.flight.noise
         ));
     }
     let controllers: &[ControllerKind] = if args.compare {
@@ -525,7 +778,7 @@ fn run_scenario(args: ScenarioArgs) -> ExitCode {
     };
     let mut summaries = Vec::new();
     for &c in controllers {
-        let spec = match spec_from(&args, c) {
+        let spec = match spec_from(args.scenario, &args.flight, &args.sensing, c, args.seed) {
             Ok(s) => s,
             Err(e) => return usage_error(&e),
         };
@@ -600,6 +853,8 @@ fn main() -> ExitCode {
         Command::Sitl(args) => run_sitl(args),
         Command::Hil(args) => run_hil(args),
         Command::Mission(args) => run_mission(args),
+        Command::Sweep(args) => sweep_cli::run(args),
+        Command::Log(args) => sim_bridge::logtool::run(&args),
     }
 }
 

@@ -137,6 +137,28 @@ impl LinkSpec {
     }
 }
 
+impl LinkSpec {
+    /// This link for instance `i` (0-based) of a session of several vehicles, PX4's rule: the
+    /// bind port + i and, with `shift_remote`, the remote port + i (the GCS link keeps its
+    /// remote: every vehicle reports to the one ground station). A bind port 0 stays 0 (the
+    /// OS picks one per socket). The error names the port that would pass 65535.
+    pub fn for_instance(&self, i: u16, shift_remote: bool) -> Result<LinkSpec, String> {
+        let shift = |port: u16, what: &str| {
+            port.checked_add(i).ok_or_else(|| {
+                format!("{what} port {port} + instance {i} is past 65535 (lower the port or --instances)")
+            })
+        };
+        let mut out = self.clone();
+        if self.bind.port() != 0 {
+            out.bind.set_port(shift(self.bind.port(), "bind")?);
+        }
+        if let (true, Some(r)) = (shift_remote, out.remote.as_mut()) {
+            r.set_port(shift(r.port(), "remote")?);
+        }
+        Ok(out)
+    }
+}
+
 impl fmt::Display for LinkSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.remote {
@@ -406,27 +428,7 @@ impl UdpLinks {
     /// Blocks until a datagram is waiting on some link or `timeout` has passed; returns whether
     /// one is waiting. Sleeps in the kernel on all sockets at once (no busy loop).
     pub fn wait_readable(&mut self, timeout: Duration) -> io::Result<bool> {
-        if self.links.iter().any(|l| readable(&l.socket)) {
-            return Ok(true);
-        }
-        if self.links.is_empty() {
-            std::thread::sleep(timeout);
-            return Ok(false);
-        }
-        // ppoll on every socket at once: wakes the moment any of them has a datagram, with a
-        // nanosecond timeout (a socket read timeout is rounded up to the kernel tick, 4 ms
-        // here, which put half a tick into every command round trip).
-        let mut fds: Vec<PollFd> = self
-            .links
-            .iter()
-            .map(|l| PollFd::new(l.socket.as_fd(), PollFlags::POLLIN))
-            .collect();
-        let ts = TimeSpec::from_duration(timeout);
-        match ppoll(&mut fds, Some(ts), None) {
-            Ok(n) => Ok(n > 0),
-            Err(nix::errno::Errno::EINTR) => Ok(false),
-            Err(e) => Err(io::Error::from(e)),
-        }
+        wait_readable_any([&*self], timeout)
     }
 
     /// Learned peers of all links, for the console: `(link name, address)`.
@@ -458,6 +460,35 @@ impl UdpLinks {
     /// The kind of the last failed send on a link, for diagnostics.
     pub fn last_send_error(&self, link: usize) -> Option<io::ErrorKind> {
         self.links[link].last_send_error
+    }
+}
+
+/// [`UdpLinks::wait_readable`] on several sets of links at once (one per vehicle of a
+/// session): blocks until a datagram is waiting on any of their sockets or `timeout` passed.
+pub fn wait_readable_any<'a>(
+    sets: impl IntoIterator<Item = &'a UdpLinks>,
+    timeout: Duration,
+) -> io::Result<bool> {
+    let links: Vec<&Link> = sets.into_iter().flat_map(|s| s.links.iter()).collect();
+    if links.iter().any(|l| readable(&l.socket)) {
+        return Ok(true);
+    }
+    if links.is_empty() {
+        std::thread::sleep(timeout);
+        return Ok(false);
+    }
+    // ppoll on every socket at once: wakes the moment any of them has a datagram, with a
+    // nanosecond timeout (a socket read timeout is rounded up to the kernel tick, 4 ms
+    // here, which put half a tick into every command round trip).
+    let mut fds: Vec<PollFd> = links
+        .iter()
+        .map(|l| PollFd::new(l.socket.as_fd(), PollFlags::POLLIN))
+        .collect();
+    let ts = TimeSpec::from_duration(timeout);
+    match ppoll(&mut fds, Some(ts), None) {
+        Ok(n) => Ok(n > 0),
+        Err(nix::errno::Errno::EINTR) => Ok(false),
+        Err(e) => Err(io::Error::from(e)),
     }
 }
 
@@ -511,6 +542,36 @@ mod tests {
         assert_eq!((l.bind, l.remote), (sa("0.0.0.0:15000"), None));
         let l = LinkSpec::parse("u", "127.0.0.1:15000,", LO).unwrap();
         assert_eq!(l.remote, None);
+    }
+
+    #[test]
+    fn instance_ports_follow_px4() {
+        let gcs = LinkSpec::gcs(LO).for_instance(2, false).unwrap();
+        assert_eq!(
+            (gcs.bind, gcs.remote),
+            (sa("127.0.0.1:18572"), Some(sa("127.0.0.1:14550")))
+        );
+        let api = LinkSpec::api(LO).for_instance(2, true).unwrap();
+        assert_eq!(
+            (api.bind, api.remote),
+            (sa("127.0.0.1:14582"), Some(sa("127.0.0.1:14542")))
+        );
+        let any = LinkSpec::new("u", sa("127.0.0.1:0"), None)
+            .for_instance(3, true)
+            .unwrap();
+        assert_eq!((any.bind, any.remote), (sa("127.0.0.1:0"), None));
+        let high = LinkSpec::new("u", sa("127.0.0.1:65534"), None);
+        assert!(high.for_instance(1, true).is_ok());
+        assert!(high
+            .for_instance(2, true)
+            .unwrap_err()
+            .contains("65534 + instance 2"));
+        let far = LinkSpec::new("u", sa("127.0.0.1:1000"), Some(sa("127.0.0.1:65535")));
+        assert!(far.for_instance(1, false).is_ok());
+        assert!(far
+            .for_instance(1, true)
+            .unwrap_err()
+            .contains("remote port 65535"));
     }
 
     #[test]

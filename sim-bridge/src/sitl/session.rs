@@ -8,12 +8,17 @@
 //! (`--speed`) while still serving the links, so a command is acked as soon as it arrives
 //! rather than a tick later. A vehicle on its estimator first boots for [`BOOT_TICKS`].
 //!
+//! Several vehicles ([`run_group`], `sitl --instances N`) share the loop: each has its own
+//! plant, vehicle, links and logs, every tick runs the steps above for each in turn at the
+//! same simulated time, and the one pacer waits on all their sockets. One vehicle ([`run`])
+//! is the group of one.
+//!
 //! Clocks: the vehicle's own logic (modes, takeoff, landing detection, auto-disarm, offboard
 //! watchdog) runs on simulated time; the offboard watchdog additionally accepts a setpoint as
 //! fresh on the wall clock (see `Vehicle`), and the UDP peer table forgets silent peers after
 //! 10 s of wall clock. Nothing on the vehicle reads the wall clock.
 
-use super::links::{LinkSpec, UdpLinks};
+use super::links::{self, LinkSpec, LinkStats, UdpLinks};
 use super::pacing::{Pacer, SimClock, Speed};
 use super::tlog::TlogWriter;
 use super::vehicle::Vehicle;
@@ -235,56 +240,116 @@ impl Watch {
     }
 }
 
+/// One vehicle of a session: its flight controller, its links, its logs.
+pub struct Member<'a> {
+    pub vehicle: &'a mut dyn Vehicle,
+    pub links: Vec<LinkSpec>,
+    /// `sitl.tlog` and `sitl.csv` go into this folder.
+    pub log_dir: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
+    /// Seed of this vehicle's simulated sensors.
+    pub sensor_seed: u64,
+    /// How the console and the errors name it when a session flies several (the sysid).
+    pub label: String,
+}
+
 /// Runs a SITL (or HIL) session until `stop` is set or the duration is reached.
 pub fn run(
     opts: &SitlOptions,
     vehicle: &mut dyn Vehicle,
     stop: &AtomicBool,
 ) -> Result<SitlReport, String> {
-    let mut links = UdpLinks::open(&opts.links).map_err(|e| e.to_string())?;
-    let mut clock = SimClock::default();
-    let mut sim = ClosedLoop::new(&LoopConfig {
-        plant: opts.plant,
-        initial: TrueState::at_rest(Vector3::zeros(), Vector3::zeros()),
-        ground_z: Some(0.0),
-        plant_dt_s: opts.plant_dt_s,
-        tick_us: clock.tick_us(),
-        disturbance: None,
-        sensors: (opts.state == StateSource::Estimated)
-            .then(|| (opts.sensors.clone(), opts.sensor_seed)),
-        model: crate::plant::PlantModel::nominal(),
-    })?;
-    let mut pacer = Pacer::new(opts.speed);
-    let end_us = opts.duration_s.map(|d| (d * 1e6) as u64);
-
-    let (mut tlog, mut csv) = match &opts.log_dir {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|e| format!("--log {}: {e}", dir.display()))?;
-            let t = TlogWriter::create(dir.join("sitl.tlog")).map_err(|e| format!("--log: {e}"))?;
-            let c = CsvLog::create(&dir.join("sitl.csv")).map_err(|e| format!("--log: {e}"))?;
-            (Some(t), Some(c))
-        }
-        None => (None, None),
+    let member = Member {
+        vehicle,
+        links: opts.links.clone(),
+        log_dir: opts.log_dir.clone(),
+        plot: opts.plot.clone(),
+        sensor_seed: opts.sensor_seed,
+        label: String::new(),
     };
-    let mut plot_log = RunLog::default();
-    let mut watch = Watch::default();
-    let mut report = SitlReport::default();
-    let mut buf = vec![0u8; 65_536];
-    let mut out = vec![0u8; 1500];
-    let mut resealed = vec![0u8; 1500];
-    let interactive = opts.console == Console::Auto && std::io::stdout().is_terminal();
-    let wall_start = Instant::now();
-    let mut next_status = wall_start;
-    let mut last_mode = (0u32, false);
+    let mut reports = run_group(opts, vec![member], stop)?;
+    Ok(reports.remove(0))
+}
 
-    // Serves the links once: datagrams in to the vehicle, everything it has to send out.
-    let mut serve = |links: &mut UdpLinks,
-                     vehicle: &mut dyn Vehicle,
-                     now_us: u64,
-                     tlog: &mut Option<TlogWriter<std::fs::File>>,
-                     watch: &mut Watch,
-                     report: &mut SitlReport| {
-        links.recv(&mut buf, |link, datagram| {
+/// Everything one vehicle of the group has apart from the common clock and pacing.
+struct Instance<'a> {
+    vehicle: &'a mut dyn Vehicle,
+    label: String,
+    /// Prefix of its errors and console lines (empty when it flies alone).
+    tag: String,
+    plot: Option<PathBuf>,
+    links: UdpLinks,
+    sim: ClosedLoop,
+    tlog: Option<TlogWriter<std::fs::File>>,
+    csv: Option<CsvLog>,
+    plot_log: RunLog,
+    watch: Watch,
+    report: SitlReport,
+    last_mode: (u32, bool),
+}
+
+/// Buffers the instances share (one serves at a time).
+struct Scratch {
+    buf: Vec<u8>,
+    out: Vec<u8>,
+    resealed: Vec<u8>,
+}
+
+impl Instance<'_> {
+    fn open<'a>(
+        opts: &SitlOptions,
+        m: Member<'a>,
+        tick_us: u64,
+        several: bool,
+    ) -> Result<Instance<'a>, String> {
+        let tag = if several {
+            format!("vehicle {}: ", m.label)
+        } else {
+            String::new()
+        };
+        let links = UdpLinks::open(&m.links).map_err(|e| format!("{tag}{e}"))?;
+        let sim = ClosedLoop::new(&LoopConfig {
+            plant: opts.plant,
+            initial: TrueState::at_rest(Vector3::zeros(), Vector3::zeros()),
+            ground_z: Some(0.0),
+            plant_dt_s: opts.plant_dt_s,
+            tick_us,
+            disturbance: None,
+            sensors: (opts.state == StateSource::Estimated)
+                .then(|| (opts.sensors.clone(), m.sensor_seed)),
+            model: crate::plant::PlantModel::nominal(),
+        })?;
+        let (tlog, csv) = match &m.log_dir {
+            Some(dir) => {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| format!("--log {}: {e}", dir.display()))?;
+                let t =
+                    TlogWriter::create(dir.join("sitl.tlog")).map_err(|e| format!("--log: {e}"))?;
+                let c = CsvLog::create(&dir.join("sitl.csv")).map_err(|e| format!("--log: {e}"))?;
+                (Some(t), Some(c))
+            }
+            None => (None, None),
+        };
+        Ok(Instance {
+            vehicle: m.vehicle,
+            label: m.label,
+            tag,
+            plot: m.plot,
+            links,
+            sim,
+            tlog,
+            csv,
+            plot_log: RunLog::default(),
+            watch: Watch::default(),
+            report: SitlReport::default(),
+            last_mode: (0, false),
+        })
+    }
+
+    /// Serves the links once: datagrams in to the vehicle, everything it has to send out.
+    fn serve(&mut self, now_us: u64, s: &mut Scratch) {
+        let (vehicle, tlog, report) = (&mut *self.vehicle, &mut self.tlog, &mut self.report);
+        self.links.recv(&mut s.buf, |link, datagram| {
             report.datagrams_in += 1;
             if let Some(t) = tlog.as_mut() {
                 let _ = t.write_datagram_now(datagram);
@@ -292,170 +357,226 @@ pub fn run(
             vehicle.receive(link, datagram, now_us);
         });
         loop {
-            let n = vehicle.transmit(&mut out);
+            let n = self.vehicle.transmit(&mut s.out);
             if n == 0 {
                 break;
             }
             // One copy per link, each signed with the link's own id when a key is set.
-            links.send_on(0, &out[..n]);
-            for link in 1..links.len() {
-                let m = vehicle.reseal(link, &out[..n], &mut resealed);
-                links.send_on(link, &resealed[..m]);
+            self.links.send_on(0, &s.out[..n]);
+            for link in 1..self.links.len() {
+                let m = self.vehicle.reseal(link, &s.out[..n], &mut s.resealed);
+                self.links.send_on(link, &s.resealed[..m]);
             }
-            report.datagrams_out += 1;
-            watch.see(&out[..n], now_us);
-            if let Some(t) = tlog.as_mut() {
-                let _ = t.write_datagram_now(&out[..n]);
+            self.report.datagrams_out += 1;
+            self.watch.see(&s.out[..n], now_us);
+            if let Some(t) = self.tlog.as_mut() {
+                let _ = t.write_datagram_now(&s.out[..n]);
             }
-        }
-    };
-
-    // Boot: a vehicle on its estimator aligns (tilt, gyro bias, first fixes) before the links
-    // open, as a flight controller is ready some time after power-on: a client that arms as
-    // soon as it sees a HEARTBEAT finds a valid estimate. The vehicle's output goes to the
-    // log only.
-    if opts.state == StateSource::Estimated {
-        let mut boot_out = vec![0u8; 1500];
-        for _ in 0..BOOT_TICKS {
-            let input = sim.input();
-            let output = vehicle.tick(&input)?;
-            loop {
-                let n = vehicle.transmit(&mut boot_out);
-                if n == 0 {
-                    break;
-                }
-                if let Some(t) = tlog.as_mut() {
-                    let _ = t.write_datagram_now(&boot_out[..n]);
-                }
-            }
-            sim.advance(&sim.actuation(&output));
-            clock.tick();
-            report.ticks += 1;
         }
     }
 
-    while !stop.load(Ordering::Relaxed) {
-        let now_us = clock.now_us();
-        if end_us.is_some_and(|e| now_us > e) {
-            break;
+    /// A boot tick: the vehicle's output goes to the log only.
+    fn boot_tick(&mut self, s: &mut Scratch) -> Result<(), String> {
+        let input = self.sim.input();
+        let output = self
+            .vehicle
+            .tick(&input)
+            .map_err(|e| format!("{}{e}", self.tag))?;
+        loop {
+            let n = self.vehicle.transmit(&mut s.out);
+            if n == 0 {
+                break;
+            }
+            if let Some(t) = self.tlog.as_mut() {
+                let _ = t.write_datagram_now(&s.out[..n]);
+            }
         }
-        serve(
-            &mut links,
-            vehicle,
-            now_us,
-            &mut tlog,
-            &mut watch,
-            &mut report,
-        );
-        let truth = sim.truth();
-        let input = sim.input();
+        self.sim.advance(&self.sim.actuation(&output));
+        self.report.ticks += 1;
+        Ok(())
+    }
+
+    /// One lockstep tick at `now_us`: links, vehicle, links again, logs, plant.
+    fn tick(&mut self, now_us: u64, keep_plot: bool, s: &mut Scratch) -> Result<(), String> {
+        self.serve(now_us, s);
+        let truth = self.sim.truth();
+        let input = self.sim.input();
         debug_assert_eq!(input.now_us, now_us);
-        let output = vehicle.tick(&input)?;
-        serve(
-            &mut links,
-            vehicle,
-            now_us,
-            &mut tlog,
-            &mut watch,
-            &mut report,
-        );
-        let applied = sim.actuation(&output);
+        let output = self
+            .vehicle
+            .tick(&input)
+            .map_err(|e| format!("{}{e}", self.tag))?;
+        self.serve(now_us, s);
+        let applied = self.sim.actuation(&output);
         let record = tick_record(
             now_us,
             truth,
             applied,
             &output.command,
             output.flags,
-            vehicle,
-            &watch,
+            &*self.vehicle,
+            &self.watch,
         );
-        if let Some(c) = csv.as_mut() {
+        if let Some(c) = self.csv.as_mut() {
             c.push(&record).map_err(|e| format!("--log: {e}"))?;
         }
-        // The plot keeps 20 records per simulated second.
-        if opts.plot.is_some() && report.ticks % 5 == 0 {
-            plot_log.push(&record);
+        if keep_plot && self.plot.is_some() {
+            self.plot_log.push(&record);
         }
-        sim.advance(&applied);
-        clock.tick();
-        report.ticks += 1;
+        self.sim.advance(&applied);
+        self.report.ticks += 1;
+        Ok(())
+    }
 
-        // Wait for the wall clock, serving the links meanwhile.
+    /// Flushes the logs, draws the plot and completes the report.
+    fn finish(mut self) -> Result<SitlReport, String> {
+        if let Some(mut t) = self.tlog.take() {
+            t.flush().map_err(|e| format!("--log: {e}"))?;
+        }
+        if let Some(mut c) = self.csv.take() {
+            c.flush().map_err(|e| format!("--log: {e}"))?;
+        }
+        if let Some(path) = &self.plot {
+            let title = if self.tag.is_empty() {
+                "SITL flight".to_string()
+            } else {
+                format!("SITL flight, sysid {}", self.label)
+            };
+            crate::report::plot_run(&self.plot_log, &title, path)
+                .map_err(|e| format!("--plot {}: {e}", path.display()))?;
+        }
+        let stats = self.links.total_stats();
+        let (report, watch) = (&mut self.report, &mut self.watch);
+        report.send_errors = stats.send_errors;
+        report.peers_learned = stats.peers_learned;
+        report.peers_forgotten = stats.peers_forgotten;
+        report.peers_evicted = stats.peers_evicted;
+        report.recv_errors = stats.recv_errors;
+        report.heartbeats_sent = watch.streams.heartbeat.count;
+        report.heartbeat_max_gap_us = watch.streams.heartbeat.max_gap_us;
+        report.served_from_us = watch.first_us;
+        report.served_to_us = watch.last_us;
+        report.streams = std::mem::take(&mut watch.streams);
+        report.sys_status_errors_comm = watch.rx_errors;
+        report.node = self
+            .vehicle
+            .counters()
+            .map(|(node, parser)| NodeCounters::new(&node, &parser));
+        Ok(self.report)
+    }
+}
+
+/// Runs several vehicles in one lockstep session until `stop` is set or the duration is
+/// reached: every tick serves every member's links, ticks every vehicle and advances every
+/// plant; one pacer holds the whole group to `--speed`. The common settings come from `opts`
+/// (plant, speed, console, duration, state source, sensors); each member brings its own
+/// links, logs, plot and sensor seed (`opts.links`, `log_dir`, `plot`, `sensor_seed` are not
+/// used). Returns one report per member, in order.
+pub fn run_group(
+    opts: &SitlOptions,
+    members: Vec<Member<'_>>,
+    stop: &AtomicBool,
+) -> Result<Vec<SitlReport>, String> {
+    if members.is_empty() {
+        return Err("a session needs at least one vehicle".into());
+    }
+    let mut clock = SimClock::default();
+    let several = members.len() > 1;
+    let mut group = Vec::with_capacity(members.len());
+    for m in members {
+        group.push(Instance::open(opts, m, clock.tick_us(), several)?);
+    }
+    let mut pacer = Pacer::new(opts.speed);
+    let end_us = opts.duration_s.map(|d| (d * 1e6) as u64);
+    let mut s = Scratch {
+        buf: vec![0u8; 65_536],
+        out: vec![0u8; 1500],
+        resealed: vec![0u8; 1500],
+    };
+    let interactive = opts.console == Console::Auto && std::io::stdout().is_terminal();
+    let wall_start = Instant::now();
+    let mut next_status = wall_start;
+
+    // Boot: a vehicle on its estimator aligns (tilt, gyro bias, first fixes) before the links
+    // open, as a flight controller is ready some time after power-on: a client that arms as
+    // soon as it sees a HEARTBEAT finds a valid estimate.
+    if opts.state == StateSource::Estimated {
+        for _ in 0..BOOT_TICKS {
+            for inst in group.iter_mut() {
+                inst.boot_tick(&mut s)?;
+            }
+            clock.tick();
+        }
+    }
+
+    let mut ticks = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let now_us = clock.now_us();
+        if end_us.is_some_and(|e| now_us > e) {
+            break;
+        }
+        // The plot keeps 20 records per simulated second.
+        let keep_plot = ticks.is_multiple_of(5);
+        for inst in group.iter_mut() {
+            inst.tick(now_us, keep_plot, &mut s)?;
+        }
+        clock.tick();
+        ticks += 1;
+
+        // Wait for the wall clock, serving every link meanwhile.
         if let Some(deadline) = pacer.deadline(clock.now_us()) {
             loop {
                 let now = Instant::now();
                 if now >= deadline {
                     break;
                 }
-                let _ = links.wait_readable(deadline - now);
-                serve(
-                    &mut links,
-                    vehicle,
-                    clock.now_us(),
-                    &mut tlog,
-                    &mut watch,
-                    &mut report,
-                );
+                let _ = links::wait_readable_any(group.iter().map(|i| &i.links), deadline - now);
+                for inst in group.iter_mut() {
+                    inst.serve(clock.now_us(), &mut s);
+                }
             }
         }
 
         if opts.console != Console::Quiet {
-            let mode = (watch.custom_mode, watch.armed);
             let now = Instant::now();
             if interactive && now >= next_status {
                 next_status = now + Duration::from_millis(200);
-                print!(
-                    "\r{}\x1b[K",
-                    status_line(clock.now_us(), &sim.truth(), &watch, &links)
-                );
+                print!("\r{}\x1b[K", group_status_line(clock.now_us(), &group));
                 let _ = std::io::stdout().flush();
-            } else if !interactive && mode != last_mode {
-                println!(
-                    "[{:9.2} s] {}",
-                    clock.now_s(),
-                    status_line(clock.now_us(), &sim.truth(), &watch, &links)
-                );
             }
-            last_mode = mode;
+            for inst in group.iter_mut() {
+                let mode = (inst.watch.custom_mode, inst.watch.armed);
+                if !interactive && mode != inst.last_mode {
+                    println!(
+                        "[{:9.2} s] {}{}",
+                        clock.now_s(),
+                        inst.tag,
+                        status_line(clock.now_us(), &inst.sim.truth(), &inst.watch, &inst.links)
+                    );
+                }
+                inst.last_mode = mode;
+            }
         }
     }
     if interactive {
         println!();
     }
-    if let Some(mut t) = tlog {
-        t.flush().map_err(|e| format!("--log: {e}"))?;
+    let sim_seconds = clock.now_s();
+    let wall_seconds = wall_start.elapsed().as_secs_f64();
+    let mut reports = Vec::with_capacity(group.len());
+    for inst in group {
+        let mut r = inst.finish()?;
+        r.sim_seconds = sim_seconds;
+        r.wall_seconds = wall_seconds;
+        r.achieved_speed = if wall_seconds > 0.0 {
+            sim_seconds / wall_seconds
+        } else {
+            0.0
+        };
+        r.pacing_lag_events = pacer.lag_events();
+        reports.push(r);
     }
-    if let Some(mut c) = csv {
-        c.flush().map_err(|e| format!("--log: {e}"))?;
-    }
-    if let Some(path) = &opts.plot {
-        crate::report::plot_run(&plot_log, "SITL flight", path)
-            .map_err(|e| format!("--plot {}: {e}", path.display()))?;
-    }
-    let stats = links.total_stats();
-    report.send_errors = stats.send_errors;
-    report.sim_seconds = clock.now_s();
-    report.wall_seconds = wall_start.elapsed().as_secs_f64();
-    report.achieved_speed = if report.wall_seconds > 0.0 {
-        report.sim_seconds / report.wall_seconds
-    } else {
-        0.0
-    };
-    report.pacing_lag_events = pacer.lag_events();
-    report.peers_learned = stats.peers_learned;
-    report.peers_forgotten = stats.peers_forgotten;
-    report.peers_evicted = stats.peers_evicted;
-    report.recv_errors = stats.recv_errors;
-    report.heartbeats_sent = watch.streams.heartbeat.count;
-    report.heartbeat_max_gap_us = watch.streams.heartbeat.max_gap_us;
-    report.served_from_us = watch.first_us;
-    report.served_to_us = watch.last_us;
-    report.streams = std::mem::take(&mut watch.streams);
-    report.sys_status_errors_comm = watch.rx_errors;
-    report.node = vehicle
-        .counters()
-        .map(|(node, parser)| NodeCounters::new(&node, &parser));
-    Ok(report)
+    Ok(reports)
 }
 
 fn tick_record(
@@ -516,4 +637,43 @@ fn status_line(now_us: u64, s: &TrueState, w: &Watch, links: &UdpLinks) -> Strin
         w.rx_errors,
         stats.send_errors,
     )
+}
+
+/// The console line: the one vehicle's full status, or a compact one per vehicle (a count
+/// beyond four, so the line fits a terminal).
+fn group_status_line(now_us: u64, group: &[Instance<'_>]) -> String {
+    if let [one] = group {
+        return status_line(now_us, &one.sim.truth(), &one.watch, &one.links);
+    }
+    let mut line = format!("t {:8.2} s", now_us as f64 * 1e-6);
+    let (mut peers, mut stats, mut armed) = (0, LinkStats::default(), 0);
+    for inst in group {
+        peers += inst.links.peers().len();
+        stats += inst.links.total_stats();
+        armed += usize::from(inst.watch.armed);
+        if group.len() <= 4 {
+            let ned = frames::ned_from_paper(&inst.sim.truth().pos.map(|v| v as f32));
+            line += &format!(
+                " | {} {} {} ({:.1}, {:.1}, {:.1})",
+                inst.label,
+                inst.watch.mode_name(),
+                if inst.watch.armed {
+                    "ARMED"
+                } else {
+                    "disarmed"
+                },
+                ned.x,
+                ned.y,
+                ned.z
+            );
+        }
+    }
+    if group.len() > 4 {
+        line += &format!(" | {} vehicles, {armed} armed", group.len());
+    }
+    line += &format!(
+        " | peers {peers} | in {} out {} | send-err {}",
+        stats.datagrams_in, stats.datagrams_out, stats.send_errors
+    );
+    line
 }
