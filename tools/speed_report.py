@@ -5,15 +5,19 @@ included, N runs each, median and min, and the real-time factor 60 s / wall. Wit
 `--baseline PATH` a second binary is timed in the same run, interleaved run by run so both see
 the same machine load, and the ratio is printed. `--bench` also runs the criterion benches
 (`cargo bench -p sim-bridge --bench sim`: the plant RK4 steps, the controller tick, the whole
-scenario in-process).
+scenario in-process). The issue's other two speed figures come in the same run:
+`--sweep-runs N` times `sim-bridge sweep helix --runs N` on 1 thread and on every core (runs per
+second), `--log-mb M` runs tools/log_bench.py on an M MB tlog (`log stats` against pymavlink's
+mavlogdump.py; needs the venv's python for pymavlink, e.g. `.venv/bin/python`).
 
     tools/speed_report.py [--no-build] [--runs 50] [--baseline PATH] [--plant paper|rigid]
-                          [--binary PATH] [--bench]
+                          [--binary PATH] [--bench] [--sweep-runs 200] [--log-mb 100]
 
 The machine is shared and noisy: compare binaries in one run, read the min as the least
 disturbed figure and the median as the typical one. Standard library only.
 """
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -38,6 +42,21 @@ def describe(name, times):
     return med, best
 
 
+def sweep_report(binary, runs):
+    """Runs per second of a helix sweep (60 s flights, mass uniform within 10 %) on one thread
+    and on every core, from the sweep's own --json summary."""
+    cores = os.cpu_count() or 1
+    print(f"`sim-bridge sweep helix --runs {runs} --vary mass=uniform:-10%,10%`:")
+    for threads in sorted({1, cores}):
+        out = subprocess.run(
+            [binary, "sweep", "helix", "--runs", str(runs), "--seed", "7", "--vary",
+             "mass=uniform:-10%,10%", "--threads", str(threads), "--quiet", "--json"],
+            capture_output=True, text=True, check=True).stdout
+        summary = json.loads(out)
+        print(f"  {threads} thread(s): {summary['wall_seconds']:.2f} s, "
+              f"{summary['runs_per_second']:.1f} runs/s")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--no-build", action="store_true", help="do not run cargo build --release")
@@ -46,7 +65,13 @@ def main():
     ap.add_argument("--baseline", help="a second sim-bridge binary to time in the same run")
     ap.add_argument("--plant", default="paper", choices=["paper", "rigid"])
     ap.add_argument("--bench", action="store_true", help="also run the criterion benches")
+    ap.add_argument("--sweep-runs", type=int, default=0,
+                    help="also time a helix sweep of this many runs on 1 and all threads")
+    ap.add_argument("--log-mb", type=float, default=0.0,
+                    help="also run tools/log_bench.py on a tlog of this size [MB]")
     a = ap.parse_args()
+    if a.runs < 1 or a.sweep_runs < 0 or a.log_mb < 0:
+        ap.error("--runs must be >= 1, --sweep-runs and --log-mb >= 0")
     if not a.no_build:
         subprocess.run(["cargo", "build", "--release", "-p", "sim-bridge"], cwd=ROOT, check=True)
     args = ["scenario", "helix", "--json", "--plant", a.plant]
@@ -62,6 +87,12 @@ def main():
     if a.baseline:
         (cm, cb), (bm, bb) = res["current"], res["baseline"]
         print(f"speed-up   median x{bm / cm:.2f}  min x{bb / cb:.2f}")
+    if a.sweep_runs:
+        sweep_report(a.binary, a.sweep_runs)
+    if a.log_mb:
+        sys.stdout.flush()
+        subprocess.run([sys.executable, os.path.join(ROOT, "tools/log_bench.py"),
+                        "--size-mb", str(a.log_mb), "--binary", a.binary], check=True)
     if a.bench:
         sys.stdout.flush()
         subprocess.run(["cargo", "bench", "-p", "sim-bridge", "--bench", "sim"], cwd=ROOT,

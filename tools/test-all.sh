@@ -39,6 +39,10 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 "$venv/bin/python" -m pytest -q tests/python
 
+echo "== report commands, smoke (the figures come from the full runs: see README, Speed)"
+# tools/speed_report.py --sweep-runs 200 --log-mb 100 is the report; here a few runs of each part.
+"$venv/bin/python" tools/speed_report.py --no-build --runs 3 --sweep-runs 4 --log-mb 1
+
 echo "== python tests against HIL (the pymavlink flow and the mission tests of pymavlink, MAVSDK and MAVProxy, unchanged, against the M4F image in QEMU)"
 # On the truth: with its estimator the board needs about 510 B of HIL_SENSOR/ATT_POS_MOCAP per 10 ms
 # tick, which QEMU's UART model takes 18-30 ms to deliver (one byte per main-loop iteration), too slow
