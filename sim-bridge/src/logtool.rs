@@ -1003,23 +1003,6 @@ type PlotResult = Result<(), Box<dyn std::error::Error>>;
 /// A line of a panel: label, colour, (t, value) points (non-finite values are left out).
 type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
 
-fn span(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    if !lo.is_finite() || !hi.is_finite() {
-        return (-1.0, 1.0);
-    }
-    // A flat signal gets a readable unit span.
-    if hi - lo < 1e-9 + 1e-6 * hi.abs().max(lo.abs()) {
-        return (lo - 0.5, hi + 0.5);
-    }
-    let pad = (hi - lo) * 0.05;
-    (lo - pad, hi + pad)
-}
-
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     name: &str,
@@ -1029,8 +1012,8 @@ fn panel<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let (x0, x1) = span(lines.iter().flat_map(|l| l.2.iter().map(|p| p.0)));
-    let (y0, y1) = span(lines.iter().flat_map(|l| l.2.iter().map(|p| p.1)));
+    let (x0, x1) = crate::report::bounds(lines.iter().flat_map(|l| l.2.iter().map(|p| p.0)));
+    let (y0, y1) = crate::report::bounds(lines.iter().flat_map(|l| l.2.iter().map(|p| p.1)));
     let empty = lines.iter().all(|l| l.2.is_empty());
     let caption = if empty {
         format!("{name} (not in the log)")

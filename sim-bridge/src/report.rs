@@ -321,10 +321,13 @@ pub fn plot_run(log: &RunLog, title: &str, path: &Path) -> PlotResult {
     Ok(())
 }
 
-fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-        (a.min(v), b.max(v))
-    });
+/// The axis range of a signal: its finite values' span padded by 5 %.
+pub(crate) fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if !lo.is_finite() || !hi.is_finite() {
         return (-1.0, 1.0);
     }
