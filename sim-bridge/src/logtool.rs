@@ -17,6 +17,7 @@
 //!
 //! Nothing here panics on any input.
 
+use crate::report::{bounds, line_panel, Line, PlotResult};
 use crate::sitl::tlog::frame_len;
 use plotters::prelude::*;
 use serde::Serialize;
@@ -998,11 +999,7 @@ pub fn flight_series(buf: &[u8], sysid: u8) -> FlightSeries {
     s
 }
 
-type PlotResult = Result<(), Box<dyn std::error::Error>>;
-
-/// A line of a panel: label, colour, (t, value) points (non-finite values are left out).
-type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
-
+/// A panel of the flight's lines (non-finite values already left out), both axes fitted.
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     name: &str,
@@ -1012,45 +1009,13 @@ fn panel<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let (x0, x1) = crate::report::bounds(lines.iter().flat_map(|l| l.2.iter().map(|p| p.0)));
-    let (y0, y1) = crate::report::bounds(lines.iter().flat_map(|l| l.2.iter().map(|p| p.1)));
-    let empty = lines.iter().all(|l| l.2.is_empty());
-    let caption = if empty {
+    let x_range = bounds(lines.iter().flat_map(|l| l.2.iter().map(|p| p.0)));
+    let caption = if lines.iter().all(|l| l.2.is_empty()) {
         format!("{name} (not in the log)")
     } else {
         name.to_string()
     };
-    let mut chart = ChartBuilder::on(area)
-        .caption(caption, ("sans-serif", 16))
-        .margin(8)
-        .x_label_area_size(28)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_desc(x_desc)
-        .light_line_style(WHITE)
-        .draw()?;
-    let mut labelled = 0;
-    for (label, color, points) in lines {
-        if points.is_empty() {
-            continue;
-        }
-        let color = *color;
-        chart
-            .draw_series(LineSeries::new(points.iter().copied(), color))?
-            .label(*label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
-        labelled += 1;
-    }
-    if labelled > 1 {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-    }
-    Ok(())
+    line_panel(area, &caption, Some(x_desc), x_range, lines)
 }
 
 fn finite(points: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {

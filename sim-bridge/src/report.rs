@@ -239,7 +239,7 @@ pub fn table1(runs: &[RunSummary]) -> String {
     o
 }
 
-type PlotResult = Result<(), Box<dyn std::error::Error>>;
+pub(crate) type PlotResult = Result<(), Box<dyn std::error::Error>>;
 
 /// Draws the paper's panels: Figs. 4/7 (x, y, z, phi, theta, psi: reference against actual),
 /// Figs. 5/9 (T1, l_x, l_y, M_psi) and a top view of the path, in one SVG.
@@ -311,11 +311,13 @@ pub fn plot_run(log: &RunLog, title: &str, path: &Path) -> PlotResult {
         .iter()
         .map(|r| (r.reference.pos.x as f64, r.reference.pos.y as f64))
         .collect();
-    xy_panel(
+    let (x0, x1) = bounds(path_xy.iter().chain(&ref_xy).map(|p| p.0));
+    line_panel(
         &panels[10],
         "top view: y [m] against x [m]",
-        &path_xy,
-        &ref_xy,
+        None,
+        (x0, x1),
+        &[("actual", BLUE, path_xy), ("reference", RED, ref_xy)],
     )?;
     root.present()?;
     Ok(())
@@ -339,39 +341,46 @@ pub(crate) fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-fn time_panel<DB: DrawingBackend>(
+/// A line of a panel: label, colour, (x, y) points.
+pub(crate) type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
+/// One panel of lines over `x_range`, the y axis fitted to the lines' finite values; a line
+/// without points is left out, a legend is drawn where two or more lines are drawn.
+pub(crate) fn line_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
-    name: &str,
-    t: &[f64],
-    lines: &[(&str, &Vec<f64>, &RGBColor)],
+    caption: &str,
+    x_desc: Option<&str>,
+    (x0, x1): (f64, f64),
+    lines: &[Line],
 ) -> PlotResult
 where
     DB::ErrorType: 'static,
 {
-    let (y0, y1) = bounds(lines.iter().flat_map(|(_, v, _)| v.iter().copied()));
-    let t1 = t.last().copied().unwrap_or(1.0).max(1e-3);
+    let (y0, y1) = bounds(lines.iter().flat_map(|l| l.2.iter().map(|p| p.1)));
     let mut chart = ChartBuilder::on(area)
-        .caption(name, ("sans-serif", 16))
+        .caption(caption, ("sans-serif", 16))
         .margin(8)
         .x_label_area_size(28)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..t1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_desc("t [s]")
-        .light_line_style(WHITE)
-        .draw()?;
-    for (label, v, color) in lines {
-        let color = **color;
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    let mut mesh = chart.configure_mesh();
+    if let Some(desc) = x_desc {
+        mesh.x_desc(desc);
+    }
+    mesh.light_line_style(WHITE).draw()?;
+    let mut drawn = 0;
+    for (label, color, points) in lines {
+        if points.is_empty() {
+            continue;
+        }
+        let color = *color;
         chart
-            .draw_series(LineSeries::new(
-                t.iter().copied().zip(v.iter().copied()),
-                color,
-            ))?
+            .draw_series(LineSeries::new(points.iter().copied(), color))?
             .label(*label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+        drawn += 1;
     }
-    if lines.len() > 1 {
+    if drawn > 1 {
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
@@ -381,36 +390,26 @@ where
     Ok(())
 }
 
-fn xy_panel<DB: DrawingBackend>(
+/// A panel of signals sampled at the times `t`, over 0..the last time.
+fn time_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     name: &str,
-    actual: &[(f64, f64)],
-    reference: &[(f64, f64)],
+    t: &[f64],
+    lines: &[(&str, &Vec<f64>, &RGBColor)],
 ) -> PlotResult
 where
     DB::ErrorType: 'static,
 {
-    let (x0, x1) = bounds(actual.iter().chain(reference).map(|p| p.0));
-    let (y0, y1) = bounds(actual.iter().chain(reference).map(|p| p.1));
-    let mut chart = ChartBuilder::on(area)
-        .caption(name, ("sans-serif", 16))
-        .margin(8)
-        .x_label_area_size(28)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    chart.configure_mesh().light_line_style(WHITE).draw()?;
-    chart
-        .draw_series(LineSeries::new(actual.iter().copied(), BLUE))?
-        .label("actual")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE));
-    chart
-        .draw_series(LineSeries::new(reference.iter().copied(), RED))?
-        .label("reference")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
-    Ok(())
+    let t1 = t.last().copied().unwrap_or(1.0).max(1e-3);
+    let lines: Vec<Line> = lines
+        .iter()
+        .map(|(label, v, color)| {
+            (
+                *label,
+                **color,
+                t.iter().copied().zip(v.iter().copied()).collect(),
+            )
+        })
+        .collect();
+    line_panel(area, name, Some("t [s]"), (0.0, t1), &lines)
 }
