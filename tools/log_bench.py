@@ -31,19 +31,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Runs mavlogdump.py with a generated dialect module registered as pymavlink's `smh`.
-WRAPPER = """
-import importlib.util, runpy, sys
-path, script = sys.argv[1], sys.argv[2]
-spec = importlib.util.spec_from_file_location("pymavlink.dialects.v20.smh", path)
-mod = importlib.util.module_from_spec(spec)
-sys.modules["pymavlink.dialects.v20.smh"] = mod
-spec.loader.exec_module(mod)
-import pymavlink.dialects.v20 as v20
-v20.smh = mod
-sys.argv = [script] + sys.argv[3:]
-runpy.run_path(script, run_name="__main__")
-"""
+MAVLOGDUMP_SMH = REPO / "tools" / "mavlogdump_smh.py"
 
 
 def free_port():
@@ -167,7 +155,7 @@ def main():
         if not args.no_text:
             variants.insert(0, ("text output", []))
         for label, extra in variants:
-            cmd = [sys.executable, "-c", WRAPPER, str(dialect), str(mavlogdump),
+            cmd = [sys.executable, str(MAVLOGDUMP_SMH), str(dialect), str(mavlogdump),
                    "--dialect", "smh", *extra, str(path)]
             ts = [timed(cmd, env) for _ in range(args.mavlogdump_runs)]
             theirs = statistics.median(ts)

@@ -28,19 +28,7 @@ STEP_US = 10_000
 KEY = bytes(range(32))
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 
-# Runs mavlogdump.py with the generated SMH dialect registered as pymavlink's `smh` dialect.
-WRAPPER = """
-import importlib.util, runpy, sys
-path, script = sys.argv[1], sys.argv[2]
-spec = importlib.util.spec_from_file_location("pymavlink.dialects.v20.smh", path)
-mod = importlib.util.module_from_spec(spec)
-sys.modules["pymavlink.dialects.v20.smh"] = mod
-spec.loader.exec_module(mod)
-import pymavlink.dialects.v20 as v20
-v20.smh = mod
-sys.argv = [script] + sys.argv[3:]
-runpy.run_path(script, run_name="__main__")
-"""
+MAVLOGDUMP_SMH = Path(__file__).resolve().parents[2] / "tools" / "mavlogdump_smh.py"
 
 
 def f32(x):
@@ -199,7 +187,7 @@ def dump_json(path):
 
 def mavlogdump_json(d, path):
     env = dict(os.environ, MAVLINK20="1")
-    out = subprocess.run([sys.executable, "-c", WRAPPER, d.__file__, str(MAVLOGDUMP),
+    out = subprocess.run([sys.executable, str(MAVLOGDUMP_SMH), d.__file__, str(MAVLOGDUMP),
                           "--dialect", "smh", "--format", "json", "--show-source", str(path)],
                          capture_output=True, text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stderr
