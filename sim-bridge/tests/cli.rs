@@ -1,13 +1,9 @@
 //! The `sim-bridge scenario` command line: JSON output, files, bad arguments, divergence.
 
-use std::process::{Command, Output};
+mod common;
 
-fn sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-        .args(args)
-        .output()
-        .expect("runs")
-}
+use common::sim;
+use std::process::Output;
 
 fn json_of(out: &Output) -> serde_json::Value {
     let text = String::from_utf8(out.stdout.clone()).unwrap();

@@ -5,8 +5,6 @@
 
 #![allow(deprecated)]
 
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
 use smh_dialect::smh::*;
 use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
 use std::net::{SocketAddr, UdpSocket};
@@ -16,10 +14,12 @@ use std::time::{Duration, Instant};
 
 const DEADLINE: Duration = Duration::from_secs(20);
 
+mod common;
+
+use common::{param_id, param_value};
+
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("smh-data-dir-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::scratch_path("smh-data-dir", name)
 }
 
 /// A loopback port nobody uses (bound, then released).
@@ -194,18 +194,7 @@ impl Sitl {
 
     /// SIGTERM (what Ctrl-C does), then the exit status and the output.
     fn stop(mut self) -> Output {
-        let child = self.child.take().unwrap();
-        kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM).unwrap();
-        let end = Instant::now() + DEADLINE;
-        let mut child = child;
-        while Instant::now() < end {
-            if let Ok(Some(_)) = child.try_wait() {
-                return child.wait_with_output().unwrap();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = child.kill();
-        panic!("sim-bridge did not stop on SIGTERM");
+        common::stop_on_sigterm(self.child.take().unwrap(), DEADLINE)
     }
 }
 
@@ -215,19 +204,6 @@ impl Drop for Sitl {
             let _ = c.kill();
             let _ = c.wait();
         }
-    }
-}
-
-fn param_id(name: &str) -> [u8; 16] {
-    let mut id = [0u8; 16];
-    id[..name.len()].copy_from_slice(name.as_bytes());
-    id
-}
-
-fn param_value(m: &MavMessage, name: &str) -> Option<f32> {
-    match m {
-        MavMessage::PARAM_VALUE(v) if v.param_id[..] == param_id(name)[..] => Some(v.param_value),
-        _ => None,
     }
 }
 

@@ -11,18 +11,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("smh-log-tools-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
 
-fn sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-        .args(args)
-        .output()
-        .expect("runs")
+use common::sim;
+
+fn temp_dir(name: &str) -> PathBuf {
+    common::scratch_dir("smh-log-tools", name)
 }
 
 fn json(out: &Output) -> serde_json::Value {

@@ -6,8 +6,6 @@
 
 #![allow(deprecated)]
 
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
 use smh_dialect::smh::*;
 use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion, Message};
 use std::collections::BTreeMap;
@@ -19,18 +17,12 @@ use std::time::{Duration, Instant};
 
 const DEADLINE: Duration = Duration::from_secs(20);
 
-fn sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("runs")
-}
+mod common;
+
+use common::{param_id, param_value, sim};
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("smh-multi-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    common::scratch_path("smh-multi", name)
 }
 
 /// Where the next search for a free port range starts (tests run in parallel threads).
@@ -184,18 +176,7 @@ impl Group {
     }
 
     fn stop(mut self) -> Output {
-        let child = self.child.take().unwrap();
-        kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM).unwrap();
-        let end = Instant::now() + DEADLINE;
-        let mut child = child;
-        while Instant::now() < end {
-            if let Ok(Some(_)) = child.try_wait() {
-                return child.wait_with_output().unwrap();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = child.kill();
-        panic!("sim-bridge did not stop on SIGTERM");
+        common::stop_on_sigterm(self.child.take().unwrap(), DEADLINE)
     }
 }
 
@@ -209,19 +190,6 @@ impl Drop for Group {
 }
 
 const GCS: usize = usize::MAX;
-
-fn param_id(name: &str) -> [u8; 16] {
-    let mut id = [0u8; 16];
-    id[..name.len()].copy_from_slice(name.as_bytes());
-    id
-}
-
-fn param_value(m: &MavMessage, name: &str) -> Option<f32> {
-    match m {
-        MavMessage::PARAM_VALUE(v) if v.param_id[..] == param_id(name)[..] => Some(v.param_value),
-        _ => None,
-    }
-}
 
 fn armed(h: &HEARTBEAT_DATA) -> bool {
     h.base_mode

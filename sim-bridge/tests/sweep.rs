@@ -4,20 +4,13 @@
 use sim_bridge::scenario::{self, ControllerKind, RunSpec, ScenarioKind};
 use sim_bridge::sweep::{self, Shard, SweepSpec, Table, Vary};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-        .args(args)
-        .output()
-        .expect("run sim-bridge")
-}
+mod common;
+
+use common::sim;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sweep-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::scratch_dir("sweep-test", name)
 }
 
 fn spec(scenario: ScenarioKind, vary: &[&str], runs: usize, seed: u64) -> SweepSpec {
