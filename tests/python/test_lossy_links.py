@@ -50,6 +50,7 @@ from pathlib import Path
 
 import pytest
 
+from mavsdk_wait import first
 from conftest import (HOLD, LAND, OFFBOARD, POSCTL, TAKEOFF, MAV_CMD_SMH_FLY_TRAJECTORY,
                       cargo_binary,
                       free_udp_ports, is_armed, mode_of, recv_until, wait_heartbeat)
@@ -248,22 +249,6 @@ class MavsdkLog:
         """MAVSDK's "Heartbeats from system 1 timed out" (3 s without one: disconnected)."""
         return sum("heartbeats from system" in m.lower() and "timed out" in m.lower()
                    for _, m in self.lines)
-
-
-async def first(gen_factory, cond, timeout, what):
-    """First value of a fresh subscription satisfying cond."""
-    async def scan():
-        gen = gen_factory()
-        try:
-            async for value in gen:
-                if cond(value):
-                    return value
-        finally:
-            await gen.aclose()
-    try:
-        return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
-        raise AssertionError(f"timeout ({timeout} s) waiting for {what}") from None
 
 
 async def robust(what, call, counts, attempts=3):

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import pytest
 
+import mavsdk_wait
 from conftest import EXAMPLES
 
 mavsdk = pytest.importorskip("mavsdk")
@@ -114,20 +115,12 @@ def mavsdk_log():
 
 
 async def first(gen_factory, cond, timeout, what, log=None):
-    """First value of a fresh subscription satisfying cond (deadline: timeout)."""
-    async def scan():
-        gen = gen_factory()
-        try:
-            async for value in gen:
-                if cond(value):
-                    return value
-        finally:
-            await gen.aclose()
+    """mavsdk_wait.first, with the MAVSDK log's tail in the failure."""
     try:
-        return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
+        return await mavsdk_wait.first(gen_factory, cond, timeout, what)
+    except AssertionError as e:
         extra = f"\nMAVSDK log tail:\n{log.tail()}" if log is not None else ""
-        pytest.fail(f"timeout ({timeout} s) waiting for {what}{extra}")
+        pytest.fail(f"{e}{extra}")
 
 
 async def wait_until(cond, timeout):

@@ -29,21 +29,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
 
-
-async def first(gen_factory, cond, timeout, what):
-    """First value of a fresh telemetry subscription satisfying cond (deadline: timeout)."""
-    async def scan():
-        gen = gen_factory()
-        try:
-            async for value in gen:
-                if cond(value):
-                    return value
-        finally:
-            await gen.aclose()
-    try:
-        return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
-        pytest.fail(f"timeout ({timeout} s) waiting for {what}")
+from mavsdk_wait import first  # noqa: E402
 
 
 def yaw_error_deg(a, b):

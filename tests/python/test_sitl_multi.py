@@ -12,9 +12,11 @@ apart East (the default `--spacing`).
 
 import json
 import math
+import os
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -36,22 +38,10 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 from mavsdk.plugins.offboard import PositionNedYaw
+from mavsdk_wait import first  # tests/python, on PYTHONPATH
 
 url, target = sys.argv[1], tuple(float(v) for v in sys.argv[2].split(","))
 
-async def first(gen_factory, cond, timeout, what):
-    async def scan():
-        gen = gen_factory()
-        try:
-            async for value in gen:
-                if cond(value):
-                    return value
-        finally:
-            await gen.aclose()
-    try:
-        return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
-        sys.exit(f"timeout ({timeout} s) waiting for {what}")
 
 async def fly():
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -157,7 +147,8 @@ def test_two_mavsdk_scripts_fly_two_vehicles_while_mavproxy_lists_both(tmp_path)
             flights.append(subprocess.Popen(
                 [sys.executable, str(script), f"udpin://127.0.0.1:{api_port + i}",
                  ",".join(str(v) for v in target)],
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent))))
         outputs = []
         for f in flights:
             out, _ = f.communicate(timeout=170)
