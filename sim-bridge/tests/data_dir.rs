@@ -9,7 +9,7 @@ use smh_dialect::smh::*;
 use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 const DEADLINE: Duration = Duration::from_secs(20);
@@ -33,7 +33,7 @@ fn free_port() -> u16 {
 
 /// A running `sim-bridge sitl` and a ground station socket that is its GCS link's remote.
 struct Sitl {
-    child: Option<Child>,
+    child: common::SimChild,
     sock: UdpSocket,
     vehicle: SocketAddr,
     seq: u8,
@@ -46,18 +46,18 @@ impl Sitl {
             .unwrap();
         let me = sock.local_addr().unwrap().port();
         let (gcs, api) = (free_port(), free_port());
-        let child = Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-            .args(["sitl", "--quiet", "--data-dir"])
-            .arg(dir)
-            .args(["--gcs", &format!("{gcs}:127.0.0.1:{me}")])
-            .args(["--api", &api.to_string()])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("sim-bridge starts");
+        let child = common::SimChild::spawn(
+            Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
+                .args(["sitl", "--quiet", "--data-dir"])
+                .arg(dir)
+                .args(["--gcs", &format!("{gcs}:127.0.0.1:{me}")])
+                .args(["--api", &api.to_string()])
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped()),
+        );
         let mut s = Sitl {
-            child: Some(child),
+            child,
             sock,
             vehicle: format!("127.0.0.1:{gcs}").parse().unwrap(),
             seq: 0,
@@ -93,10 +93,8 @@ impl Sitl {
         let end = Instant::now() + DEADLINE;
         let mut buf = [0u8; 2048];
         while Instant::now() < end {
-            if let Some(c) = self.child.as_mut() {
-                if let Ok(Some(status)) = c.try_wait() {
-                    panic!("sim-bridge exited ({status}) while waiting for {what}");
-                }
+            if let Some(status) = self.child.exited() {
+                panic!("sim-bridge exited ({status}) while waiting for {what}");
             }
             let Ok(n) = self.sock.recv(&mut buf) else {
                 continue;
@@ -193,17 +191,8 @@ impl Sitl {
     }
 
     /// SIGTERM (what Ctrl-C does), then the exit status and the output.
-    fn stop(mut self) -> Output {
-        common::stop_on_sigterm(self.child.take().unwrap(), DEADLINE)
-    }
-}
-
-impl Drop for Sitl {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+    fn stop(self) -> Output {
+        self.child.stop(DEADLINE)
     }
 }
 

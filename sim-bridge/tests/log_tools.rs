@@ -32,6 +32,16 @@ fn stats_json(path: &Path) -> serde_json::Value {
     json(&sim(&["log", "stats", "--json", path.to_str().unwrap()]))
 }
 
+/// The `name` of every entry of a `log stats --json` object's `types`.
+fn type_names(st: &serde_json::Value) -> Vec<&str> {
+    st["types"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect()
+}
+
 /// Count per message id in a `log stats --json` object.
 fn type_counts(st: &serde_json::Value) -> BTreeMap<u32, u64> {
     st["types"]
@@ -160,12 +170,7 @@ fn stats_of_a_sitl_log_match_the_frames_seen_on_the_link() {
     assert_eq!(comps[0]["frames"], seen.len());
     assert_eq!(comps[0]["seq_losses"], 0);
     assert_eq!(comps[0]["seq_repeats"], 0);
-    let names: Vec<&str> = st["types"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| t["name"].as_str().unwrap())
-        .collect();
+    let names = type_names(&st);
     for n in [
         "HEARTBEAT",
         "LOCAL_POSITION_NED",
@@ -492,12 +497,7 @@ fn mavlink1_signed_and_unknown_frames_are_read() {
     assert_eq!(counts[&0], 3);
     assert_eq!(counts[&52800], 4);
     assert_eq!(counts[&40000], 1);
-    let names: Vec<&str> = st["types"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| t["name"].as_str().unwrap())
-        .collect();
+    let names = type_names(&st);
     assert!(names.contains(&"UNKNOWN_40000"), "{names:?}");
     // 100 ms apart: 10 Hz for each type.
     let hb = st["types"]

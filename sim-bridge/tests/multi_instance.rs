@@ -11,7 +11,7 @@ use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion, Messag
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::time::{Duration, Instant};
 
@@ -55,7 +55,7 @@ fn port(s: &UdpSocket) -> u16 {
 /// A running `sim-bridge sitl --instances N` with a GCS socket (every vehicle's GCS remote)
 /// and one API socket per vehicle (its API remote).
 struct Group {
-    child: Option<Child>,
+    child: common::SimChild,
     gcs: UdpSocket,
     api: Vec<UdpSocket>,
     gcs_bind: u16,
@@ -75,18 +75,18 @@ impl Group {
             s.set_read_timeout(Some(Duration::from_millis(100)))
                 .unwrap();
         }
-        let child = Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-            .args(["sitl", "--quiet", "--instances", &n.to_string()])
-            .args(["--gcs", &format!("{gcs_bind}:127.0.0.1:{}", port(&gcs))])
-            .args(["--api", &format!("{api_bind}:127.0.0.1:{}", port(&api[0]))])
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("sim-bridge starts");
+        let child = common::SimChild::spawn(
+            Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
+                .args(["sitl", "--quiet", "--instances", &n.to_string()])
+                .args(["--gcs", &format!("{gcs_bind}:127.0.0.1:{}", port(&gcs))])
+                .args(["--api", &format!("{api_bind}:127.0.0.1:{}", port(&api[0]))])
+                .args(extra)
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped()),
+        );
         Group {
-            child: Some(child),
+            child,
             gcs,
             api,
             gcs_bind,
@@ -96,10 +96,8 @@ impl Group {
     }
 
     fn alive(&mut self) {
-        if let Some(c) = self.child.as_mut() {
-            if let Ok(Some(status)) = c.try_wait() {
-                panic!("sim-bridge exited early ({status})");
-            }
+        if let Some(status) = self.child.exited() {
+            panic!("sim-bridge exited early ({status})");
         }
     }
 
@@ -175,17 +173,8 @@ impl Group {
         self.wait_for(i, sysid, "PARAM_VALUE", |m| param_value(m, name))
     }
 
-    fn stop(mut self) -> Output {
-        common::stop_on_sigterm(self.child.take().unwrap(), DEADLINE)
-    }
-}
-
-impl Drop for Group {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+    fn stop(self) -> Output {
+        self.child.stop(DEADLINE)
     }
 }
 
@@ -335,7 +324,7 @@ fn three_vehicles_share_the_gcs_port_and_each_api_port_is_its_own() {
 fn logs_data_and_the_json_report_are_per_vehicle() {
     let dir = temp_dir("logs");
     let (log, data, svg) = (dir.join("log"), dir.join("data"), dir.join("flight.svg"));
-    let mut g = Group::start(
+    let g = Group::start(
         2,
         &[
             "--speed",
@@ -353,8 +342,7 @@ fn logs_data_and_the_json_report_are_per_vehicle() {
             svg.to_str().unwrap(),
         ],
     );
-    let child = g.child.take().unwrap();
-    let out = child.wait_with_output().unwrap();
+    let out = g.child.wait();
     assert!(
         out.status.success(),
         "{}",

@@ -6,7 +6,7 @@ use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use smh_dialect::smh::MavMessage;
 use std::path::PathBuf;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// Runs the `sim-bridge` binary to its exit (stdin closed).
@@ -45,6 +45,41 @@ pub fn stop_on_sigterm(mut child: Child, deadline: Duration) -> Output {
     }
     let _ = child.kill();
     panic!("sim-bridge did not stop on SIGTERM");
+}
+
+/// A running `sim-bridge` that is killed when dropped, so a test that panics leaves no
+/// process behind.
+pub struct SimChild(Option<Child>);
+
+impl SimChild {
+    /// Spawns `command` (panics if it cannot start).
+    pub fn spawn(command: &mut Command) -> SimChild {
+        SimChild(Some(command.spawn().expect("sim-bridge starts")))
+    }
+
+    /// The exit status if the process has already exited.
+    pub fn exited(&mut self) -> Option<ExitStatus> {
+        self.0.as_mut().and_then(|c| c.try_wait().ok().flatten())
+    }
+
+    /// [`stop_on_sigterm`].
+    pub fn stop(mut self, deadline: Duration) -> Output {
+        stop_on_sigterm(self.0.take().unwrap(), deadline)
+    }
+
+    /// Waits for the process to exit by itself; its exit status and output.
+    pub fn wait(mut self) -> Output {
+        self.0.take().unwrap().wait_with_output().unwrap()
+    }
+}
+
+impl Drop for SimChild {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
 }
 
 /// A PARAM_SET / PARAM_REQUEST_READ id: the name, NUL-padded to 16 bytes.
