@@ -131,6 +131,22 @@ pub fn run(args: SweepArgs) -> ExitCode {
     }
 }
 
+/// The entries of `t` under their dotted names: TOML reads `gains.kp.x = ...` as nested tables,
+/// the sweep's names are the dotted keys.
+fn dotted_entries<'a>(
+    prefix: &str,
+    t: &'a dyn toml_edit::TableLike,
+    out: &mut Vec<(String, &'a toml_edit::Item)>,
+) {
+    for (name, item) in t.iter() {
+        let name = format!("{prefix}{name}");
+        match item.as_table_like() {
+            Some(sub) => dotted_entries(&format!("{name}."), sub, out),
+            None => out.push((name, item)),
+        }
+    }
+}
+
 /// The flags a TOML description stands for (`scenario` as the positional argument).
 fn config_flags(path: &Path, with_scenario: bool) -> Result<Vec<String>, String> {
     use toml_edit::Value as V;
@@ -171,11 +187,13 @@ fn config_flags(path: &Path, with_scenario: bool) -> Result<Vec<String>, String>
                 let t = item
                     .as_table_like()
                     .ok_or_else(|| at(format!("`{key}` is a table: NAME = \"...\"")))?;
-                for (name, v) in t.iter() {
+                let mut entries = Vec::new();
+                dotted_entries("", t, &mut entries);
+                for (name, v) in entries {
                     let v = v
                         .as_value()
                         .ok_or_else(|| at(format!("`{key}.{name}` is not a value")))?;
-                    let mut s = scalar(name, v)?;
+                    let mut s = scalar(&name, v)?;
                     // An array of numbers under [vary] is the values: form.
                     if key == "vary" && v.is_array() {
                         s = format!("values:{s}");

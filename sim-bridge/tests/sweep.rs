@@ -386,6 +386,25 @@ fn a_config_file_and_flags_that_override_it() {
     assert_eq!(t.rows[3][sim_seconds], "2");
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["runs"], 2);
+    // Dotted names are nested tables in TOML: `gains.kp` and `gains.kd.x` under [vary].
+    let dotted = write(
+        &d,
+        "dotted.toml",
+        b"scenario = \"helix\"\nduration = 2\n[vary]\ngains.kp = [1, 1.1]\ngains.kd.x = 2\n",
+    );
+    let o = sim(&[
+        "sweep",
+        "--config",
+        &dotted,
+        "--out",
+        csv.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = Table::parse(&std::fs::read_to_string(&csv).unwrap()).unwrap();
+    assert_eq!(&t.header[2..4], ["gains.kp", "gains.kd.x"]);
+    assert_eq!(t.rows.len(), 2);
+    assert_eq!((&t.rows[1][2][..], &t.rows[1][3][..]), ("1.1", "2"));
     // A key the sweep does not know: the error names the file.
     let bad = write(&d, "bad.toml", b"scenario = \"helix\"\nweight = 3\n");
     let o = sim(&["sweep", "--config", &bad]);
