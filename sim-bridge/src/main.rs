@@ -730,6 +730,12 @@ fn spec_from(
     controller: ControllerKind,
     seed: u64,
 ) -> Result<RunSpec, String> {
+    if !(args.noise.is_finite() && args.noise >= 0.0) {
+        return Err(format!(
+            "--noise must be a finite number >= 0, got {}",
+            args.noise
+        ));
+    }
     let mut spec = RunSpec::paper(scenario);
     spec.state = sensing.source(StateSource::Truth);
     spec.sensors = sensing.profile()?;
@@ -749,13 +755,7 @@ fn spec_from(
         spec.duration_s = d;
     }
     spec.plant_dt_s = args.plant_dt;
-    spec.noise = SensorNoise {
-        pos_m: args.noise,
-        vel_m_s: args.noise,
-        angle_rad: args.noise * 0.1,
-        rate_rad_s: args.noise * 0.1,
-        seed,
-    };
+    spec.noise = SensorNoise::from_sd(args.noise, seed);
     Ok(spec)
 }
 
@@ -765,12 +765,6 @@ fn usage_error(msg: &str) -> ExitCode {
 }
 
 fn run_scenario(args: ScenarioArgs) -> ExitCode {
-    if !(args.flight.noise.is_finite() && args.flight.noise >= 0.0) {
-        return usage_error(&format!(
-            "--noise must be a finite number >= 0, got {}",
-            args.flight.noise
-        ));
-    }
     let controllers: &[ControllerKind] = if args.compare {
         &[ControllerKind::Robust, ControllerKind::IdaPbc]
     } else {

@@ -80,6 +80,12 @@ impl Rng {
         mix64(self.0)
     }
 
+    /// The first output of the generator seeded with `seed`: a well-mixed u64 from any u64
+    /// (the sweep's stream seeds).
+    pub fn first(seed: u64) -> u64 {
+        Rng::new(seed).next_u64()
+    }
+
     /// Uniform in [0, 1), 53 bits.
     pub fn next_f64(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)

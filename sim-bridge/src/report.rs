@@ -188,12 +188,17 @@ pub fn text_summary(s: &RunSummary) -> String {
     o
 }
 
-/// The paper's Table 1 (scenario B) and ours side by side.
-pub fn table1(runs: &[RunSummary]) -> String {
-    let paper = |c: ControllerKind| match c {
+/// The paper's Table 1 (scenario B, the helix): RMSE x, y, z [m] of `c`.
+pub fn paper_helix_rmse(c: ControllerKind) -> [f64; 3] {
+    match c {
         ControllerKind::Robust => [0.2022, 0.1410, 0.0604],
         ControllerKind::IdaPbc => [1.3338, 0.2719, 0.0950],
-    };
+    }
+}
+
+/// The paper's Table 1 (scenario B) and ours side by side.
+pub fn table1(runs: &[RunSummary]) -> String {
+    let paper = paper_helix_rmse;
     let mut o = String::new();
     if let Some(first) = runs.first() {
         let _ = writeln!(

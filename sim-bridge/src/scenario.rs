@@ -113,6 +113,20 @@ pub struct SensorNoise {
     pub seed: u64,
 }
 
+impl SensorNoise {
+    /// `--noise SD`: SD on position [m] and velocity [m/s], a tenth of it on the angles [rad]
+    /// and rates [rad/s].
+    pub fn from_sd(sd: f64, seed: u64) -> Self {
+        SensorNoise {
+            pos_m: sd,
+            vel_m_s: sd,
+            angle_rad: sd * 0.1,
+            rate_rad_s: sd * 0.1,
+            seed,
+        }
+    }
+}
+
 /// Everything that defines one closed-loop run.
 #[derive(Clone, Debug)]
 pub struct RunSpec {

@@ -7,7 +7,10 @@
 //! its description), which is what lets `merge` check that shards belong together.
 
 use crate::closed_loop::StateSource;
-use crate::scenario::{self, ControllerKind, DisturbanceStep, Flight, FlightStats, RunSpec};
+use crate::report::PlotResult;
+use crate::scenario::{
+    self, ControllerKind, DisturbanceStep, Flight, FlightStats, RunSpec, SensorNoise,
+};
 use plotters::prelude::*;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -374,6 +377,11 @@ impl Shard {
     pub fn contains(&self, run: usize) -> bool {
         run % self.n == self.k - 1
     }
+
+    /// The run indices of this shard among `total`, in order.
+    pub fn runs(&self, total: usize) -> impl Iterator<Item = usize> {
+        (self.k - 1..total).step_by(self.n)
+    }
 }
 
 impl std::fmt::Display for Shard {
@@ -404,12 +412,9 @@ pub struct Draw {
     pub sensor_seed: u64,
 }
 
-/// SplitMix64's finaliser: a well-mixed u64 from any u64.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
+/// SplitMix64: a well-mixed u64 from any u64.
+fn mix(z: u64) -> u64 {
+    crate::relay::Rng::first(z)
 }
 
 /// FNV-1a 64: a stable hash of text (names, the description).
@@ -554,10 +559,7 @@ impl SweepSpec {
                     if !(x.is_finite() && x >= 0.0) {
                         return Err(format!("run {run}: noise must be >= 0, got {x}"));
                     }
-                    spec.noise.pos_m = x;
-                    spec.noise.vel_m_s = x;
-                    spec.noise.angle_rad = x * 0.1;
-                    spec.noise.rate_rad_s = x * 0.1;
+                    spec.noise = SensorNoise::from_sd(x, spec.noise.seed);
                 }
                 Param::LMax | Param::Gain { .. } => {}
             }
@@ -699,7 +701,7 @@ pub fn run(
     shard: Shard,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<Row>, String> {
-    let runs: Vec<usize> = (0..spec.runs).filter(|&i| shard.contains(i)).collect();
+    let runs: Vec<usize> = shard.runs(spec.runs).collect();
     let per_run: Vec<Vec<Row>> = runs
         .par_iter()
         .map(|&run| {
@@ -1022,9 +1024,6 @@ pub struct ControllerSummary {
     pub rmse_z: Option<Percentiles>,
 }
 
-/// The paper's robust Table 1 figures (scenario B) [m]: the default threshold.
-pub const PAPER_ROBUST_RMSE: [f64; 3] = [0.2022, 0.1410, 0.0604];
-
 struct Figures {
     controller: Vec<String>,
     rmse: [Vec<f64>; 3],
@@ -1111,8 +1110,6 @@ pub fn summary_text(s: &[ControllerSummary], threshold: &[f64; 3]) -> String {
     }
     o
 }
-
-type PlotResult = Result<(), Box<dyn std::error::Error>>;
 
 /// A colour for `t` in [0, 1]: dark blue - teal - green - yellow (viridis-like).
 fn colour(t: f64) -> RGBColor {
@@ -1324,13 +1321,20 @@ pub fn plot_map(t: &Table, p1: &str, p2: &str, threshold: &[f64; 3], path: &Path
             .filter(|&i| &f.controller[i] == c)
             .collect();
         if cells {
+            // Each row's cell, found once (not a scan of all rows per cell).
+            let slot = |u: &[f64], v: f64| {
+                let k = u.partition_point(|w| *w < v);
+                (k < u.len() && u[k] == v).then_some(k)
+            };
+            let mut at_cell: Vec<Vec<usize>> = vec![Vec::new(); ux.len() * uy.len()];
+            for &i in &rows {
+                if let (Some(ix), Some(iy)) = (slot(&ux, xs[i]), slot(&uy, ys[i])) {
+                    at_cell[ix * uy.len() + iy].push(i);
+                }
+            }
             for (ix, x) in ux.iter().enumerate() {
                 for (iy, y) in uy.iter().enumerate() {
-                    let at: Vec<usize> = rows
-                        .iter()
-                        .copied()
-                        .filter(|&i| xs[i] == *x && ys[i] == *y)
-                        .collect();
+                    let at = &at_cell[ix * uy.len() + iy];
                     if at.is_empty() {
                         continue;
                     }

@@ -4,6 +4,7 @@
 
 use super::{spec_from, usage_error, FlightArgs, SensingArgs};
 use clap::{Args, Parser, Subcommand};
+use sim_bridge::report;
 use sim_bridge::scenario::{ControllerKind, ScenarioKind};
 use sim_bridge::sweep::{self, Shard, SweepSpec, Table, Vary};
 use std::io::IsTerminal;
@@ -238,7 +239,7 @@ fn reparse(path: &Path, cli_has_scenario: bool) -> Result<RunArgs, String> {
 
 fn parse_threshold(r: &ReportArgs) -> Result<[f64; 3], String> {
     let Some(s) = &r.threshold else {
-        return Ok(sweep::PAPER_ROBUST_RMSE);
+        return Ok(report::paper_helix_rmse(ControllerKind::Robust));
     };
     let v: Vec<f64> = s
         .split(',')
@@ -292,12 +293,6 @@ fn prepare(a: &RunArgs) -> Result<Prepared, String> {
     let scenario = a.scenario.ok_or(
         "sweep needs a scenario (rest-to-rest or helix), on the command line or as `scenario` in --config",
     )?;
-    if !(a.flight.noise.is_finite() && a.flight.noise >= 0.0) {
-        return Err(format!(
-            "--noise must be a finite number >= 0, got {}",
-            a.flight.noise
-        ));
-    }
     let controllers = a
         .controller
         .clone()
@@ -352,7 +347,7 @@ fn fly(
             return ExitCode::from(1);
         }
     };
-    let runs = (0..spec.runs).filter(|&i| shard.contains(i)).count();
+    let runs = shard.runs(spec.runs).count();
     let flights = (runs * spec.controllers.len()) as u64;
     let bar = if a.quiet || !std::io::stderr().is_terminal() {
         indicatif::ProgressBar::hidden()
