@@ -18,19 +18,21 @@
 //! Nothing here panics on any input.
 
 use crate::report::{bounds, line_panel, Line, PlotResult};
-use crate::sitl::tlog::frame_len;
+use crate::sitl::tlog::{frame_len, MAGIC_V1, MAGIC_V2};
 use plotters::prelude::*;
 use serde::Serialize;
 use smh_dialect::smh::MavMessage;
-use smh_dialect::{MavlinkVersion, Message};
+use smh_dialect::smh::{
+    ATTITUDE_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, POSITION_TARGET_LOCAL_NED_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, SMH_ACTUATORS_DATA, SMH_CONTROLLER_DATA,
+};
+use smh_dialect::{MavlinkVersion, Message, MessageData};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-const MAGIC_V2: u8 = 0xFD;
-const MAGIC_V1: u8 = 0xFE;
 /// Timestamp before each frame.
 const TS_LEN: usize = 8;
 /// A resynchronisation candidate's timestamp must be this close to the last good one [us].
@@ -897,7 +899,7 @@ pub fn vehicle_sysid(buf: &[u8]) -> Option<u8> {
     let mut first_pos = None;
     for r in TlogReader::new(buf) {
         match r.msgid {
-            0 => {
+            HEARTBEAT_DATA::ID => {
                 if let Some(MavMessage::HEARTBEAT(h)) = r.decode() {
                     if h.mavtype != MavType::MAV_TYPE_GCS
                         && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
@@ -906,7 +908,7 @@ pub fn vehicle_sysid(buf: &[u8]) -> Option<u8> {
                     }
                 }
             }
-            32 if first_pos.is_none() => first_pos = Some(r.sysid),
+            LOCAL_POSITION_NED_DATA::ID if first_pos.is_none() => first_pos = Some(r.sysid),
             _ => {}
         }
     }
@@ -930,7 +932,16 @@ pub fn flight_series(buf: &[u8], sysid: u8) -> FlightSeries {
     let mut clock: Option<(u64, f64)> = None;
     let boot = |ms: u32| ms as f64 * 1e-3;
     for r in TlogReader::new(buf) {
-        let wanted = matches!(r.msgid, 30 | 32 | 84 | 85 | 52800 | 52801);
+        // A GCS's setpoints for `sysid` (any sender), the vehicle's own telemetry.
+        let wanted = match r.msgid {
+            SET_POSITION_TARGET_LOCAL_NED_DATA::ID => true,
+            ATTITUDE_DATA::ID
+            | LOCAL_POSITION_NED_DATA::ID
+            | POSITION_TARGET_LOCAL_NED_DATA::ID
+            | SMH_ACTUATORS_DATA::ID
+            | SMH_CONTROLLER_DATA::ID => r.sysid == sysid,
+            _ => false,
+        };
         if !wanted {
             continue;
         }
@@ -942,9 +953,6 @@ pub fn flight_series(buf: &[u8], sysid: u8) -> FlightSeries {
                     set_targets.push((t, v3(m.x, m.y, m.z)));
                 }
             }
-            continue;
-        }
-        if r.sysid != sysid {
             continue;
         }
         match msg {

@@ -20,8 +20,10 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-const MAGIC_V2: u8 = 0xFD;
-const MAGIC_V1: u8 = 0xFE;
+/// The first byte of a MAVLink 2 frame.
+pub const MAGIC_V2: u8 = 0xFD;
+/// The first byte of a MAVLink 1 frame.
+pub const MAGIC_V1: u8 = 0xFE;
 
 /// SETUP_SIGNING's message id (MAVLink 2 only).
 const SETUP_SIGNING_ID: u32 = 256;
