@@ -17,7 +17,7 @@ use sim_bridge::sitl::vehicle::{InProcess, Vehicle};
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use smh_firmware::Decoupling;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -261,6 +261,16 @@ fn instance_sysids(args: &SitlArgs) -> Result<Vec<u8>, String> {
     Ok((args.sysid..=last as u8).collect())
 }
 
+/// A vehicle's folder of `dir` (logs, data): `dir` itself, or `dir/<sysid>` when there are
+/// several vehicles.
+fn instance_dir(dir: &Path, sysid: u8, several: bool) -> PathBuf {
+    if several {
+        dir.join(sysid.to_string())
+    } else {
+        dir.to_path_buf()
+    }
+}
+
 /// Where each instance is: its links (PX4's port rule), its home (offset from --home), its
 /// logs (one subfolder per sysid when there are several).
 fn instance_plans(
@@ -288,14 +298,6 @@ fn instance_plans(
             "--spacing must be a number of metres within 10 km, got {spacing}"
         ));
     }
-    // A per-vehicle file: DIR/<sysid>/NAME, FILE-<sysid>.svg.
-    let sub_dir = |dir: &PathBuf, sysid: u8| {
-        if several {
-            dir.join(sysid.to_string())
-        } else {
-            dir.clone()
-        }
-    };
     let mut plans = Vec::with_capacity(sysids.len());
     for (i, &sysid) in sysids.iter().enumerate() {
         let mut links = Vec::with_capacity(base_links.len());
@@ -324,7 +326,7 @@ fn instance_plans(
                 alt_mm: base_home.alt_mm,
             },
             links,
-            log_dir: args.log.as_ref().map(|d| sub_dir(d, sysid)),
+            log_dir: args.log.as_ref().map(|d| instance_dir(d, sysid, several)),
             plot: args.plot.as_ref().map(|p| {
                 if several {
                     let stem = p.file_stem().unwrap_or_default().to_string_lossy();
@@ -379,11 +381,7 @@ fn run_sitl(args: SitlArgs) -> ExitCode {
     let mut data = Vec::new();
     if let Some(base) = &args.data_dir {
         for &sysid in &sysids {
-            let dir = if sysids.len() > 1 {
-                base.join(sysid.to_string())
-            } else {
-                base.clone()
-            };
+            let dir = instance_dir(base, sysid, sysids.len() > 1);
             match FileStorage::open(&dir) {
                 Ok(s) => data.push(Some(DataDir::new(s))),
                 Err(e) => return usage_error(&format!("--data-dir {}: {e}", dir.display())),
@@ -498,12 +496,8 @@ fn run_session(
     let opts = SitlOptions {
         state,
         sensors,
-        sensor_seed: plans[0].sensor_seed,
         plant: args.plant,
         speed: args.speed,
-        links: plans[0].links.clone(),
-        log_dir: plans[0].log_dir.clone(),
-        plot: plans[0].plot.clone(),
         console: if args.quiet {
             Console::Quiet
         } else {

@@ -296,27 +296,32 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
     let opts = SitlOptions {
         plant: PlantKind::Paper,
         speed: Speed::RealTime(1.0),
-        links: vec![LinkSpec::new(
-            "gcs",
-            format!("127.0.0.1:{vehicle_port}").parse().unwrap(),
-            Some(client.local_addr().unwrap()),
-        )],
-        log_dir: None,
-        plot: None,
         console: Console::Quiet,
         duration_s: Some(30.0),
         plant_dt_s: 0.001,
         state: StateSource::Truth,
         sensors: SensorProfile::mocap(),
-        sensor_seed: 1,
     };
+    let links = vec![LinkSpec::new(
+        "gcs",
+        format!("127.0.0.1:{vehicle_port}").parse().unwrap(),
+        Some(client.local_addr().unwrap()),
+    )];
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let img = image(board);
     let stop2 = stop.clone();
     let bridge = std::thread::spawn(move || {
         let mut hil = HilVehicle::qemu(board, &img).unwrap_or_else(|e| panic!("{e}"));
         hil.set_reply_timeout(TEST_REPLY_TIMEOUT);
-        session::run(&opts, &mut hil, &stop2)
+        let member = session::Member {
+            vehicle: &mut hil,
+            links,
+            log_dir: None,
+            plot: None,
+            sensor_seed: 1,
+            label: String::new(),
+        };
+        session::run(&opts, member, &stop2)
     });
     let arm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
         param1: 1.0,

@@ -55,12 +55,6 @@ pub enum Console {
 pub struct SitlOptions {
     pub plant: PlantKind,
     pub speed: Speed,
-    pub links: Vec<LinkSpec>,
-    /// Writes `sitl.tlog` (every frame in and out) and `sitl.csv` (state, reference, command
-    /// at the controller rate) into this folder.
-    pub log_dir: Option<PathBuf>,
-    /// Draws the flight at exit.
-    pub plot: Option<PathBuf>,
     pub console: Console,
     /// Stops after this much simulated time (runs until Ctrl-C otherwise).
     pub duration_s: Option<f64>,
@@ -69,7 +63,6 @@ pub struct SitlOptions {
     /// What the vehicle flies on; with `Estimated` the loop simulates `sensors`.
     pub state: StateSource,
     pub sensors: SensorProfile,
-    pub sensor_seed: u64,
 }
 
 /// What a session did, for the exit report and the benchmarks.
@@ -244,8 +237,10 @@ impl Watch {
 pub struct Member<'a> {
     pub vehicle: &'a mut dyn Vehicle,
     pub links: Vec<LinkSpec>,
-    /// `sitl.tlog` and `sitl.csv` go into this folder.
+    /// Writes `sitl.tlog` (every frame in and out) and `sitl.csv` (state, reference, command
+    /// at the controller rate) into this folder.
     pub log_dir: Option<PathBuf>,
+    /// Draws the flight at exit.
     pub plot: Option<PathBuf>,
     /// Seed of this vehicle's simulated sensors.
     pub sensor_seed: u64,
@@ -253,20 +248,12 @@ pub struct Member<'a> {
     pub label: String,
 }
 
-/// Runs a SITL (or HIL) session until `stop` is set or the duration is reached.
+/// Runs a SITL (or HIL) session of one vehicle until `stop` is set or the duration is reached.
 pub fn run(
     opts: &SitlOptions,
-    vehicle: &mut dyn Vehicle,
+    member: Member<'_>,
     stop: &AtomicBool,
 ) -> Result<SitlReport, String> {
-    let member = Member {
-        vehicle,
-        links: opts.links.clone(),
-        log_dir: opts.log_dir.clone(),
-        plot: opts.plot.clone(),
-        sensor_seed: opts.sensor_seed,
-        label: String::new(),
-    };
     let mut reports = run_group(opts, vec![member], stop)?;
     Ok(reports.remove(0))
 }
@@ -470,8 +457,7 @@ impl Instance<'_> {
 /// reached: every tick serves every member's links, ticks every vehicle and advances every
 /// plant; one pacer holds the whole group to `--speed`. The common settings come from `opts`
 /// (plant, speed, console, duration, state source, sensors); each member brings its own
-/// links, logs, plot and sensor seed (`opts.links`, `log_dir`, `plot`, `sensor_seed` are not
-/// used). Returns one report per member, in order.
+/// links, logs, plot and sensor seed. Returns one report per member, in order.
 pub fn run_group(
     opts: &SitlOptions,
     members: Vec<Member<'_>>,
