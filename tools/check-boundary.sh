@@ -34,7 +34,8 @@ if bad=$(echo "$tree" | grep -E '^(cortex-m|panic-|embedded-hal|critical-section
 fi
 
 # 4. The core still builds for the target on its own (no std crept in).
-cargo build -q -p smh-firmware --release --target thumbv7em-none-eabihf
+# That it compiles for the target at all (no std crept in) is checked by .ci/run's
+# `cargo clippy -p smh-firmware --target thumbv7em-none-eabihf` and by tools/build-board.sh.
 
 if [ "$fail" -ne 0 ]; then
     exit 1

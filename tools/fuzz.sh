@@ -14,6 +14,8 @@
 #   --time SECONDS   run each target this long (default 60; -max_total_time)
 #   --runs N         stop each target after N executions (-runs); with --time, whichever first
 #   --install        install cargo-fuzz first if it is missing (a fresh CI machine)
+#   --jobs N         run N targets at a time (default 1; each libFuzzer process uses one core)
+#   --build-only     build the targets and stop (tools/test-all.sh builds before it tests)
 #
 # Exits 1 if a target crashed (a panic, a timeout or an out-of-memory: the artifact is named,
 # reproduce with `cargo fuzz run -s none TARGET ARTIFACT`, minimise with
@@ -31,6 +33,8 @@ export CARGO_TERM_COLOR=never
 time_s=""
 runs=""
 install=0
+jobs=1
+build_only=0
 targets=()
 usage() { sed -n '2,/^set -uo/p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
@@ -40,12 +44,15 @@ while [ $# -gt 0 ]; do
         --runs) [ $# -ge 2 ] || { usage >&2; exit 2; }; runs="$2"; shift 2 ;;
         --runs=*) runs="${1#--runs=}"; shift ;;
         --install) install=1; shift ;;
+        --jobs) [ $# -ge 2 ] || { usage >&2; exit 2; }; jobs="$2"; shift 2 ;;
+        --jobs=*) jobs="${1#--jobs=}"; shift ;;
+        --build-only) build_only=1; shift ;;
         -h|--help) usage; exit 0 ;;
         -*) echo "unknown option $1" >&2; usage >&2; exit 2 ;;
         *) targets+=("$1"); shift ;;
     esac
 done
-for v in "$time_s" "$runs"; do
+for v in "$time_s" "$runs" "$jobs"; do
     if [ -n "$v" ] && ! [[ "$v" =~ ^[0-9]+$ ]]; then
         echo "not a number: $v" >&2
         exit 2
@@ -90,6 +97,8 @@ if ! cargo fuzz build -s none >"$FUZZ/artifacts/logs/build.log" 2>&1; then
     exit 2
 fi
 echo "built in $(( $(date +%s) - t0 )) s"
+[ "$build_only" = 1 ] && exit 0
+[ "$jobs" -ge 1 ] || { echo "--jobs must be at least 1" >&2; exit 2; }
 
 limits=(-print_final_stats=1 -timeout=20)
 [ -n "$time_s" ] && limits+=("-max_total_time=$time_s")
@@ -99,13 +108,13 @@ limits=(-print_final_stats=1 -timeout=20)
 # inputs hold several frames and resynchronisations, and run 3 to 4 times faster than 4 KiB.
 declare -A target_flags=([parser]="-max_len=1024")
 
-rows=()
-crashed=()
-bad=0
-for t in "${targets[@]}"; do
+# run_target T: fuzzes one target; writes its table row to $T.row, a crash line to $T.crash
+# and a 1 to $T.bad (a figure that could not be parsed) under artifacts/logs/.
+run_target() {
+    local t=$1 corpus log rc secs execs rate status cov ft corp files artifact ncrash v t0 bad=0
     corpus="$FUZZ/corpus/$t"
     mkdir -p "$corpus" "$FUZZ/artifacts/$t"
-    dirs=("$corpus")
+    local dirs=("$corpus") flags
     [ -d "$FUZZ/seeds/$t" ] && dirs+=("$FUZZ/seeds/$t")
     log="$FUZZ/artifacts/logs/$t.log"
     # shellcheck disable=SC2206
@@ -127,7 +136,7 @@ for t in "${targets[@]}"; do
     ncrash=0
     if [ -n "$artifact" ] || grep -qE '^==[0-9]+== ERROR: libFuzzer|deadly signal' "$log"; then
         ncrash=1
-        crashed+=("$t: ${artifact:-(no artifact written; see $log)}")
+        echo "$t: ${artifact:-(no artifact written; see $log)}" >"$FUZZ/artifacts/logs/$t.crash"
         grep -m1 -A1 "panicked at" "$log" | sed "s/^/    $t: /"
     elif [ $rc -ne 0 ]; then
         echo "$t: cargo fuzz run exited $rc without a crash report (see $log)" >&2
@@ -140,7 +149,31 @@ for t in "${targets[@]}"; do
             [ $ncrash = 0 ] && bad=1
         fi
     done
-    rows+=("$(printf '%-12s %12s %9s %6s %7s %6s %7s %7s %6ss' "$t" "$execs" "$rate" "$cov" "$ft" "$corp" "$files" "$ncrash" "$secs")")
+    (printf '%-12s %12s %9s %6s %7s %6s %7s %7s %6ss' "$t" "$execs" "$rate" "$cov" "$ft" "$corp" "$files" "$ncrash" "$secs"; echo) >"$FUZZ/artifacts/logs/$t.row"
+    echo "$bad" >"$FUZZ/artifacts/logs/$t.bad"
+}
+
+for t in "${targets[@]}"; do
+    rm -f "$FUZZ/artifacts/logs/$t".{row,crash,bad}
+done
+running=0
+for t in "${targets[@]}"; do
+    if [ "$running" -ge "$jobs" ]; then
+        wait -n || true
+        running=$((running - 1))
+    fi
+    run_target "$t" &
+    running=$((running + 1))
+done
+wait
+rows=()
+crashed=()
+bad=0
+for t in "${targets[@]}"; do
+    d="$FUZZ/artifacts/logs/$t"
+    [ -f "$d.row" ] && rows+=("$(cat "$d.row")") || bad=1
+    [ -f "$d.crash" ] && crashed+=("$(cat "$d.crash")")
+    [ "$(cat "$d.bad" 2>/dev/null || echo 1)" = 0 ] || bad=1
 done
 
 echo

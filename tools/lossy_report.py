@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """What breaks first as the link gets worse: the client flows of tests/python/test_lossy_links.py
-over `lossy-relay` (sim-bridge/src/relay.rs) in front of the SITL's API link, at several loss
+over `lossy-relay` (lossy-relay/src/lib.rs) in front of the SITL's API link, at several loss
 rates (both directions; duplication and reordering fixed), each a few times, each run on a
 fresh `sim-bridge sitl` at speed 1 with a time limit:
 

@@ -1,56 +1,198 @@
 #!/usr/bin/env bash
-# Runs every test of the project: the Rust workspace (unit, closed-loop, CLI, dialect, HIL under
-# QEMU), the fuzz targets' regressions and a short fuzz smoke (firmware/fuzz, cargo-fuzz), and the
-# Python end-to-end tests (pymavlink, MAVSDK, MAVProxy against real SITL and HIL
-# processes), in a virtual environment it makes itself (.venv, git-ignored) from
-# tests/python/requirements.txt.
+# Runs every test of the project: lints and the structure rules, the Rust workspace (unit,
+# closed-loop, CLI, dialect, HIL under QEMU), the fuzz targets' regressions and a short fuzz
+# smoke (firmware/fuzz, cargo-fuzz), the Python end-to-end tests (pymavlink, MAVSDK, MAVProxy
+# against real SITL processes, then against the two board images in QEMU), and a smoke of the
+# report commands. Python runs in a virtual environment it makes itself (.venv, git-ignored)
+# from tests/python/requirements.txt.
 #
-# Usage: tools/test-all.sh            (from anywhere; needs cargo, rustup and python3; installs
-#                                      the thumbv7em target, and QEMU when run as root)
+# Usage: tools/test-all.sh [--quick]     (from anywhere; needs cargo, rustup and python3;
+#                                         installs the thumbv7em target, cargo-nextest and
+#                                         cargo-fuzz if missing, and QEMU when run as root)
+#   --quick   the inner-loop tier: formatting, the structure check and the Rust workspace
+#             without the QEMU tests (no Python, no HIL, no fuzzing, no report smokes)
+#
+# How it is fast: everything is compiled once (one release build of the binaries and one test
+# build of the workspace up front; the board images and the fuzz targets during the first
+# round of tests, niced), then the independent stages run side by side: the Rust tests (cargo-nextest; the QEMU tests one at a time in
+# their own test group, .config/nextest.toml), the Python SITL suite (pytest-xdist, each
+# SITL on free ports), the fuzzing and the report smokes; the two Python HIL stages run one
+# after the other (each QEMU takes a core). Each stage's output goes to target/test-all/<stage>.log; the log of a
+# stage that fails is printed, and a table of every stage's time ends the run.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
+export CARGO_TERM_COLOR=never
 
-# What a fresh machine lacks: the Cortex-M4F target and QEMU (the HIL tests fail without them).
+quick=0
+for arg in "$@"; do
+    case "$arg" in
+        --quick) quick=1 ;;
+        -h|--help) sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
+        *) echo "tools/test-all.sh: unknown argument '$arg' (try --help)" >&2; exit 2 ;;
+    esac
+done
+
+logs="$repo/target/test-all"
+rm -rf "$logs"
+mkdir -p "$logs"
+t_start=$(date +%s)
+times=()
+failed=()
+
+# stage NAME CMD...: runs CMD in the foreground, its output in $logs/NAME.log.
+stage() {
+    local name=$1 t0 rc
+    shift
+    t0=$(date +%s)
+    echo "== $name"
+    if "$@" >"$logs/$name.log" 2>&1; then rc=0; else rc=$?; fi
+    finish "$name" "$rc" "$t0"
+}
+# finish NAME RC T0: records the stage's time; prints the log's tail on failure.
+finish() {
+    local name=$1 rc=$2 t0=$3
+    times+=("$(printf '%-22s %5ss  %s' "$name" "$(( $(date +%s) - t0 ))" "$([ "$rc" = 0 ] && echo ok || echo "FAILED ($rc)")")")
+    if [ "$rc" != 0 ]; then
+        failed+=("$name")
+        echo "---- $name failed (exit $rc); the end of $logs/$name.log:"
+        tail -n 120 "$logs/$name.log"
+        echo "----"
+    fi
+}
+# Background stages: bg NAME CMD... starts it; wait_for NAME... waits for those named (and
+# records their times), wait_bg for all that are still running.
+declare -A bg_pid=() bg_start=()
+bg() {
+    local name=$1
+    shift
+    echo "== $name (in the background)"
+    ("$@" >"$logs/$name.log" 2>&1) &
+    bg_pid[$name]=$!
+    bg_start[$name]=$(date +%s)
+}
+wait_for() {
+    local name rc
+    for name in "$@"; do
+        [ -n "${bg_pid[$name]:-}" ] || continue
+        if wait "${bg_pid[$name]}"; then rc=0; else rc=$?; fi
+        finish "$name" "$rc" "${bg_start[$name]}"
+        unset "bg_pid[$name]"
+    done
+}
+wait_bg() {
+    wait_for "${!bg_pid[@]}"
+}
+# failed_any NAME...: whether one of these stages failed.
+failed_any() {
+    local f n
+    for f in "${failed[@]}"; do
+        for n in "$@"; do [ "$f" = "$n" ] && return 0; done
+    done
+    return 1
+}
+report() {
+    echo
+    echo "== stage times (wall clock; background stages overlap)"
+    printf '%s\n' "${times[@]}" | tee "$logs/times.txt"
+    echo "total                  $(( $(date +%s) - t_start ))s" | tee -a "$logs/times.txt"
+}
+
+# ------------------------------------------------------------------ what a fresh machine lacks
 rustup target add thumbv7em-none-eabihf >/dev/null 2>&1 || true
-if ! command -v qemu-system-arm >/dev/null 2>&1; then
+if [ $quick = 0 ] && ! command -v qemu-system-arm >/dev/null 2>&1; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-        apt-get update -qq && apt-get install -y -qq qemu-system-arm
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends qemu-system-arm >/dev/null
     else
         echo "error: qemu-system-arm is missing (Debian: apt-get install qemu-system-arm)" >&2
         exit 1
     fi
 fi
-
-echo "== cargo test (workspace)"
-bash tools/build-board.sh -q  # the image the HIL tests fly (they rebuild it too, if stale)
-cargo test --workspace --all-targets
-
-echo "== fuzzing: the regressions and seeds replayed, then a short smoke of every target"
-# The long runs (10 million executions per target) are a report: tools/fuzz.sh --runs 10000000.
-(cd firmware/fuzz && cargo test -q)
-bash tools/fuzz.sh --install --time "${SMH_FUZZ_SMOKE_S:-15}"
-
-echo "== python tests"
-venv="$repo/.venv"
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
+if ! cargo nextest --version >/dev/null 2>&1; then
+    echo "== installing cargo-nextest"
+    cargo install cargo-nextest --locked
 fi
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
-"$venv/bin/python" -m pytest -q tests/python
 
-echo "== report commands, smoke (the figures come from the full runs: see README, Speed)"
-# tools/speed_report.py --sweep-runs 200 --log-mb 100 is the report; here a few runs of each part.
-"$venv/bin/python" tools/speed_report.py --no-build --runs 3 --sweep-runs 4 --log-mb 1
+venv="$repo/.venv"
+py="$venv/bin/python"
+python_env() {
+    [ -x "$py" ] || python3 -m venv "$venv"
+    "$py" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+}
+[ $quick = 1 ] || bg python-env python_env
 
-echo "== python tests against HIL (the pymavlink flow and the mission tests of pymavlink, MAVSDK and MAVProxy, unchanged, against the M4F image in QEMU)"
-# On the truth: with its estimator the board needs about 510 B of HIL_SENSOR/ATT_POS_MOCAP per 10 ms
-# tick, which QEMU's UART model takes 18-30 ms to deliver (one byte per main-loop iteration), too slow
-# for these wall-clock flows; sim-bridge/tests/hil_qemu.rs flies the board on its estimator.
-SMH_VEHICLE=hil SMH_STATE=truth "$venv/bin/python" -m pytest -q tests/python/test_sitl_pymavlink.py \
-    tests/python/test_mission_pymavlink.py tests/python/test_mission_mavsdk.py \
-    tests/python/test_mission_mavproxy.py
+# ------------------------------------------------------------------ build everything once
+stage lint bash -c 'cargo fmt --all -- --check && python3 tools/check-structure.py'
+if [ $quick = 1 ]; then
+    stage build-tests cargo nextest run --workspace --all-targets --no-run
+    stage rust-tests cargo nextest run --workspace --all-targets --profile quick
+    report
+    [ ${#failed[@]} -eq 0 ] || { echo "FAILED: ${failed[*]}" >&2; exit 1; }
+    exit 0
+fi
+stage build-release cargo build --release --workspace --bins --example emit_smh_frames
+stage build-tests cargo nextest run --workspace --all-targets --no-run
+# What only rounds 2 and 3 need is built while round 1 runs (niced: round 1's wall-clock flows
+# keep the CPU they need; a compile only gets slower).
+bg build-boards nice -n 15 bash tools/build-board.sh -q
+bg build-fuzz nice -n 15 bash -c 'bash tools/fuzz.sh --install --build-only && cd firmware/fuzz && cargo test -q --no-run'
+wait_for python-env
+if failed_any build-release build-tests python-env; then
+    wait_bg
+    report
+    echo "FAILED: ${failed[*]} (nothing tested: a build failed)" >&2
+    exit 1
+fi
 
-echo "== python tests against HIL on the STM32F405 image (QEMU netduinoplus2): the pymavlink flows"
-SMH_VEHICLE=hil SMH_BOARD=stm32f405 SMH_STATE=truth "$venv/bin/python" -m pytest -q \
+# The pymavlink module of the SMH dialect, generated once for every pytest process.
+stage dialect bash -c "PYTHON='$py' bash tools/gen_pymavlink.sh '$logs/dialect'"
+export SMH_PYMAVLINK_DIALECT="$logs/dialect/smh.py"
+export SIM_BRIDGE="$repo/target/release/sim-bridge"
+export LOSSY_RELAY="$repo/target/release/lossy-relay"
+# Built by the release build (workspace features); `cargo run -p smh-dialect` from a test would
+# resolve other features and rebuild the dialect while the other stages run.
+export SMH_EMIT_FRAMES="$repo/target/release/examples/emit_smh_frames"
+
+# ------------------------------------------------------------------ the stages, side by side
+# Three rounds, each of stages that can share the 2 cores: (1) the Python SITL suite (wall-clock
+# flows, first call on the CPU) beside the Rust tests but the QEMU ones (niced: they only get
+# slower); (2) the two Python HIL stages, one board after the other (each QEMU busy-polls a
+# core); (3) the Rust QEMU tests, beside the fuzzing and the report smokes (niced).
+# A failed flow is run again, up to twice (pytest-rerunfailures; the reruns are listed in the
+# stage's log): these are wall-clock flows on a shared 2-core machine, and a late UDP reply
+# under load is not a regression. A flow that fails three times fails the stage.
+pytest=("$py" -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 -rR)
+bg python-sitl "${pytest[@]}" -n 2 tests/python
+bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
+wait_for python-sitl rust-tests build-boards
+
+# On the truth: with its estimator the board needs about 510 B of HIL_SENSOR/ATT_POS_MOCAP per
+# 10 ms tick, which QEMU's UART model takes 18-30 ms to deliver (one byte per main-loop
+# iteration), too slow for these wall-clock flows; sim-bridge/tests/hil_qemu.rs flies the board
+# on its estimator.
+# One board at a time: each QEMU busy-polls a core and the flows run at wall clock (both at
+# once, measured: 6 of 19 flows on each board missed their deadlines).
+stage python-hil-mps2 env SMH_VEHICLE=hil SMH_STATE=truth "${pytest[@]}" \
+    tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py \
+    tests/python/test_mission_mavsdk.py tests/python/test_mission_mavproxy.py
+stage python-hil-f405 env SMH_VEHICLE=hil SMH_BOARD=stm32f405 SMH_STATE=truth "${pytest[@]}" \
     tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py
+wait_for build-fuzz
+
+# The long runs are reports: tools/fuzz.sh --runs 10000000, tools/speed_report.py
+# --sweep-runs 200 --log-mb 100 (docs/robustness.md, docs/speed.md).
+fuzz_stage() {
+    (cd firmware/fuzz && cargo test -q)
+    bash tools/fuzz.sh --jobs 2 --time "${SMH_FUZZ_SMOKE_S:-15}"
+}
+bg rust-hil cargo nextest run --workspace --all-targets -E 'binary(hil_qemu)'
+bg fuzz nice -n 10 bash -c "$(declare -f fuzz_stage); fuzz_stage"
+bg report-smoke nice -n 10 "$py" tools/speed_report.py --no-build --runs 3 --sweep-runs 4 --log-mb 1
+wait_bg
+
+report
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "FAILED: ${failed[*]}" >&2
+    exit 1
+fi
+echo "all tests passed"

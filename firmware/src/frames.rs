@@ -86,6 +86,12 @@ pub fn paper_yaw_from_ned_deg(deg: f32) -> f32 {
     paper_yaw_from_ned(deg.to_radians())
 }
 
+/// Whether latitude and longitude [1e-7 deg] are on the globe (|lat| <= 90, |lon| <= 180 deg).
+pub fn lat_lon_valid(lat_e7: i32, lon_e7: i32) -> bool {
+    (-900_000_000..=900_000_000).contains(&lat_e7)
+        && (-1_800_000_000..=1_800_000_000).contains(&lon_e7)
+}
+
 /// Where the local origin is on the globe, for GLOBAL_POSITION_INT, HOME_POSITION and the
 /// latitude/longitude of mission, fence and rally items.
 #[derive(Clone, Copy, Debug, PartialEq)]

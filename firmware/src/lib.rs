@@ -1,7 +1,7 @@
 //! Flight-control core of the swash mass helicopter (SMH).
 //!
 //! Hardware-independent and `no_std`: plain data in, plain data out, no heap, no clock of its
-//! own. The maths follows `shared/design/smh-model.md` (section numbers below refer to it).
+//! own. The maths follows `docs/model.md` (section numbers below refer to it).
 //!
 //! - [`model`]: parameters, `J(l)`, `I_dag = E^T J E` and its derivative, `Mc`; generic over the
 //!   float type so the f64 simulator integrates exactly the model the f32 controller inverts.

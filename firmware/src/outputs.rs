@@ -2,7 +2,7 @@
 //! style (an output function per channel, per-channel min/max/disarmed pulses, a reverse
 //! bitmask, one PWM rate for the group).
 //!
-//! The SMH has a coaxial rotor and two swash-mass pairs (`shared/design/smh-model.md` sec. 2):
+//! The SMH has a coaxial rotor and two swash-mass pairs (`docs/model.md` section 2):
 //!
 //! - the two rotors share the thrust `T1` and make the yaw torque from their difference,
 //!   `M_psi = kq (T_upper - T_lower)`, so `T_upper = T1/2 + M_psi/(2 kq)` and
@@ -16,9 +16,17 @@
 //! within its `[min, max]` when armed and its disarmed pulse otherwise; a disabled channel
 //! outputs 0 (no pulse).
 
-use crate::control::Command;
+use crate::control::{Command, SatFlags};
 use crate::model::Params;
-use crate::node::ActuatorOutput;
+
+/// The actuator command the node wants applied until the next tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActuatorOutput {
+    pub command: Command,
+    /// False when disarmed: the caller cuts the rotor (the command is then idle).
+    pub motors_on: bool,
+    pub flags: SatFlags,
+}
 
 /// Number of output channels (PX4's `PWM_MAIN` group 1..=4).
 pub const CHANNELS: usize = 4;

@@ -5,7 +5,9 @@
 //! are copied bytewise into the float field of PARAM_VALUE / PARAM_SET.
 
 use crate::control::{ControllerConfig, Decoupling, Gains, YawMode};
-use crate::flight::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
+use crate::flight::{
+    FenceAction, FlightParams, FollowAltitude, LinkLossAction, OffboardLossAction,
+};
 use crate::outputs::{
     OutputFunction, OutputParams, CHANNELS, PULSE_MAX_US, PULSE_MIN_US, RATE_MAX_HZ, RATE_MIN_HZ,
 };
@@ -132,6 +134,27 @@ macro_rules! seconds {
             set: |s, v| s.$($path).+ = (v as f64 * 1e6 + 0.5) as u64,
         }
     };
+}
+
+/// `NAV_DLL_ACT` / `NAV_RCL_ACT`'s value of a loss action (PX4: 0 disabled, 1 hold, 2 return,
+/// 3 land).
+fn loss_action_value(a: LinkLossAction) -> f32 {
+    match a {
+        LinkLossAction::Off => 0.0,
+        LinkLossAction::Hold => 1.0,
+        LinkLossAction::Return => 2.0,
+        LinkLossAction::Land => 3.0,
+    }
+}
+
+/// The loss action of a `NAV_DLL_ACT` / `NAV_RCL_ACT` value.
+fn loss_action_of(v: f32) -> LinkLossAction {
+    match v as i32 {
+        1 => LinkLossAction::Hold,
+        2 => LinkLossAction::Return,
+        3 => LinkLossAction::Land,
+        _ => LinkLossAction::Off,
+    }
 }
 
 macro_rules! real {
@@ -309,22 +332,45 @@ pub const PARAMS: &[ParamDef] = &[
         // PX4: 0 disabled, 1 hold, 2 return, 3 land.
         min: 0.0,
         max: 3.0,
-        get: |s| match s.flight.link_loss_action {
-            LinkLossAction::Off => 0.0,
-            LinkLossAction::Hold => 1.0,
-            LinkLossAction::Return => 2.0,
-            LinkLossAction::Land => 3.0,
+        get: |s| loss_action_value(s.flight.link_loss_action),
+        set: |s, v| s.flight.link_loss_action = loss_action_of(v),
+    },
+    seconds!("COM_DL_LOSS_T", 1.0, 300.0, flight.link_loss_timeout_us),
+    ParamDef {
+        name: "NAV_RCL_ACT",
+        kind: ParamKind::Int,
+        // PX4: 0 disabled, 1 hold, 2 return, 3 land.
+        min: 0.0,
+        max: 3.0,
+        get: |s| loss_action_value(s.flight.rc_loss_action),
+        set: |s, v| s.flight.rc_loss_action = loss_action_of(v),
+    },
+    seconds!("COM_RC_LOSS_T", 0.1, 35.0, flight.rc_loss_timeout_us),
+    real!("FLW_TGT_HT", 0.0, 1000.0, flight.follow.height_m),
+    real!("FLW_TGT_DST", 0.0, 1000.0, flight.follow.distance_m),
+    real!("FLW_TGT_FA", -180.0, 180.0, flight.follow.angle_deg),
+    real!("FLW_TGT_RS", 0.0, 1.0, flight.follow.responsiveness),
+    ParamDef {
+        name: "FLW_TGT_ALT_M",
+        kind: ParamKind::Int,
+        // PX4: 0 constant height above home, 1 terrain (kept, flown as 0: no terrain model),
+        // 2 the target's altitude.
+        min: 0.0,
+        max: 2.0,
+        get: |s| match s.flight.follow.altitude {
+            FollowAltitude::Constant => 0.0,
+            FollowAltitude::Terrain => 1.0,
+            FollowAltitude::Target => 2.0,
         },
         set: |s, v| {
-            s.flight.link_loss_action = match v as i32 {
-                1 => LinkLossAction::Hold,
-                2 => LinkLossAction::Return,
-                3 => LinkLossAction::Land,
-                _ => LinkLossAction::Off,
+            s.flight.follow.altitude = match v as i32 {
+                1 => FollowAltitude::Terrain,
+                2 => FollowAltitude::Target,
+                _ => FollowAltitude::Constant,
             }
         },
     },
-    seconds!("COM_DL_LOSS_T", 1.0, 300.0, flight.link_loss_timeout_us),
+    real!("FLW_TGT_MAX_VEL", 0.1, 20.0, flight.follow.max_vel_m_s),
     ParamDef {
         name: "GF_ACTION",
         kind: ParamKind::Int,

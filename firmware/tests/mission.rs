@@ -498,13 +498,6 @@ fn capacity_count_zero_busy_and_repeated_last_item() {
     assert!(g.node.missions().plans().rally.is_empty());
 }
 
-fn texts(g: &Gcs) -> Vec<String> {
-    g.messages(|m| match m {
-        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
-        _ => None,
-    })
-}
-
 fn mission_current(g: &Gcs) -> Vec<MISSION_CURRENT_DATA> {
     g.messages(|m| match m {
         MavMessage::MISSION_CURRENT(c) => Some(c.clone()),
@@ -931,4 +924,46 @@ fn autopilot_version_protocol_version_and_component_metadata() {
             MavResult::MAV_RESULT_UNSUPPORTED
         );
     }
+}
+
+#[test]
+fn mavsdk_placeholder_circle_is_taken_and_fences_nothing() {
+    let mut g = Gcs::new();
+    // MAVSDK's upload_geofence: the polygon, then a circle of radius 0 at 0/0.
+    let fence = fence_items_with_circle(0.0);
+    assert_eq!(
+        upload(&mut g, T_FENCE, &fence).mavtype,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    assert!(texts(&g).is_empty(), "{:?}", texts(&g));
+    assert_eq!(download(&mut g, T_FENCE).len(), 5, "downloaded as uploaded");
+    // The polygon fences, the circle does not.
+    let f = g.node.flight().fence();
+    assert!(f.contains(&Vector3::new(5.0, 5.0, 3.0)));
+    assert!(!f.contains(&Vector3::new(15.0, 0.0, 3.0)));
+    // A negative radius is still refused.
+    assert_eq!(
+        upload(&mut g, T_FENCE, &fence_items_with_circle(-1.0)).mavtype,
+        MavMissionResult::MAV_MISSION_INVALID_PARAM1
+    );
+}
+
+/// A 20 m inclusion square around home and a circle of `radius` at latitude/longitude 0/0.
+fn fence_items_with_circle(radius: f32) -> Vec<It> {
+    let mut v: Vec<It> = [(-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0)]
+        .iter()
+        .map(|&(n, e)| It {
+            cmd: MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            p: [4.0, 0.0, 0.0, 0.0],
+            ..wp(n, e, 0.0)
+        })
+        .collect();
+    v.push(It {
+        cmd: MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+        p: [radius, 0.0, 0.0, 0.0],
+        x: 0,
+        y: 0,
+        ..wp(0.0, 0.0, 0.0)
+    });
+    v
 }

@@ -369,7 +369,7 @@ fn unknown_and_unsupported_commands_get_unsupported_and_other_targets_get_nothin
         MavResult::MAV_RESULT_UNSUPPORTED
     );
     assert_eq!(
-        g.command(MavCmd::MAV_CMD_DO_CHANGE_SPEED, NAN7),
+        g.command(MavCmd::MAV_CMD_DO_SET_SERVO, NAN7),
         MavResult::MAV_RESULT_UNSUPPORTED
     );
     // A command id no dialect defines: built by hand, acked UNSUPPORTED with that id.

@@ -1033,3 +1033,119 @@ fn losing_the_position_source_on_the_ground_keeps_the_mode_and_refuses_arming() 
     let (r, t) = sim.arm();
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{t:?}");
 }
+
+#[test]
+fn gps_raw_int_always_highres_imu_on_request_and_px4_streams_on_request() {
+    let mut s = Sim::new(Vector3::new(1.0, 2.0, -3.0), 0.3);
+    s.run_us(2_000_000);
+    let gps: Vec<GPS_RAW_INT_DATA> = s
+        .inbox
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::GPS_RAW_INT(g) => Some(g.clone()),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        (2..=3).contains(&gps.len()),
+        "GPS_RAW_INT at 1 Hz: {}",
+        gps.len()
+    );
+    assert!(gps
+        .iter()
+        .all(|g| g.fix_type == GpsFixType::GPS_FIX_TYPE_NO_GPS && g.eph == u16::MAX));
+    let imu_count = |s: &Sim| {
+        s.inbox
+            .iter()
+            .filter(|(_, m)| matches!(m, MavMessage::HIGHRES_IMU(_)))
+            .count()
+    };
+    assert_eq!(imu_count(&s), 0, "HIGHRES_IMU is off by default");
+
+    // MAVSDK's set_rate_imu(200): 5000 us; one per 10 ms tick at most.
+    let (r, _) = s.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [105.0, 5000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    s.inbox.clear();
+    s.run_us(1_000_000);
+    let n = imu_count(&s);
+    assert!((95..=101).contains(&n), "HIGHRES_IMU in 1 s: {n}");
+    let last = s
+        .inbox
+        .iter()
+        .rev()
+        .find_map(|(_, m)| match m {
+            MavMessage::HIGHRES_IMU(i) => Some(i.clone()),
+            _ => None,
+        })
+        .unwrap();
+    let sent = s.hil_sensor(last.time_usec, 0);
+    assert_eq!(
+        (last.xacc, last.zacc, last.zgyro),
+        (sent.xacc, sent.zacc, sent.zgyro)
+    );
+
+    // A GNSS fix: GPS_RAW_INT reports it.
+    let t = s.now();
+    s.send(&MavMessage::HIL_GPS(HIL_GPS_DATA {
+        time_usec: t,
+        lat: 473_977_500,
+        lon: 85_456_000,
+        alt: 490_000,
+        eph: 80,
+        epv: 120,
+        fix_type: 3,
+        satellites_visible: 12,
+        ..Default::default()
+    }));
+    s.inbox.clear();
+    s.run_us(1_100_000);
+    let g = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::GPS_RAW_INT(g) => Some(g.clone()),
+            _ => None,
+        })
+        .expect("GPS_RAW_INT");
+    assert_eq!(g.fix_type, GpsFixType::GPS_FIX_TYPE_3D_FIX);
+    // Through the estimator's sample (local frame, f32) and back: within 1 cm.
+    assert!(
+        (g.lat - 473_977_500).abs() <= 2 && (g.lon - 85_456_000).abs() <= 2,
+        "{g:?}"
+    );
+    assert!((g.alt - 490_000).abs() <= 10, "{g:?}");
+    assert_eq!((g.eph, g.epv), (80, 120));
+
+    // ATTITUDE_QUATERNION and VFR_HUD on request.
+    let request = |s: &mut Sim, id: f32| {
+        let (r, _) = s.command(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "REQUEST_MESSAGE {id}");
+    };
+    request(&mut s, 31.0);
+    let q = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::ATTITUDE_QUATERNION(q) => Some(q.clone()),
+            _ => None,
+        })
+        .expect("ATTITUDE_QUATERNION");
+    let norm = (q.q1 * q.q1 + q.q2 * q.q2 + q.q3 * q.q3 + q.q4 * q.q4).sqrt();
+    assert!((norm - 1.0).abs() < 1e-5, "unit quaternion: {norm}");
+    request(&mut s, 74.0);
+    let hud = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::VFR_HUD(h) => Some(h.clone()),
+            _ => None,
+        })
+        .expect("VFR_HUD");
+    assert!(hud.alt.is_finite() && hud.groundspeed >= 0.0);
+}

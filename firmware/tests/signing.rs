@@ -24,7 +24,7 @@ fn hex(s: &str) -> Vec<u8> {
 }
 
 /// pymavlink 2.4.50: key = sha256("passphrase"), HEARTBEAT from 255/190 signed on link 1 at
-/// timestamp 0x123456789A (shared/design/signing-fuzzing-links.md).
+/// timestamp 0x123456789A (docs/signing.md).
 const VECTOR: &str = "fd09010000ffbe000000000000000608000003bbd3019a785634120063dc2e4a232d";
 
 fn parse_one(bytes: &[u8]) -> smh_firmware::link::Frame {
@@ -135,6 +135,16 @@ fn arm_frame(g: &mut Gcs) -> Vec<u8> {
     g.frame(&command_long(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        1,
+        1,
+    ))
+}
+
+/// A command that is always answered and never arms (key changes are refused while armed).
+fn disarm_frame(g: &mut Gcs) -> Vec<u8> {
+    g.frame(&command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [0.0; 7],
         1,
         1,
     ))
@@ -514,6 +524,37 @@ fn setting_the_same_key_again_does_not_reopen_replays() {
         "replayed after the key was set again"
     );
     assert_eq!(g.node.signing_stats().replay, 1);
+}
+
+#[test]
+fn a_client_that_restarts_its_clock_at_a_key_change_is_not_refused() {
+    let (mut g, key) = keyed();
+    // The client's last frame under the old key carries a timestamp 1 s ahead of the one it
+    // starts the new key with (its clock had been pulled ahead by the vehicle's).
+    let cmd = sign(&disarm_frame(&mut g), &key, 0, T0 + 100_000);
+    g.send_bytes(&cmd);
+    assert_eq!(acks(&mut g).len(), 1);
+    let key2 = SecretKey::new([0x5A; 32]);
+    let change = sign(
+        &setup_signing(&mut g, *key2.bytes(), T0, 1),
+        &key,
+        0,
+        T0 + 100_001,
+    );
+    g.send_bytes(&change);
+    g.take_inbox();
+    let cmd2 = sign(&disarm_frame(&mut g), &key2, 0, T0 + 10);
+    g.send_bytes(&cmd2);
+    assert_eq!(acks(&mut g).len(), 1, "the first frame under the new key");
+    assert_eq!(g.node.signing_stats().replay, 0);
+    // Replay protection holds under the new key.
+    g.send_bytes(&cmd2);
+    assert!(acks(&mut g).is_empty());
+    assert_eq!(g.node.signing_stats().replay, 1);
+    // The old key's frames no longer pass at all.
+    let old = sign(&disarm_frame(&mut g), &key, 0, T0 + 200_000);
+    g.send_bytes(&old);
+    assert!(acks(&mut g).is_empty());
 }
 
 #[test]

@@ -5,8 +5,10 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Vector3;
-use sim_bridge::plant::{Actuation, Disturbance, PaperPlant, Plant, RigidPlant, TrueState};
-use sim_bridge::scenario::{self, RunSpec, ScenarioKind};
+use sim_bridge::runs::scenario::{self, RunSpec, ScenarioKind};
+use sim_bridge::simulated::plant::{
+    Actuation, Disturbance, PaperPlant, Plant, RigidPlant, TrueState,
+};
 use smh_firmware::{
     Controller, ControllerConfig, Gains, Params, ReferenceSample, VehicleState, YawMode,
 };

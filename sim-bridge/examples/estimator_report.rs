@@ -5,11 +5,11 @@
 //!
 //! `cargo run --release -p sim-bridge --example estimator_report`
 
-use sim_bridge::closed_loop::StateSource;
-use sim_bridge::harness::fly_hover;
-use sim_bridge::hil::InProcess;
-use sim_bridge::scenario::{self, RunSpec, RunSummary, ScenarioKind};
-use sim_bridge::sensors::SensorProfile;
+use sim_bridge::runs::harness::fly_hover;
+use sim_bridge::runs::scenario::{self, RunSpec, RunSummary, ScenarioKind};
+use sim_bridge::simulated::closed_loop::StateSource;
+use sim_bridge::simulated::sensors::SensorProfile;
+use sim_bridge::vehicle::InProcess;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use std::process::ExitCode;

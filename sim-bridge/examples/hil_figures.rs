@@ -4,10 +4,11 @@
 //!
 //! `cargo run -p sim-bridge --example hil_figures -- [--board mps2-an386|stm32f405] [IMAGE] [SEGMENT_S]`
 
-use sim_bridge::closed_loop::StateSource;
-use sim_bridge::harness::fly_helix_with;
-use sim_bridge::hil::{HilBoard, HilVehicle, InProcess};
-use sim_bridge::sensors::SensorProfile;
+use sim_bridge::hil::{HilBoard, HilVehicle};
+use sim_bridge::runs::harness::fly_helix_with;
+use sim_bridge::simulated::closed_loop::StateSource;
+use sim_bridge::simulated::sensors::SensorProfile;
+use sim_bridge::vehicle::InProcess;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use std::path::{Path, PathBuf};

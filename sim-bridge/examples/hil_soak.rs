@@ -4,7 +4,8 @@
 //! (BOARD: mps2-an386, the default, or stm32f405)
 
 use nalgebra::Vector3;
-use sim_bridge::hil::{HilBoard, HilVehicle, Vehicle};
+use sim_bridge::hil::{HilBoard, HilVehicle};
+use sim_bridge::vehicle::Vehicle;
 use smh_firmware::VehicleState;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,7 +40,7 @@ fn main() -> ExitCode {
     let mut errors_comm = 0u16;
     for k in 0..ticks {
         let t0 = std::time::Instant::now();
-        if let Err(e) = hil.tick(&sim_bridge::closed_loop::VehicleInput::of_state(
+        if let Err(e) = hil.tick(&sim_bridge::simulated::closed_loop::VehicleInput::of_state(
             k * 10_000,
             state,
         )) {

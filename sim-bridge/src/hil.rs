@@ -31,12 +31,13 @@
 //! TCP, 5 ms over the pty (a 20 s flight plus take-off is 2,600 round trips). QEMU runs with
 //! `-icount shift=0` so the board's instruction counts are exact; it is killed on drop.
 //!
-//! [`fly_helix`] is one MAVLink-driven flight (arm, take off, fly the built-in helix) over any
-//! [`Vehicle`]: the same flight and code path in SITL ([`InProcess`]) and in HIL.
+//! [`fly_helix`](crate::runs::harness::fly_helix) is one MAVLink-driven flight (arm, take off,
+//! fly the built-in helix) over any [`Vehicle`]: the same flight and code path in SITL
+//! ([`InProcess`](crate::vehicle::InProcess)) and in HIL.
 
-use crate::closed_loop::{StateSource, VehicleInput};
-use crate::sensors::Reading;
-pub use crate::sitl::vehicle::{InProcess, Vehicle};
+use crate::simulated::closed_loop::{StateSource, VehicleInput};
+use crate::simulated::sensors::Reading;
+use crate::vehicle::Vehicle;
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
 use smh_dialect::{

@@ -1,14 +1,14 @@
-//! SMH simulator library: plants, closed-loop scenario runner, logs and plots.
-pub mod closed_loop;
-pub mod ground;
-pub mod harness;
+//! SMH simulator library, one module per room:
+//! - [`simulated`]: the simulated vehicle (plants, ground, sensors, the closed loop, its tick);
+//! - [`vehicle`]: the interface to a flight controller, and the in-process firmware behind it;
+//! - [`sitl`] and [`hil`]: the sessions that fly a vehicle over MAVLink (UDP, serial/QEMU);
+//! - [`runs`]: scenarios, the MAVLink test flights, sweeps and their reports;
+//! - [`logtool`]: the flight-log tools (tlog stats, dump, plot).
+//!
+//! The dependencies go one way, in that order (`logtool` reads what `sitl` writes).
 pub mod hil;
 pub mod logtool;
-pub mod mission_report;
-pub mod plant;
-pub mod relay;
-pub mod report;
-pub mod scenario;
-pub mod sensors;
+pub mod runs;
+pub mod simulated;
 pub mod sitl;
-pub mod sweep;
+pub mod vehicle;

@@ -17,7 +17,7 @@
 //!
 //! Nothing here panics on any input.
 
-use crate::report::{bounds, line_panel, Line, PlotResult};
+use crate::runs::report::{bounds, line_panel, Line, PlotResult};
 use crate::sitl::tlog::{frame_len, MAGIC_V1, MAGIC_V2};
 use plotters::prelude::*;
 use serde::Serialize;
@@ -30,8 +30,7 @@ use smh_dialect::{MavlinkVersion, Message, MessageData};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::io::{self, Write};
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use std::path::Path;
 
 /// Timestamp before each frame.
 const TS_LEN: usize = 8;
@@ -451,15 +450,140 @@ struct CompAcc {
 
 const NONE: u32 = u32::MAX;
 
+/// Messages per type, counted with a dense index by message id (< 65536; larger MAVLink 2
+/// ids in a map).
+struct TypeCounter {
+    slot: Vec<u32>,
+    large: HashMap<u32, u32>,
+    types: Vec<TypeAcc>,
+}
+
+impl TypeCounter {
+    fn new() -> Self {
+        TypeCounter {
+            slot: vec![NONE; 1 << 16],
+            large: HashMap::new(),
+            types: Vec::new(),
+        }
+    }
+
+    fn count(&mut self, msgid: u32, ts: u64) {
+        let slot = match self.slot.get_mut(msgid as usize) {
+            Some(s) => s,
+            None => self.large.entry(msgid).or_insert(NONE),
+        };
+        if *slot == NONE {
+            *slot = self.types.len() as u32;
+            self.types.push(TypeAcc {
+                id: msgid,
+                count: 0,
+                first_us: ts,
+                last_us: ts,
+            });
+        }
+        let t = &mut self.types[*slot as usize];
+        t.count += 1;
+        t.last_us = ts;
+    }
+
+    /// The types by name.
+    fn stats(&self) -> Vec<TypeStats> {
+        let mut types: Vec<TypeStats> = self
+            .types
+            .iter()
+            .map(|t| {
+                let span = t.last_us.saturating_sub(t.first_us);
+                TypeStats {
+                    id: t.id,
+                    name: message_name(t.id)
+                        .map_or_else(|| format!("UNKNOWN_{}", t.id), str::to_string),
+                    count: t.count,
+                    rate_hz: if t.count >= 2 && span > 0 {
+                        (t.count - 1) as f64 / seconds(span)
+                    } else {
+                        0.0
+                    },
+                }
+            })
+            .collect();
+        types.sort_by(|a, b| a.name.cmp(&b.name));
+        types
+    }
+}
+
+/// Frames per component, counted with a dense index by sysid << 8 | compid.
+struct ComponentCounter {
+    slot: Vec<u32>,
+    comps: Vec<(u8, u8, CompAcc)>,
+}
+
+impl ComponentCounter {
+    fn new() -> Self {
+        ComponentCounter {
+            slot: vec![NONE; 1 << 16],
+            comps: Vec::new(),
+        }
+    }
+
+    fn count(&mut self, r: &Record<'_>) {
+        let ts = r.timestamp_us;
+        let key = (r.sysid as usize) << 8 | r.compid as usize;
+        if self.slot[key] == NONE {
+            self.slot[key] = self.comps.len() as u32;
+            self.comps.push((
+                r.sysid,
+                r.compid,
+                CompAcc {
+                    frames: 0,
+                    last_seq: r.seq.wrapping_sub(1),
+                    last_us: ts,
+                    losses: 0,
+                    repeats: 0,
+                    max_gap_us: 0,
+                },
+            ));
+        }
+        let c = &mut self.comps[self.slot[key] as usize].2;
+        if r.seq == c.last_seq {
+            c.repeats += 1;
+        } else {
+            c.losses += r.seq.wrapping_sub(c.last_seq.wrapping_add(1)) as u64;
+        }
+        c.max_gap_us = c.max_gap_us.max(ts.saturating_sub(c.last_us));
+        c.frames += 1;
+        c.last_seq = r.seq;
+        c.last_us = ts;
+    }
+
+    /// The components by (sysid, compid).
+    fn stats(&self) -> Vec<ComponentStats> {
+        let mut components: Vec<ComponentStats> = self
+            .comps
+            .iter()
+            .map(|(sysid, compid, c)| ComponentStats {
+                sysid: *sysid,
+                compid: *compid,
+                frames: c.frames,
+                seq_losses: c.losses,
+                seq_repeats: c.repeats,
+                max_gap_s: seconds(c.max_gap_us),
+            })
+            .collect();
+        components.sort_by_key(|c| (c.sysid, c.compid));
+        components
+    }
+}
+
+/// Microseconds as seconds.
+fn seconds(us: u64) -> f64 {
+    us as f64 * 1e-6
+}
+
 /// One pass over the records, without decoding payloads or allocating per record.
 pub fn stats(file: &str, buf: &[u8]) -> Stats {
     let mut reader = TlogReader::new(buf);
-    // Dense indices into the accumulators: by message id (< 65536) and by sysid << 8 | compid.
-    let mut type_slot = vec![NONE; 1 << 16];
-    let mut type_large: HashMap<u32, u32> = HashMap::new();
-    let mut types: Vec<TypeAcc> = Vec::new();
-    let mut comp_slot = vec![NONE; 1 << 16];
-    let mut comps: Vec<(u8, u8, CompAcc)> = Vec::new();
+    let mut types = TypeCounter::new();
+    let mut comps = ComponentCounter::new();
     let (mut records, mut v1, mut signed) = (0u64, 0u64, 0u64);
     let (mut first, mut last) = (None::<u64>, 0u64);
     let mut max_gap_us = 0u64;
@@ -474,82 +598,9 @@ pub fn stats(file: &str, buf: &[u8]) -> Stats {
             max_gap_us = max_gap_us.max(ts.saturating_sub(last));
         }
         last = ts;
-
-        let slot = match type_slot.get_mut(r.msgid as usize) {
-            Some(s) => s,
-            None => type_large.entry(r.msgid).or_insert(NONE),
-        };
-        if *slot == NONE {
-            *slot = types.len() as u32;
-            types.push(TypeAcc {
-                id: r.msgid,
-                count: 0,
-                first_us: ts,
-                last_us: ts,
-            });
-        }
-        let t = &mut types[*slot as usize];
-        t.count += 1;
-        t.last_us = ts;
-
-        let key = (r.sysid as usize) << 8 | r.compid as usize;
-        if comp_slot[key] == NONE {
-            comp_slot[key] = comps.len() as u32;
-            comps.push((
-                r.sysid,
-                r.compid,
-                CompAcc {
-                    frames: 0,
-                    last_seq: r.seq.wrapping_sub(1),
-                    last_us: ts,
-                    losses: 0,
-                    repeats: 0,
-                    max_gap_us: 0,
-                },
-            ));
-        }
-        let c = &mut comps[comp_slot[key] as usize].2;
-        if r.seq == c.last_seq {
-            c.repeats += 1;
-        } else {
-            c.losses += r.seq.wrapping_sub(c.last_seq.wrapping_add(1)) as u64;
-        }
-        c.max_gap_us = c.max_gap_us.max(ts.saturating_sub(c.last_us));
-        c.frames += 1;
-        c.last_seq = r.seq;
-        c.last_us = ts;
+        types.count(r.msgid, ts);
+        comps.count(&r);
     }
-    let s = |us: u64| us as f64 * 1e-6;
-    let mut types: Vec<TypeStats> = types
-        .iter()
-        .map(|t| {
-            let span = t.last_us.saturating_sub(t.first_us);
-            TypeStats {
-                id: t.id,
-                name: message_name(t.id)
-                    .map_or_else(|| format!("UNKNOWN_{}", t.id), str::to_string),
-                count: t.count,
-                rate_hz: if t.count >= 2 && span > 0 {
-                    (t.count - 1) as f64 / s(span)
-                } else {
-                    0.0
-                },
-            }
-        })
-        .collect();
-    types.sort_by(|a, b| a.name.cmp(&b.name));
-    let mut components: Vec<ComponentStats> = comps
-        .iter()
-        .map(|(sysid, compid, c)| ComponentStats {
-            sysid: *sysid,
-            compid: *compid,
-            frames: c.frames,
-            seq_losses: c.losses,
-            seq_repeats: c.repeats,
-            max_gap_s: s(c.max_gap_us),
-        })
-        .collect();
-    components.sort_by_key(|c| (c.sysid, c.compid));
     Stats {
         file: file.to_string(),
         bytes: buf.len() as u64,
@@ -559,10 +610,10 @@ pub fn stats(file: &str, buf: &[u8]) -> Stats {
         signed,
         first_us: first,
         last_us: first.map(|_| last),
-        duration_s: first.map_or(0.0, |f| s(last.saturating_sub(f))),
-        max_gap_s: s(max_gap_us),
-        types,
-        components,
+        duration_s: first.map_or(0.0, |f| seconds(last.saturating_sub(f))),
+        max_gap_s: seconds(max_gap_us),
+        types: types.stats(),
+        components: comps.stats(),
         unknown_id: reader.unknown_id,
         damage: reader.damage,
     }
@@ -765,6 +816,90 @@ fn csv_row(out: &mut impl Write, cells: &[String]) -> io::Result<()> {
     out.write_all(line.as_bytes())
 }
 
+/// The CSV columns of `log dump`: the fields of the selected types in the order given, or of
+/// the types in the log by id.
+fn csv_columns(buf: &[u8], types: Option<&[u32]>) -> Vec<String> {
+    let ids: Vec<u32> = match types {
+        Some(t) => t.to_vec(),
+        None => {
+            let mut seen: Vec<u32> = TlogReader::new(buf)
+                .filter(|r| r.known)
+                .map(|r| r.msgid)
+                .collect();
+            seen.sort_unstable();
+            seen.dedup();
+            seen
+        }
+    };
+    let mut columns: Vec<String> = Vec::new();
+    for id in ids {
+        if let Some(m) = MavMessage::default_message_from_id(id) {
+            for (k, _) in message_fields(&m) {
+                if !columns.contains(&k) {
+                    columns.push(k);
+                }
+            }
+        }
+    }
+    columns
+}
+
+/// Writes one decoded message of record `r` in `format` (`columns`: the CSV's fields).
+fn dump_message(
+    out: &mut impl Write,
+    format: DumpFormat,
+    columns: &[String],
+    r: &Record<'_>,
+    msg: &MavMessage,
+) -> io::Result<()> {
+    let t = r.timestamp_us as f64 * 1e-6;
+    let fields = message_fields(msg);
+    match format {
+        DumpFormat::Text => {
+            let mut line = format!("{t:.6} {}:{} {} {{", r.sysid, r.compid, msg.message_name());
+            for (i, (k, v)) in fields.iter().enumerate() {
+                let sep = if i == 0 { "" } else { ", " };
+                let _ = write!(line, "{sep}{k}: {v}");
+            }
+            line.push_str("}\n");
+            out.write_all(line.as_bytes())
+        }
+        DumpFormat::Json => {
+            let mut obj = serde_json::Map::new();
+            for (k, v) in fields {
+                obj.insert(k, v);
+            }
+            let line = serde_json::json!({
+                "timestamp": t,
+                "sysid": r.sysid,
+                "compid": r.compid,
+                "seq": r.seq,
+                "version": r.version,
+                "signed": r.signed,
+                "type": msg.message_name(),
+                "fields": obj,
+            });
+            out.write_all(line.to_string().as_bytes())?;
+            out.write_all(b"\n")
+        }
+        DumpFormat::Csv => {
+            let mut cells = vec![
+                format!("{t:.6}"),
+                msg.message_name().to_string(),
+                r.sysid.to_string(),
+                r.compid.to_string(),
+            ];
+            cells.extend(columns.iter().map(|c| {
+                fields
+                    .iter()
+                    .find(|(k, _)| k == c)
+                    .map_or_else(String::new, |(_, v)| csv_cell(v))
+            }));
+            csv_row(out, &cells)
+        }
+    }
+}
+
 /// Writes the decoded messages of `buf` (of the `types` ids, or all known ones) to `out`.
 pub fn dump(
     buf: &[u8],
@@ -774,30 +909,9 @@ pub fn dump(
 ) -> io::Result<DumpCounts> {
     let selected = |id: u32| types.is_none_or(|t| t.contains(&id));
     let mut counts = DumpCounts::default();
-    // CSV columns: the selected types in the order given, or the types in the log by id.
     let mut columns: Vec<String> = Vec::new();
     if format == DumpFormat::Csv {
-        let ids: Vec<u32> = match types {
-            Some(t) => t.to_vec(),
-            None => {
-                let mut seen: Vec<u32> = TlogReader::new(buf)
-                    .filter(|r| r.known)
-                    .map(|r| r.msgid)
-                    .collect();
-                seen.sort_unstable();
-                seen.dedup();
-                seen
-            }
-        };
-        for id in ids {
-            if let Some(m) = MavMessage::default_message_from_id(id) {
-                for (k, _) in message_fields(&m) {
-                    if !columns.contains(&k) {
-                        columns.push(k);
-                    }
-                }
-            }
-        }
+        columns = csv_columns(buf, types);
         let mut header: Vec<String> = ["timestamp", "type", "sysid", "compid"]
             .map(String::from)
             .to_vec();
@@ -813,52 +927,7 @@ pub fn dump(
             counts.undecodable += 1;
             continue;
         };
-        let t = r.timestamp_us as f64 * 1e-6;
-        let fields = message_fields(&msg);
-        match format {
-            DumpFormat::Text => {
-                let mut line = format!("{t:.6} {}:{} {} {{", r.sysid, r.compid, msg.message_name());
-                for (i, (k, v)) in fields.iter().enumerate() {
-                    let sep = if i == 0 { "" } else { ", " };
-                    let _ = write!(line, "{sep}{k}: {v}");
-                }
-                line.push_str("}\n");
-                out.write_all(line.as_bytes())?;
-            }
-            DumpFormat::Json => {
-                let mut obj = serde_json::Map::new();
-                for (k, v) in fields {
-                    obj.insert(k, v);
-                }
-                let line = serde_json::json!({
-                    "timestamp": t,
-                    "sysid": r.sysid,
-                    "compid": r.compid,
-                    "seq": r.seq,
-                    "version": r.version,
-                    "signed": r.signed,
-                    "type": msg.message_name(),
-                    "fields": obj,
-                });
-                out.write_all(line.to_string().as_bytes())?;
-                out.write_all(b"\n")?;
-            }
-            DumpFormat::Csv => {
-                let mut cells = vec![
-                    format!("{t:.6}"),
-                    msg.message_name().to_string(),
-                    r.sysid.to_string(),
-                    r.compid.to_string(),
-                ];
-                cells.extend(columns.iter().map(|c| {
-                    fields
-                        .iter()
-                        .find(|(k, _)| k == c)
-                        .map_or_else(String::new, |(_, v)| csv_cell(v))
-                }));
-                csv_row(out, &cells)?;
-            }
-        }
+        dump_message(out, format, &columns, &r, &msg)?;
         counts.written += 1;
     }
     out.flush()?;
@@ -1033,7 +1102,7 @@ fn finite(points: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
 }
 
 /// Draws the paper's panels from a recorded flight (the layout of
-/// [`crate::report::plot_run`]): x, y, z against the setpoints, phi, theta, psi against the
+/// [`crate::runs::report::plot_run`]): x, y, z against the setpoints, phi, theta, psi against the
 /// controller's references, T1, l_x, l_y, M_psi, and a top view.
 pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
     let root = SVGBackend::new(path, (1500, 1600)).into_drawing_area();
@@ -1095,141 +1164,6 @@ pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
     )?;
     root.present()?;
     Ok(())
-}
-
-// --------------------------------------------------------------------------- command line
-
-#[derive(clap::Args, Debug)]
-pub struct LogArgs {
-    #[command(subcommand)]
-    pub command: LogCommand,
-}
-
-#[derive(clap::Subcommand, Debug)]
-pub enum LogCommand {
-    /// Messages per type and their rates, frames, sequence losses and gaps per component,
-    /// damaged records.
-    Stats {
-        /// The tlog (8-byte big-endian timestamp [us] before every MAVLink 1/2 frame).
-        file: PathBuf,
-        /// One JSON object instead of the table.
-        #[arg(long)]
-        json: bool,
-    },
-    /// The decoded messages with timestamp, sysid, compid and fields.
-    Dump {
-        file: PathBuf,
-        /// Only these message types (comma-separated names, e.g. HEARTBEAT,ATTITUDE).
-        #[arg(long, value_delimiter = ',', value_name = "T,...")]
-        types: Option<Vec<String>>,
-        #[arg(long, value_enum, default_value = "text")]
-        format: DumpFormat,
-    },
-    /// The paper-style panels of a recorded flight into an SVG.
-    Plot {
-        file: PathBuf,
-        /// The SVG to write.
-        #[arg(long, value_name = "FILE.svg")]
-        out: PathBuf,
-        /// The vehicle to plot [default: the first vehicle HEARTBEAT's system id].
-        #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
-        sysid: Option<u8>,
-    },
-}
-
-/// A failure of a `log` command: the message and the exit code (1: the file, 2: arguments).
-#[derive(Debug)]
-pub struct LogError {
-    pub message: String,
-    pub code: u8,
-}
-
-fn file_error(message: String) -> LogError {
-    LogError { message, code: 1 }
-}
-
-/// Runs a `log` subcommand; prints errors on stderr.
-pub fn run(args: &LogArgs) -> ExitCode {
-    match run_inner(args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("sim-bridge log: {}", e.message);
-            ExitCode::from(e.code)
-        }
-    }
-}
-
-/// The end of stdout (`| head`) is a normal end, not an error.
-fn stdout_result<T>(r: io::Result<T>) -> Result<Option<T>, LogError> {
-    match r {
-        Ok(v) => Ok(Some(v)),
-        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(None),
-        Err(e) => Err(file_error(format!("stdout: {e}"))),
-    }
-}
-
-fn run_inner(args: &LogArgs) -> Result<(), LogError> {
-    match &args.command {
-        LogCommand::Stats { file, json } => {
-            let buf = read_file(file).map_err(file_error)?;
-            let st = stats(&file.display().to_string(), &buf);
-            let text = if *json {
-                serde_json::to_string(&st).map_err(|e| file_error(e.to_string()))? + "\n"
-            } else {
-                stats_text(&st)
-            };
-            stdout_result(io::stdout().lock().write_all(text.as_bytes()))?;
-            Ok(())
-        }
-        LogCommand::Dump {
-            file,
-            types,
-            format,
-        } => {
-            let ids = match types {
-                Some(t) => Some(parse_types(t).map_err(|message| LogError { message, code: 2 })?),
-                None => None,
-            };
-            let buf = read_file(file).map_err(file_error)?;
-            let mut out = io::BufWriter::with_capacity(1 << 16, io::stdout().lock());
-            if let Some(c) = stdout_result(dump(&buf, ids.as_deref(), *format, &mut out))? {
-                let d = &c.damage;
-                eprintln!(
-                    "{}: {} messages written; {} undecodable, {} unknown ids, {} damaged records ({} bytes skipped)",
-                    file.display(),
-                    c.written,
-                    c.undecodable,
-                    c.unknown_id,
-                    d.records(),
-                    d.skipped_bytes
-                );
-            }
-            Ok(())
-        }
-        LogCommand::Plot { file, out, sysid } => {
-            let buf = read_file(file).map_err(file_error)?;
-            let sysid = match sysid.or_else(|| vehicle_sysid(&buf)) {
-                Some(s) => s,
-                None => {
-                    return Err(file_error(format!(
-                        "{}: no vehicle HEARTBEAT or LOCAL_POSITION_NED: nothing to plot",
-                        file.display()
-                    )))
-                }
-            };
-            let s = flight_series(&buf, sysid);
-            if s.pos.is_empty() && s.eta.is_empty() && s.inputs.is_empty() {
-                return Err(file_error(format!(
-                    "{}: no LOCAL_POSITION_NED, ATTITUDE or SMH_ACTUATORS from system {sysid}: nothing to plot",
-                    file.display()
-                )));
-            }
-            let title = format!("{} (system {sysid})", file.display());
-            plot_flight(&s, &title, out)
-                .map_err(|e| file_error(format!("--out {}: {e}", out.display())))?;
-            Ok(())
-        }
-    }
 }
 
 #[cfg(test)]

@@ -2,11 +2,11 @@
 //! limits on every tick, hover, per-channel characteristic response, disturbance rejection.
 
 use nalgebra::Vector3;
-use sim_bridge::plant::{PlantModel, TrueState};
-use sim_bridge::scenario::{
-    self, ControllerKind, DecouplingKind, DisturbanceStep, Flight, FlightStats, PlantKind, RunSpec,
-    ScenarioKind, SensorNoise, TickRecord,
+use sim_bridge::runs::scenario::{
+    self, ControllerKind, DecouplingKind, Flight, FlightStats, RunSpec, ScenarioKind, SensorNoise,
+    TickRecord,
 };
+use sim_bridge::simulated::plant::{DisturbanceStep, PlantKind, PlantModel, TrueState};
 use smh_firmware::{ControllerConfig, Decoupling, Gains, ReferenceSample, Trajectory, YawMode};
 
 fn run(

@@ -1,11 +1,11 @@
 //! The sensing path end to end: simulated sensors -> the firmware's estimator -> controller,
 //! in the one closed loop. Figures of issue 9 that are deterministic for a seed, and the faults.
 
-use sim_bridge::closed_loop::StateSource;
-use sim_bridge::harness::fly_hover;
-use sim_bridge::hil::InProcess;
-use sim_bridge::scenario::{self, EstimatorStats, RunSpec, RunSummary, ScenarioKind};
-use sim_bridge::sensors::SensorProfile;
+use sim_bridge::runs::harness::fly_hover;
+use sim_bridge::runs::scenario::{self, EstimatorStats, RunSpec, RunSummary, ScenarioKind};
+use sim_bridge::simulated::closed_loop::StateSource;
+use sim_bridge::simulated::sensors::SensorProfile;
+use sim_bridge::vehicle::InProcess;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 

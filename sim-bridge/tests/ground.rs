@@ -2,9 +2,10 @@
 //! through it, stay level, and still lift off with more than hover thrust.
 
 use nalgebra::Vector3;
-use sim_bridge::ground::{ground_contact, on_ground, on_ground_at, Grounded};
-use sim_bridge::plant::{Actuation, Disturbance, Plant, TrueState};
-use sim_bridge::scenario::{make_plant, PlantKind};
+use sim_bridge::simulated::ground::{ground_contact, on_ground, on_ground_at, Grounded};
+use sim_bridge::simulated::plant::{
+    make_plant, Actuation, Disturbance, Plant, PlantKind, TrueState,
+};
 use smh_firmware::Params;
 
 const H: f64 = 0.001;

@@ -5,10 +5,11 @@
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target: the test builds the images
 //! itself (tools/build-board.sh does the same) and FAILS when either is missing.
 
-use sim_bridge::closed_loop::StateSource;
-use sim_bridge::harness::{fly_helix, fly_helix_with};
-use sim_bridge::hil::{HilBoard, HilVehicle, InProcess};
-use sim_bridge::sensors::SensorProfile;
+use sim_bridge::hil::{HilBoard, HilVehicle};
+use sim_bridge::runs::harness::{fly_helix, fly_helix_with};
+use sim_bridge::simulated::closed_loop::StateSource;
+use sim_bridge::simulated::sensors::SensorProfile;
+use sim_bridge::vehicle::InProcess;
 use smh_firmware::node::GeoOrigin;
 use smh_firmware::params::Settings;
 use std::collections::BTreeMap;
@@ -217,8 +218,8 @@ fn a_panic_on_the_board_is_reported_and_leaves_the_outputs_safe(board: HilBoard)
     }
     // It keeps answering in lockstep, with the safe outputs: masses centred, rotor cut.
     let s = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, 1.0), 0.0);
-    let input = sim_bridge::closed_loop::VehicleInput::of_state(10_000_000, s);
-    let out = sim_bridge::hil::Vehicle::tick(&mut hil, &input).expect("safe reply");
+    let input = sim_bridge::simulated::closed_loop::VehicleInput::of_state(10_000_000, s);
+    let out = sim_bridge::vehicle::Vehicle::tick(&mut hil, &input).expect("safe reply");
     assert!(!out.motors_on);
     assert_eq!(
         (
@@ -275,7 +276,7 @@ fn a_missing_qemu_is_an_error_naming_the_package() {
 /// The SITL session loop with the HIL vehicle: a UDP client sees the board's HEARTBEAT and
 /// arms it through the bridge, exactly as against SITL.
 fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
-    use sim_bridge::scenario::PlantKind;
+    use sim_bridge::simulated::plant::PlantKind;
     use sim_bridge::sitl::links::LinkSpec;
     use sim_bridge::sitl::pacing::Speed;
     use sim_bridge::sitl::session::{self, Console, SitlOptions};
@@ -378,8 +379,8 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
 }
 
 fn a_mission_flown_on_the_board_matches_sitl(board: HilBoard) {
-    use sim_bridge::mission_report::{fly_mission, FlyMode, MissionKind};
-    use sim_bridge::scenario::PlantKind;
+    use sim_bridge::runs::mission_report::{fly_mission, FlyMode, MissionKind};
+    use sim_bridge::simulated::plant::PlantKind;
     let _one = serial_test();
     let mut sitl = InProcess::new(1, GeoOrigin::default(), Settings::default());
     let s = fly_mission(
@@ -478,8 +479,8 @@ fn the_stm32f405_outputs_are_safe_at_boot_follow_the_flight_and_go_safe_on_link_
 /// silicon): a parameter changed over MAVLink while disarmed is written within the 1 s check.
 #[test]
 fn the_stm32f405_saves_a_changed_parameter_to_its_records() {
-    use sim_bridge::closed_loop::VehicleInput;
-    use sim_bridge::hil::Vehicle;
+    use sim_bridge::simulated::closed_loop::VehicleInput;
+    use sim_bridge::vehicle::Vehicle;
     use smh_dialect::smh::*;
     use smh_dialect::{write_v2_msg, MavHeader};
     let _one = serial_test();
@@ -541,8 +542,8 @@ fn the_stm32f405_saves_a_changed_parameter_to_its_records() {
 /// on it.
 #[test]
 fn the_stm32f405_telemetry_usart_is_a_second_mavlink_link() {
-    use sim_bridge::closed_loop::VehicleInput;
-    use sim_bridge::hil::Vehicle;
+    use sim_bridge::simulated::closed_loop::VehicleInput;
+    use sim_bridge::vehicle::Vehicle;
     use smh_dialect::smh::*;
     use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
     use std::io::Write;

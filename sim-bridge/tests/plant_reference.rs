@@ -7,11 +7,11 @@
 
 use nalgebra::{Matrix3, SVector, Vector2, Vector3};
 use rand::{rngs::StdRng, Rng, SeedableRng};
-use sim_bridge::closed_loop::{ClosedLoop, LoopConfig};
-use sim_bridge::plant::{
-    rk4, Actuation, Disturbance, PaperPlant, Plant, PlantModel, RigidPlant, TrueState,
+use sim_bridge::simulated::closed_loop::{ClosedLoop, LoopConfig};
+use sim_bridge::simulated::plant::{
+    rk4, Actuation, Disturbance, DisturbanceStep, PaperPlant, Plant, PlantKind, PlantModel,
+    RigidPlant, TrueState,
 };
-use sim_bridge::scenario::{DisturbanceStep, PlantKind};
 use smh_firmware::model::{self, Params};
 
 /// The state vector of the paper plant `(p, p', eta, eta')` or the rigid one

@@ -1,8 +1,8 @@
 //! `sim-bridge sweep`: determinism across thread counts, shards and merge, agreement with
 //! `scenario`, parameters that act, bad input (library API and the real binary).
 
-use sim_bridge::scenario::{self, ControllerKind, RunSpec, ScenarioKind};
-use sim_bridge::sweep::{self, Shard, SweepSpec, Table, Vary};
+use sim_bridge::runs::scenario::{self, ControllerKind, RunSpec, ScenarioKind};
+use sim_bridge::runs::sweep::{self, Shard, SweepSpec, Table, Vary};
 use std::path::{Path, PathBuf};
 
 mod common;

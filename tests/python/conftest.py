@@ -9,7 +9,8 @@ SITL end-to-end tests (tests/python/test_sitl_*.py) use:
   `udpin://`), `connect()` for a pymavlink connection on a link, `stop()`, and `log_dir`
   (`--log`: sitl.tlog + sitl.csv, kept in pytest's tmp dir for post-mortems).
 - `smh_dialect`: the pymavlink module of the SMH dialect, generated once per session by
-  tools/gen_pymavlink.sh and installed as pymavlink's current dialect, so that every
+  tools/gen_pymavlink.sh (or the one $SMH_PYMAVLINK_DIALECT names: tools/test-all.sh makes it
+  once for all its pytest processes) and installed as pymavlink's current dialect, so that every
   connection decodes SMH_ACTUATORS / SMH_CONTROLLER (and checks their floats too).
 - helpers (import them with `from conftest import ...`): waiting for messages with deadlines,
   COMMAND_LONG with its ACK, PX4 custom modes, a NaN/Inf checker for every received message.
@@ -34,7 +35,7 @@ REPO = Path(__file__).resolve().parents[2]
 GEN_SCRIPT = REPO / "tools" / "gen_pymavlink.sh"
 EXAMPLES = REPO / "tools" / "examples"
 
-# PX4 custom modes (main, sub), mavlink-wire.md section 1.
+# PX4 custom modes (main, sub), docs/mavlink-wire.md section 1.
 HOLD = (4, 3)
 TAKEOFF = (4, 2)
 MISSION = (4, 4)
@@ -67,8 +68,8 @@ def is_armed(hb):
 _built = set()
 
 
-def cargo_binary(name, env_var):
-    """Path of the sim-bridge package's binary `name` (target/release/NAME, or $ENV_VAR);
+def cargo_binary(name, env_var, package="sim-bridge"):
+    """Path of the binary `name` of the cargo `package` (target/release/NAME, or $ENV_VAR);
     cargo brings it up to date once per session (a no-op when it is: a stale binary would
     test old code)."""
     env = os.environ.get(env_var)
@@ -81,10 +82,10 @@ def cargo_binary(name, env_var):
         if cargo is None and not path.is_file():
             pytest.skip(f"target/release/{name} missing and cargo not found")
         if cargo is not None:
-            subprocess.run([cargo, "build", "--release", "-p", "sim-bridge", "--bin", name],
+            subprocess.run([cargo, "build", "--release", "-p", package, "--bin", name],
                            cwd=REPO, check=True, timeout=1800)
     if not path.is_file():
-        pytest.fail(f"{path} not found (cargo build --release -p sim-bridge)")
+        pytest.fail(f"{path} not found (cargo build --release -p {package})")
     return path
 
 
@@ -116,9 +117,13 @@ def install_smh_dialect(outdir):
     """Generates the SMH dialect module into outdir and makes it pymavlink's dialect."""
     if "module" in _dialect:
         return _dialect["module"]
-    env = dict(os.environ, PYTHON=sys.executable)
-    subprocess.run(["bash", str(GEN_SCRIPT), str(outdir)], check=True, env=env,
-                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=300)
+    made = os.environ.get("SMH_PYMAVLINK_DIALECT")  # generated once by tools/test-all.sh
+    if made and Path(made).is_file():
+        outdir = Path(made).parent
+    else:
+        env = dict(os.environ, PYTHON=sys.executable)
+        subprocess.run(["bash", str(GEN_SCRIPT), str(outdir)], check=True, env=env,
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=300)
     spec = importlib.util.spec_from_file_location("pymavlink.dialects.v20.smh",
                                                   Path(outdir) / "smh.py")
     module = importlib.util.module_from_spec(spec)

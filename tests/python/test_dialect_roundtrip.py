@@ -126,12 +126,17 @@ def test_bad_crc_is_rejected(smh):
 
 
 def rust_frames():
-    cargo = shutil.which("cargo")
-    if cargo is None:
-        pytest.skip("cargo not found")
+    built = os.environ.get("SMH_EMIT_FRAMES")  # the example, built by tools/test-all.sh
+    if built:
+        argv = [built]
+    else:
+        cargo = shutil.which("cargo")
+        if cargo is None:
+            pytest.skip("cargo not found")
+        argv = [cargo, "run", "-q", "-p", "smh-dialect", "--example", "emit_smh_frames",
+                "--features", "std"]
     proc = subprocess.run(
-        [cargo, "run", "-q", "-p", "smh-dialect", "--example", "emit_smh_frames",
-         "--features", "std"],
+        argv,
         cwd=REPO, check=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         timeout=1200)
     frames = {}

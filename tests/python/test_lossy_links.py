@@ -1,4 +1,4 @@
-"""The vehicle behind a lossy link: `lossy-relay` (sim-bridge/src/relay.rs) between the SITL's
+"""The vehicle behind a lossy link: `lossy-relay` (lossy-relay/src/lib.rs) between the SITL's
 API link and the client, 20 % loss, 5 % duplication, 10 % reordering in both directions
 (fixed seeds). The GCS link stays clean: a pymavlink monitor there records what the vehicle
 really did (HEARTBEAT modes, STATUSTEXT).
@@ -72,7 +72,7 @@ REAL32 = 9
 
 def relay_binary():
     """target/release/lossy-relay (or $LOSSY_RELAY); built once per session if missing."""
-    return cargo_binary("lossy-relay", "LOSSY_RELAY")
+    return cargo_binary("lossy-relay", "LOSSY_RELAY", package="lossy-relay")
 
 
 class LossyRelay:

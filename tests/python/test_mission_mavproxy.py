@@ -19,7 +19,7 @@ API link watching the vehicle (both links carry everything).
 Client bug worked around (not a vehicle failure): `mode MISSION` fails in MAVProxy 1.8.75 +
 pymavlink 2.4.50 for PX4 autopilots with "ERROR in command ['MISSION']: required argument is
 not a float" (MAVProxy/modules/mavproxy_mode.py passes pymavlink's px4_map tuple to
-set_mode(), mavlink-wire.md section 8), before anything is sent. The test sends `mode MISSION`
+set_mode(), docs/mavlink-wire.md section 8), before anything is sent. The test sends `mode MISSION`
 first and, when exactly that error comes back, sends what px4_map holds for MISSION with
 `long DO_SET_MODE 29 4 4`. Any other outcome is checked strictly.
 

@@ -1,4 +1,4 @@
-"""The mission, geofence and rally-point protocol (shared/design/mission-protocol.md) with raw
+"""The mission, geofence and rally-point protocol (docs/missions.md) with raw
 pymavlink against a real `sim-bridge sitl`, each test on its own SITL, PX4 conventions:
 
 - transfers: upload/download round trip of mixed items (MISSION_ITEM_INT, every field), the
@@ -336,7 +336,7 @@ def without_trailing_repeats(seqs):
     return out
 
 
-# A plan with every kind of item and frame the vehicle accepts (mission-protocol.md section 6).
+# A plan with every kind of item and frame the vehicle accepts (docs/missions.md section 6).
 MIXED = [
     wp(0, 0, 3.0, frame=F_REL, command=TAKEOFF),
     wp(5, 0, 4.0, radius=1.5),
@@ -765,7 +765,7 @@ def arm_position(conn):
 
 
 def test_mission_start_without_a_mission_denied(sitl_factory):
-    """mission-protocol.md section 7: DENIED with a STATUSTEXT ("No valid mission"), for
+    """docs/missions.md section 7: DENIED with a STATUSTEXT ("No valid mission"), for
     MISSION_START as pymavlink's set_mode_auto() sends it (p1 = 0), with p1 NaN (MAVSDK) and
     for DO_SET_MODE AUTO.MISSION; nothing armed, the mode unchanged."""
     sitl, conn = sitl_conn(sitl_factory)

@@ -1,4 +1,4 @@
-"""Bad input against a real `sim-bridge sitl` over UDP (mavlink-wire.md sections 0, 2, 3, 5
+"""Bad input against a real `sim-bridge sitl` over UDP (docs/mavlink-wire.md sections 0, 2, 3, 5
 and 7): garbage datagrams, bad-CRC / truncated / unknown-id / unknown-incompat-flag frames,
 NaN / Inf / out-of-range COMMAND_LONGs, NaN / Inf / absurd setpoints (in flight, in
 OFFBOARD), NaN PARAM_SETs and a 10,000-message flood. Afterwards the vehicle still

@@ -1,6 +1,6 @@
 """MAVProxy against a real `sim-bridge sitl` (GCS link), driven without a terminal.
 
-MAVProxy quirks (mavlink-wire.md section 8, checked with MAVProxy 1.8.75): `--cmd` runs
+MAVProxy quirks (docs/mavlink-wire.md section 8, checked with MAVProxy 1.8.75): `--cmd` runs
 before the vehicle is detected, and `--daemon` / `--non-interactive` do not read stdin at
 all. So MAVProxy runs in its normal mode with stdin from a pipe (a FIFO works the same), the
 test waits for "Detected vehicle" on its stdout before typing commands, and closing stdin

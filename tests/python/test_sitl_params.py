@@ -1,4 +1,4 @@
-"""Parameters over MAVLink against a real `sim-bridge sitl` (mavlink-wire.md section 5):
+"""Parameters over MAVLink against a real `sim-bridge sitl` (docs/mavlink-wire.md section 5):
 PARAM_REQUEST_LIST complete and consistent, PARAM_REQUEST_READ by name and by index,
 PARAM_SET of a REAL32 and of an INT32 (PX4 bytewise encoding) with read-back, invalid sets
 refused (PARAM_ERROR and/or an unchanged echo), and a takeoff that climbs to the new

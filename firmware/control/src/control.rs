@@ -494,15 +494,8 @@ impl Controller {
         let aim = self.inverse_kinematics(&u_t, state, psi_ik, &mut flags);
 
         // 4. Attitude reference filters (strictly causal).
-        let wf = cfg.filter_bandwidth;
-        let filters = self
-            .filters
-            .get_or_insert([RefFilter::new(aim.phi_ref), RefFilter::new(aim.theta_ref)]);
-        let (r_phi, rd_phi, rdd_phi) = filters[0].step(&self.filter_phi, wf, aim.phi_ref);
-        let (r_th, rd_th, rdd_th) = filters[1].step(&self.filter_phi, wf, aim.theta_ref);
-        let eta_r = Vector3::new(r_phi, r_th, psi_ref);
-        let eta_r_dot = Vector3::new(rd_phi, rd_th, psi_ref_rate);
-        let eta_r_ddot = Vector3::new(rdd_phi, rdd_th, psi_ref_acc);
+        let (eta_r, eta_r_dot, eta_r_ddot) =
+            self.attitude_reference(&aim, (psi_ref, psi_ref_rate, psi_ref_acc));
 
         // 5. Attitude PD+ plus the robust term.
         let mut e_att = state.eta - eta_r;
@@ -520,15 +513,8 @@ impl Controller {
         self.l_applied = Vector2::new(command.l_x, command.l_y);
 
         // 7. Robust integrator with conditional anti-windup.
-        let error = [e_pos.x, e_pos.y, e_pos.z, e_att.x, e_att.y, e_att.z];
-        let error_rate = [
-            e_vel.x,
-            e_vel.y,
-            e_vel.z,
-            e_att_dot.x,
-            e_att_dot.y,
-            e_att_dot.z,
-        ];
+        let error = stack6(&e_pos, &e_att);
+        let error_rate = stack6(&e_vel, &e_att_dot);
         self.last_error = Some((error, error_rate));
         if robust {
             let freeze_t = flags.has(SatFlags::THRUST | SatFlags::TILT);
@@ -556,6 +542,26 @@ impl Controller {
             error,
             attitude_ref: Vector3::new(aim.phi_ref, aim.theta_ref, psi_ref),
         }
+    }
+
+    /// The filtered attitude reference `eta_r` and its first two derivatives: roll and
+    /// pitch from the aim through the reference filters (started at the first aim), yaw
+    /// `(psi*, psi*', psi*'')` as given.
+    fn attitude_reference(
+        &mut self,
+        aim: &ThrustAim,
+        (psi_ref, psi_ref_rate, psi_ref_acc): (f32, f32, f32),
+    ) -> (Vector3<f32>, Vector3<f32>, Vector3<f32>) {
+        let wf = self.config.filter_bandwidth;
+        let filters = self
+            .filters
+            .get_or_insert([RefFilter::new(aim.phi_ref), RefFilter::new(aim.theta_ref)]);
+        let (r_phi, rd_phi, rdd_phi) = filters[0].step(&self.filter_phi, wf, aim.phi_ref);
+        let (r_th, rd_th, rdd_th) = filters[1].step(&self.filter_phi, wf, aim.theta_ref);
+        let eta_r = Vector3::new(r_phi, r_th, psi_ref);
+        let eta_r_dot = Vector3::new(rd_phi, rd_th, psi_ref_rate);
+        let eta_r_ddot = Vector3::new(rdd_phi, rdd_th, psi_ref_acc);
+        (eta_r, eta_r_dot, eta_r_ddot)
     }
 
     /// `psi*`, `psi*'`, `psi*''` for the configured mode, unwrapped next to the previous value.
@@ -663,6 +669,11 @@ impl Controller {
             m_psi: clamp(m_psi, lim.m_psi_max.abs(), SatFlags::YAW_TORQUE, flags),
         }
     }
+}
+
+/// `(a, b)` as one 6-vector: the position axes, then the attitude axes.
+fn stack6(a: &Vector3<f32>, b: &Vector3<f32>) -> [f32; 6] {
+    [a.x, a.y, a.z, b.x, b.y, b.z]
 }
 
 /// `1/g_i`: `m_t` for the translational channels, 1 for the rotational ones.

@@ -1,6 +1,6 @@
 //! The control core of the swash mass helicopter: the per-tick maths that `smh-firmware`
 //! re-exports (`smh_firmware::{control, model, trajectory, trig}`). See `smh-firmware`'s crate
-//! documentation and `shared/design/smh-model.md`.
+//! documentation and `docs/model.md`.
 //!
 //! - [`model`]: parameters, `J(l)`, `I_dag = E^T J E` and its derivative, `Mc`; generic over the
 //!   float type so the f64 simulator integrates exactly the model the f32 controller inverts.

@@ -50,16 +50,26 @@ fn command(op: u8, index: u8, shaped_params: &[u8]) -> Vec<u8> {
 }
 
 fn main() {
-    // parser: split point, then good frames of every version amid garbage and false starts.
+    // One encoder for the parser and node seeds: their frames' sequence numbers run on.
     let mut enc = Encoder::new(245, 190);
+    parser_seeds(&mut enc);
+    node_seeds(&mut enc);
+    node_frames_seeds();
+    mission_seeds();
+    params_seeds();
+}
+
+/// The `parser` target's seeds.
+fn parser_seeds(enc: &mut Encoder) {
+    // parser: split point, then good frames of every version amid garbage and false starts.
     let mut s = vec![40, 0];
-    s.extend(heartbeat(&mut enc, Version::V2));
+    s.extend(heartbeat(enc, Version::V2));
     s.extend_from_slice(&[0x00, 0xFD, 0x03, 0x55, 0xFE, 0x11]);
-    s.extend(heartbeat(&mut enc, Version::V1));
-    s.extend(heartbeat(&mut enc, Version::V2Signed([7; 13])));
+    s.extend(heartbeat(enc, Version::V1));
+    s.extend(heartbeat(enc, Version::V2Signed([7; 13])));
     let cmd = arm_payload(1.0);
-    s.extend(wire::frame(&mut enc, id::COMMAND_LONG, &cmd, Version::V2));
-    let mut truncated = wire::frame(&mut enc, id::COMMAND_LONG, &cmd, Version::V2);
+    s.extend(wire::frame(enc, id::COMMAND_LONG, &cmd, Version::V2));
+    let mut truncated = wire::frame(enc, id::COMMAND_LONG, &cmd, Version::V2);
     truncated.truncate(20);
     s.extend(truncated);
     write("parser", "mixed-frames", &s);
@@ -67,26 +77,32 @@ fn main() {
     for (i, spec) in MESSAGES.iter().enumerate() {
         let mut p = Payload::new(usize::from(spec.len));
         p.bytes[..usize::from(spec.len)].fill(i as u8);
-        all.extend(wire::frame(&mut enc, spec.id, &p, Version::V2));
+        all.extend(wire::frame(enc, spec.id, &p, Version::V2));
     }
     write("parser", "every-message", &all);
+}
 
+/// The `node` target's seeds.
+fn node_seeds(enc: &mut Encoder) {
     // node: a 32-frame queue, auto drain; heartbeat and arm as datagrams, ticks, a stream.
     let mut n = vec![1, 1];
     for f in [
-        heartbeat(&mut enc, Version::V2),
-        wire::frame(&mut enc, id::COMMAND_LONG, &arm_payload(1.0), Version::V2),
+        heartbeat(enc, Version::V2),
+        wire::frame(enc, id::COMMAND_LONG, &arm_payload(1.0), Version::V2),
     ] {
         n.extend_from_slice(&[0x00, 0x01, f.len() as u8]);
         n.extend(f);
         n.extend_from_slice(&[0x04, 0x00, 15]); // 16 ticks of 10 ms
     }
-    let f = heartbeat(&mut enc, Version::V2);
+    let f = heartbeat(enc, Version::V2);
     n.extend_from_slice(&[0x02, 0x01, f.len() as u8]);
     n.extend(f);
     n.extend_from_slice(&[0x01]); // stream chunking: one byte at a time
     write("node", "heartbeat-arm-ticks", &n);
+}
 
+/// The `node_frames` target's seeds.
+fn node_frames_seeds() {
     // node_frames: arm, take off, tick until airborne, land.
     let mut nf = Vec::new();
     nf.extend(command(0x07, 0, &[0, 0])); // ARM (1.0, 0.0)
@@ -109,7 +125,10 @@ fn main() {
     }
     est.extend(command(0x07, 0, &[0, 0]));
     write("node_frames", "sensors-estimator", &est);
+}
 
+/// The `mission` target's seeds.
+fn mission_seeds() {
     // mission: auto-answering partner; upload 5 waypoints, arm, MISSION_START, fly. The
     // padding is 0x01: as item bytes it makes valid items, as an op it is "answer" (nothing
     // pending: a no-op).
@@ -133,7 +152,10 @@ fn main() {
     f.extend_from_slice(&[0x05, 1, 0, V2_DATAGRAM]); // MISSION_REQUEST_LIST (mission)
     f.extend(std::iter::repeat_n(1, 64));
     write("mission", "fence-rally-download", &f);
+}
 
+/// The `params` target's seeds.
+fn params_seeds() {
     // params: list, read, set in range, read back and write again, tick.
     let mut p = vec![0x00, 0, V2_DATAGRAM]; // PARAM_REQUEST_LIST to (1, 1)
     for _ in 0..8 {

@@ -24,7 +24,7 @@ pub fn target(input: &mut Input) -> (u8, u8) {
 }
 
 /// The MAV_CMDs the node implements (and a few it does not).
-pub const COMMANDS: [u16; 20] = [
+pub const COMMANDS: [u16; 24] = [
     400, // COMPONENT_ARM_DISARM
     176, // DO_SET_MODE
     22,  // NAV_TAKEOFF
@@ -44,13 +44,17 @@ pub const COMMANDS: [u16; 20] = [
     246, // PREFLIGHT_REBOOT_SHUTDOWN
     241, // PREFLIGHT_CALIBRATION
     192, // DO_REPOSITION
+    34,  // DO_ORBIT
+    178, // DO_CHANGE_SPEED
+    185, // DO_FLIGHTTERMINATION
+    186, // DO_CHANGE_ALTITUDE
     0xFFFF,
 ];
 
 /// Message ids a REQUEST_MESSAGE / SET_MESSAGE_INTERVAL names (the streams and the replies).
-pub const MESSAGE_IDS: [f32; 16] = [
-    0.0, 1.0, 2.0, 24.0, 30.0, 31.0, 32.0, 33.0, 74.0, 85.0, 148.0, 242.0, 245.0, 300.0, 395.0,
-    397.0,
+pub const MESSAGE_IDS: [f32; 18] = [
+    0.0, 1.0, 2.0, 24.0, 30.0, 31.0, 32.0, 33.0, 74.0, 85.0, 105.0, 148.0, 242.0, 245.0, 300.0,
+    360.0, 395.0, 397.0,
 ];
 
 /// A command's seven parameters, biased per command.
@@ -78,6 +82,21 @@ pub fn command_params(input: &mut Input, command: u16) -> [f32; 7] {
         224 | 300 => {
             p[0] = f32::from(input.u8() % 8);
             p[1] = f32::from(input.u8() % 8);
+        }
+        // DO_ORBIT / DO_REPOSITION: radii, speeds, yaw behaviours, turns or yaw, and a point
+        // near the default origin (degrees in COMMAND_LONG), with the edge values among them.
+        34 | 192 => {
+            p[0] = input.pick(&[10.0, -5.0, 1.0, 0.5, 2.0, -1.0, f32::NAN]);
+            p[1] = input.pick(&[2.0, 1.0, 0.0, -1.0, 50.0, f32::NAN]);
+            p[2] = input.pick(&[0.0, 1.0, 2.0, 3.0, 4.0, 7.0, f32::NAN]);
+            p[3] = input.pick(&[0.0, 1.0, 1.57, -1.0, f32::NAN]);
+            p[4] = input.pick(&[47.397_74, 47.3978, 0.0, 91.0, f32::NAN]);
+            p[5] = input.pick(&[8.545_594, 8.5457, 0.0, f32::NAN]);
+            p[6] = input.pick(&[490.0, 5.0, 1e9, f32::NAN]);
+        }
+        178 | 186 => {
+            p[0] = input.pick(&[0.0, 1.0, 2.0, 3.0, 5.0, f32::NAN]);
+            p[1] = input.pick(&[1.0, 0.05, -1.0, -2.0, 0.0, 6.0, 1e9, f32::NAN]);
         }
         cmd::SMH_FLY_TRAJECTORY => {
             for v in p.iter_mut() {
@@ -212,8 +231,48 @@ pub struct ItemFields {
 
 pub fn item(input: &mut Input, t: u8, seq: u16) -> ItemFields {
     let origin = GeoOrigin::default();
+    let command = item_command(input, t);
+    let frame = match input.u8() % 10 {
+        0..=4 => frame::GLOBAL_RELATIVE_ALT_INT,
+        5 => frame::GLOBAL_INT,
+        6 => frame::GLOBAL_RELATIVE_ALT,
+        7 => frame::MISSION,
+        8 => frame::GLOBAL,
+        _ => input.u8(),
+    };
+    // About 1 cm per unit of 1e-7 degree: up to some 3 km from home, spread by seq.
+    let spread = i32::from(seq % 8) * 2000;
+    let (x, y) = match input.u8() % 8 {
+        0..=5 => (
+            origin.lat_e7 + i32::from(input.i16()) * 10 + spread,
+            origin.lon_e7 + i32::from(input.i16()) * 10 - spread,
+        ),
+        6 => (0, 0),
+        _ => (input.u32() as i32, input.u32() as i32),
+    };
+    let z = match input.u8() % 4 {
+        0 | 1 => 5.0 + f32::from(input.u8() % 50),
+        2 => input.f32_in(-10.0, 200.0),
+        _ => input.f32(),
+    };
+    let params = item_params(input, command);
+    let autocontinue = if input.u8() % 8 == 7 { 0 } else { 1 };
+    ItemFields {
+        params,
+        x,
+        y,
+        z,
+        command,
+        frame,
+        autocontinue,
+    }
+}
+
+/// The command of an item of plan type `t`: mostly the ones that type takes, sometimes
+/// anything.
+fn item_command(input: &mut Input, t: u8) -> u16 {
     let sel = input.u8();
-    let command = match t {
+    match t {
         0 => match sel % 16 {
             0..=5 => cmd::NAV_WAYPOINT,
             6 => cmd::NAV_TAKEOFF,
@@ -239,30 +298,12 @@ pub fn item(input: &mut Input, t: u8, seq: u16) -> ItemFields {
             _ => input.u16(),
         },
         _ => input.u16(),
-    };
-    let frame = match input.u8() % 10 {
-        0..=4 => frame::GLOBAL_RELATIVE_ALT_INT,
-        5 => frame::GLOBAL_INT,
-        6 => frame::GLOBAL_RELATIVE_ALT,
-        7 => frame::MISSION,
-        8 => frame::GLOBAL,
-        _ => input.u8(),
-    };
-    // About 1 cm per unit of 1e-7 degree: up to some 3 km from home, spread by seq.
-    let spread = i32::from(seq % 8) * 2000;
-    let (x, y) = match input.u8() % 8 {
-        0..=5 => (
-            origin.lat_e7 + i32::from(input.i16()) * 10 + spread,
-            origin.lon_e7 + i32::from(input.i16()) * 10 - spread,
-        ),
-        6 => (0, 0),
-        _ => (input.u32() as i32, input.u32() as i32),
-    };
-    let z = match input.u8() % 4 {
-        0 | 1 => 5.0 + f32::from(input.u8() % 50),
-        2 => input.f32_in(-10.0, 200.0),
-        _ => input.f32(),
-    };
+    }
+}
+
+/// The four parameters of an item: shaped for the fence shapes and DO_JUMP, else zeros or
+/// anything.
+fn item_params(input: &mut Input, command: u16) -> [f32; 4] {
     let mut params = [0.0f32; 4];
     match command {
         cmd::NAV_FENCE_CIRCLE_INCLUSION | cmd::NAV_FENCE_CIRCLE_EXCLUSION => {
@@ -289,16 +330,7 @@ pub fn item(input: &mut Input, t: u8, seq: u16) -> ItemFields {
             }
         }
     }
-    let autocontinue = if input.u8() % 8 == 7 { 0 } else { 1 };
-    ItemFields {
-        params,
-        x,
-        y,
-        z,
-        command,
-        frame,
-        autocontinue,
-    }
+    params
 }
 
 /// A MISSION_ITEM_INT (or, `legacy`, MISSION_ITEM with float degrees) payload.
@@ -373,6 +405,32 @@ pub fn sample_time(input: &mut Input, now_us: u64) -> u64 {
 /// A payload for any accepted message, from raw bytes, with the fields the node dispatches on
 /// shaped most of the time.
 pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
+    let p = raw_payload(input, spec);
+    if input.u8().is_multiple_of(8) {
+        return p; // unshaped
+    }
+    match spec.id {
+        id::HEARTBEAT | id::SET_MODE | id::PING | id::TIMESYNC => shape_link(input, spec.id, p),
+        id::PARAM_REQUEST_LIST | id::PARAM_REQUEST_READ | id::PARAM_SET => {
+            shape_param(input, spec.id, p)
+        }
+        id::MISSION_COUNT
+        | id::MISSION_ITEM
+        | id::MISSION_ITEM_INT
+        | id::MISSION_REQUEST
+        | id::MISSION_REQUEST_INT
+        | id::MISSION_REQUEST_LIST
+        | id::MISSION_CLEAR_ALL
+        | id::MISSION_ACK
+        | id::MISSION_SET_CURRENT => shape_mission(input, spec.id, p),
+        id::COMMAND_LONG | id::COMMAND_INT => shape_command(input, spec.id),
+        id::SET_POSITION_TARGET_LOCAL_NED => shape_setpoint(input, p),
+        _ => shape_sample(input, spec.id, now_us, p),
+    }
+}
+
+/// The payload before shaping: the message's length (mostly), raw bytes or floats.
+fn raw_payload(input: &mut Input, spec: &MsgSpec) -> Payload {
     let full = usize::from(spec.len);
     let len = match input.u8() % 8 {
         0..=4 => full,
@@ -392,14 +450,15 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.bytes[at..at + n].copy_from_slice(&v[..n]);
         }
     }
-    if input.u8().is_multiple_of(8) {
-        return p; // unshaped
-    }
-    match spec.id {
-        id::HEARTBEAT => {
-            if !input.u8().is_multiple_of(4) {
-                p.u8(off::HEARTBEAT_TYPE, 6); // MAV_TYPE_GCS
-            }
+    p
+}
+
+/// HEARTBEAT (mostly from a GCS), SET_MODE, PING, TIMESYNC.
+fn shape_link(input: &mut Input, msg_id: u32, mut p: Payload) -> Payload {
+    match msg_id {
+        // The guards read the input only for their own message.
+        id::HEARTBEAT if !input.u8().is_multiple_of(4) => {
+            p.u8(off::HEARTBEAT_TYPE, 6); // MAV_TYPE_GCS
         }
         id::SET_MODE => {
             let m = custom_mode(input);
@@ -411,11 +470,17 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             let t = if input.bool() { (0, 0) } else { target(input) };
             p.target(off::PING_TARGET, t);
         }
-        id::TIMESYNC => {
-            if input.bool() {
-                p.put(0, &[0; 8]); // tc1 = 0: a request
-            }
+        id::TIMESYNC if input.bool() => {
+            p.put(0, &[0; 8]); // tc1 = 0: a request
         }
+        _ => {}
+    }
+    p
+}
+
+/// The parameter protocol: names the node knows (or not), values of their type (or not).
+fn shape_param(input: &mut Input, msg_id: u32, mut p: Payload) -> Payload {
+    match msg_id {
         id::PARAM_REQUEST_LIST => p.target(off::PRL_TARGET, target(input)),
         id::PARAM_REQUEST_READ => {
             let (name, index) = param_name(input);
@@ -436,6 +501,14 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.put(off::PS_ID, &name);
             p.u8(off::PS_TYPE, ty);
         }
+        _ => {}
+    }
+    p
+}
+
+/// The mission protocol: small counts and sequence numbers, items of the plan types.
+fn shape_mission(input: &mut Input, msg_id: u32, mut p: Payload) -> Payload {
+    match msg_id {
         id::MISSION_COUNT => {
             let count = match input.u8() % 4 {
                 0 | 1 => u16::from(input.u8() % 8),
@@ -450,7 +523,7 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             let t = mission_type(input);
             let seq = u16::from(input.u8() % 8);
             let it = item(input, t, seq);
-            let legacy = spec.id == id::MISSION_ITEM;
+            let legacy = msg_id == id::MISSION_ITEM;
             p = item_payload(&it, seq, t, target(input), legacy, input.u8() % 2);
         }
         id::MISSION_REQUEST | id::MISSION_REQUEST_INT => {
@@ -471,45 +544,60 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
             p.u16(off::SETCUR_SEQ, u16::from(input.u8() % 8));
             p.target(off::SETCUR_TARGET, target(input));
         }
-        id::COMMAND_LONG | id::COMMAND_INT => {
-            let c = if input.u8().is_multiple_of(8) {
-                input.u16()
-            } else {
-                input.pick(&COMMANDS)
-            };
-            let params = command_params(input, c);
-            let int = spec.id == id::COMMAND_INT;
-            let mut q = command_payload(c, &params, target(input), int);
-            if int && input.u8().is_multiple_of(8) {
-                q.u8(off::CMD_INT_FRAME, input.u8());
-            }
-            p = q;
+        _ => {}
+    }
+    p
+}
+
+/// COMMAND_LONG and COMMAND_INT: mostly the commands the node handles, shaped parameters (a
+/// payload of its own: the raw one is dropped).
+fn shape_command(input: &mut Input, msg_id: u32) -> Payload {
+    let c = if input.u8().is_multiple_of(8) {
+        input.u16()
+    } else {
+        input.pick(&COMMANDS)
+    };
+    let params = command_params(input, c);
+    let int = msg_id == id::COMMAND_INT;
+    let mut q = command_payload(c, &params, target(input), int);
+    if int && input.u8().is_multiple_of(8) {
+        q.u8(off::CMD_INT_FRAME, input.u8());
+    }
+    q
+}
+
+/// SET_POSITION_TARGET_LOCAL_NED: the type masks the node takes, values of a few metres.
+fn shape_setpoint(input: &mut Input, mut p: Payload) -> Payload {
+    let mask: u16 = match input.u8() % 8 {
+        0 => 0,
+        1 | 2 => 0x0DF8, // position only
+        3 => 0x0DC7,     // velocity only
+        4 => 0x09F8,     // position and yaw
+        5 => 0x0FFF,     // nothing
+        _ => input.u16(),
+    };
+    if input.bool() {
+        for k in 0..11 {
+            p.f32(off::SPT_FLOATS + 4 * k, input.f32_in(-20.0, 20.0));
         }
-        id::SET_POSITION_TARGET_LOCAL_NED => {
-            let mask: u16 = match input.u8() % 8 {
-                0 => 0,
-                1 | 2 => 0x0DF8, // position only
-                3 => 0x0DC7,     // velocity only
-                4 => 0x09F8,     // position and yaw
-                5 => 0x0FFF,     // nothing
-                _ => input.u16(),
-            };
-            if input.bool() {
-                for k in 0..11 {
-                    p.f32(off::SPT_FLOATS + 4 * k, input.f32_in(-20.0, 20.0));
-                }
-            }
-            p.u16(off::SPT_MASK, mask);
-            p.target(off::SPT_TARGET, target(input));
-            p.u8(
-                off::SPT_FRAME,
-                if input.u8().is_multiple_of(8) {
-                    input.u8()
-                } else {
-                    1
-                },
-            );
-        }
+    }
+    p.u16(off::SPT_MASK, mask);
+    p.target(off::SPT_TARGET, target(input));
+    p.u8(
+        off::SPT_FRAME,
+        if input.u8().is_multiple_of(8) {
+            input.u8()
+        } else {
+            1
+        },
+    );
+    p
+}
+
+/// The sensor and state messages: a time stamp near ours (most start with one), a few
+/// fields shaped.
+fn shape_sample(input: &mut Input, msg_id: u32, now_us: u64, mut p: Payload) -> Payload {
+    match msg_id {
         id::HIL_SENSOR => {
             p.u64(off::TIME_USEC, sample_time(input, now_us));
             if input.bool() {

@@ -231,6 +231,90 @@ impl Bench {
             }
         }
     }
+
+    /// MISSION_COUNT of a plan type, mostly small.
+    fn upload_count(&mut self, input: &mut Input, who: usize) {
+        let t = gen::mission_type(input);
+        let n = match input.u8() % 8 {
+            0..=4 => u16::from(input.u8() % 8),
+            5 => u16::from(input.u8() % 128),
+            6 => 0,
+            _ => input.u16(),
+        };
+        self.count(input, who, t, n);
+    }
+
+    /// MISSION_ITEM_INT (or, `legacy`, MISSION_ITEM) of a plan type, mostly a small `seq`.
+    fn send_item(&mut self, input: &mut Input, who: usize, legacy: bool) {
+        let t = gen::mission_type(input);
+        let seq = match input.u8() % 4 {
+            0..=2 => u16::from(input.u8() % 8),
+            _ => input.u16(),
+        };
+        let item = gen::item(input, t, seq);
+        let to = Bench::to(input);
+        let p = gen::item_payload(&item, seq, t, to, legacy, input.u8() % 2);
+        let msg = if legacy {
+            id::MISSION_ITEM
+        } else {
+            id::MISSION_ITEM_INT
+        };
+        self.send(input, who, msg, &p);
+    }
+
+    /// MISSION_REQUEST_LIST of a plan type.
+    fn send_list_request(&mut self, input: &mut Input, who: usize) {
+        let mut p = Payload::new(3);
+        p.target(off::LIST_TARGET, Bench::to(input));
+        p.u8(off::LIST_TYPE, gen::mission_type(input));
+        self.send(input, who, id::MISSION_REQUEST_LIST, &p);
+    }
+
+    /// MISSION_REQUEST or MISSION_REQUEST_INT of a small `seq`.
+    fn send_item_request(&mut self, input: &mut Input, who: usize) {
+        let mut p = Payload::new(5);
+        p.u16(off::REQ_SEQ, u16::from(input.u8() % 8));
+        p.target(off::REQ_TARGET, Bench::to(input));
+        p.u8(off::REQ_TYPE, gen::mission_type(input));
+        let msg = if input.bool() {
+            id::MISSION_REQUEST
+        } else {
+            id::MISSION_REQUEST_INT
+        };
+        self.send(input, who, msg, &p);
+    }
+
+    /// MISSION_CLEAR_ALL of a plan type; expects its ACK when addressed to the node.
+    fn send_clear_all(&mut self, input: &mut Input, who: usize) {
+        let mut p = Payload::new(3);
+        let to = Bench::to(input);
+        let t = gen::mission_type(input);
+        p.target(off::LIST_TARGET, to);
+        p.u8(off::LIST_TYPE, t);
+        if t < 3 && for_us(to) {
+            self.partners[who].expect = Some((t, 0));
+        }
+        self.send(input, who, id::MISSION_CLEAR_ALL, &p);
+    }
+
+    /// MISSION_SET_CURRENT of a small `seq`.
+    fn send_set_current(&mut self, input: &mut Input, who: usize) {
+        let mut p = Payload::new(4);
+        p.u16(off::SETCUR_SEQ, u16::from(input.u8() % 8));
+        p.target(off::SETCUR_TARGET, Bench::to(input));
+        self.send(input, who, id::MISSION_SET_CURRENT, &p);
+    }
+
+    /// A whole upload: COUNT, then every request answered.
+    fn whole_upload(&mut self, input: &mut Input, who: usize) {
+        let t = gen::mission_type(input) % 3;
+        let n = match input.u8() % 4 {
+            0..=2 => 1 + u16::from(input.u8() % 16),
+            _ => u16::from(input.u8() % 128),
+        };
+        self.count(input, who, t, n);
+        self.answer_all(input, who);
+    }
 }
 
 pub fn mission(data: &[u8]) {
@@ -254,77 +338,21 @@ pub fn run(data: &[u8]) -> Sim {
         let op = input.u8();
         let who = usize::from(op >> 7);
         match op % 16 {
-            0 => {
-                let t = gen::mission_type(input);
-                let n = match input.u8() % 8 {
-                    0..=4 => u16::from(input.u8() % 8),
-                    5 => u16::from(input.u8() % 128),
-                    6 => 0,
-                    _ => input.u16(),
-                };
-                b.count(input, who, t, n);
-            }
+            0 => b.upload_count(input, who),
             1 | 2 => {
                 b.answer(input, who);
             }
-            3 | 4 => {
-                let t = gen::mission_type(input);
-                let seq = match input.u8() % 4 {
-                    0..=2 => u16::from(input.u8() % 8),
-                    _ => input.u16(),
-                };
-                let item = gen::item(input, t, seq);
-                let to = Bench::to(input);
-                let legacy = op % 16 == 4;
-                let p = gen::item_payload(&item, seq, t, to, legacy, input.u8() % 2);
-                let msg = if legacy {
-                    id::MISSION_ITEM
-                } else {
-                    id::MISSION_ITEM_INT
-                };
-                b.send(input, who, msg, &p);
-            }
-            5 => {
-                let mut p = Payload::new(3);
-                p.target(off::LIST_TARGET, Bench::to(input));
-                p.u8(off::LIST_TYPE, gen::mission_type(input));
-                b.send(input, who, id::MISSION_REQUEST_LIST, &p);
-            }
-            6 => {
-                let mut p = Payload::new(5);
-                p.u16(off::REQ_SEQ, u16::from(input.u8() % 8));
-                p.target(off::REQ_TARGET, Bench::to(input));
-                p.u8(off::REQ_TYPE, gen::mission_type(input));
-                let msg = if input.bool() {
-                    id::MISSION_REQUEST
-                } else {
-                    id::MISSION_REQUEST_INT
-                };
-                b.send(input, who, msg, &p);
-            }
+            3 | 4 => b.send_item(input, who, op % 16 == 4),
+            5 => b.send_list_request(input, who),
+            6 => b.send_item_request(input, who),
             7 => {
                 let to = Bench::to(input);
                 let result = if input.bool() { 0 } else { input.u8() % 16 };
                 let t = gen::mission_type(input);
                 b.ack(input, who, to, result, t);
             }
-            8 => {
-                let mut p = Payload::new(3);
-                let to = Bench::to(input);
-                let t = gen::mission_type(input);
-                p.target(off::LIST_TARGET, to);
-                p.u8(off::LIST_TYPE, t);
-                if t < 3 && for_us(to) {
-                    b.partners[who].expect = Some((t, 0));
-                }
-                b.send(input, who, id::MISSION_CLEAR_ALL, &p);
-            }
-            9 => {
-                let mut p = Payload::new(4);
-                p.u16(off::SETCUR_SEQ, u16::from(input.u8() % 8));
-                p.target(off::SETCUR_TARGET, Bench::to(input));
-                b.send(input, who, id::MISSION_SET_CURRENT, &p);
-            }
+            8 => b.send_clear_all(input, who),
+            9 => b.send_set_current(input, who),
             10 => {
                 command(&mut b.sim, input, PARTNERS[who]);
                 b.sort_inbox();
@@ -338,16 +366,7 @@ pub fn run(data: &[u8]) -> Sim {
                 b.ticks(input, 1, dt);
             }
             14 => b.partners[who].auto = !b.partners[who].auto,
-            _ => {
-                // A whole upload: COUNT, then every request answered.
-                let t = gen::mission_type(input) % 3;
-                let n = match input.u8() % 4 {
-                    0..=2 => 1 + u16::from(input.u8() % 16),
-                    _ => u16::from(input.u8() % 128),
-                };
-                b.count(input, who, t, n);
-                b.answer_all(input, who);
-            }
+            _ => b.whole_upload(input, who),
         }
         if b.partners[who].auto {
             b.answer_all(input, who);

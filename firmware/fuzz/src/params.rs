@@ -95,6 +95,52 @@ fn param_set(sim: &mut Sim, input: &mut Input, peer: usize, name: [u8; 16], v: f
     sim.send(input, peer, id::PARAM_SET, &p);
 }
 
+/// PARAM_REQUEST_READ of a name the node knows (or not), by name or index.
+fn request_read(sim: &mut Sim, input: &mut Input, peer: usize) {
+    let (name, index) = gen::param_name(input);
+    let i = match input.u8() % 4 {
+        0 | 1 => -1,
+        2 => index.map_or(0, |i| i as i16),
+        _ => input.i16(),
+    };
+    let mut p = Payload::new(20);
+    p.i16(off::PRR_INDEX, i);
+    p.target(off::PRR_TARGET, gen::target(input));
+    p.put(off::PRR_ID, &name);
+    sim.send(input, peer, id::PARAM_REQUEST_READ, &p);
+}
+
+/// A value read back and written again: must be accepted and change nothing.
+fn write_back(sim: &mut Sim, input: &mut Input, peer: usize) {
+    let index = input.below(PARAMS.len());
+    let def = &PARAMS[index];
+    let before = *sim.node.settings();
+    let v = before.get(index).unwrap();
+    let rejected = sim.node.stats().params_rejected;
+    let mut p = Payload::new(23);
+    p.f32(off::PS_VALUE, params::to_wire(def, v));
+    p.target(off::PS_TARGET, (SYSID, 1));
+    p.put(off::PS_ID, &name_of(index));
+    p.u8(off::PS_TYPE, def.kind.mav_type());
+    sim.send(input, peer, id::PARAM_SET, &p);
+    assert_eq!(
+        sim.node.stats().params_rejected,
+        rejected,
+        "{} = {v} read back is refused",
+        def.name
+    );
+    let after = *sim.node.settings();
+    for (i, d) in PARAMS.iter().enumerate() {
+        assert_eq!(
+            after.get(i).map(f32::to_bits),
+            before.get(i).map(f32::to_bits),
+            "{} = {v} written back changed {}",
+            def.name,
+            d.name
+        );
+    }
+}
+
 pub fn params(data: &[u8]) {
     run(data);
 }
@@ -117,19 +163,7 @@ pub fn run(data: &[u8]) -> Sim {
                 p.target(off::PRL_TARGET, gen::target(input));
                 sim.send(input, peer, id::PARAM_REQUEST_LIST, &p);
             }
-            1 => {
-                let (name, index) = gen::param_name(input);
-                let i = match input.u8() % 4 {
-                    0 | 1 => -1,
-                    2 => index.map_or(0, |i| i as i16),
-                    _ => input.i16(),
-                };
-                let mut p = Payload::new(20);
-                p.i16(off::PRR_INDEX, i);
-                p.target(off::PRR_TARGET, gen::target(input));
-                p.put(off::PRR_ID, &name);
-                sim.send(input, peer, id::PARAM_REQUEST_READ, &p);
-            }
+            1 => request_read(&mut sim, input, peer),
             2..=4 => {
                 let (name, index) = gen::param_name(input);
                 let (v, ty) = gen::param_value(input, index);
@@ -143,36 +177,7 @@ pub fn run(data: &[u8]) -> Sim {
                     }
                 }
             }
-            6 => {
-                // Read back and write again: must be accepted and change nothing.
-                let index = input.below(PARAMS.len());
-                let def = &PARAMS[index];
-                let before = *sim.node.settings();
-                let v = before.get(index).unwrap();
-                let rejected = sim.node.stats().params_rejected;
-                let mut p = Payload::new(23);
-                p.f32(off::PS_VALUE, params::to_wire(def, v));
-                p.target(off::PS_TARGET, (SYSID, 1));
-                p.put(off::PS_ID, &name_of(index));
-                p.u8(off::PS_TYPE, def.kind.mav_type());
-                sim.send(input, peer, id::PARAM_SET, &p);
-                assert_eq!(
-                    sim.node.stats().params_rejected,
-                    rejected,
-                    "{} = {v} read back is refused",
-                    def.name
-                );
-                let after = *sim.node.settings();
-                for (i, d) in PARAMS.iter().enumerate() {
-                    assert_eq!(
-                        after.get(i).map(f32::to_bits),
-                        before.get(i).map(f32::to_bits),
-                        "{} = {v} written back changed {}",
-                        def.name,
-                        d.name
-                    );
-                }
-            }
+            6 => write_back(&mut sim, input, peer),
             _ => {
                 command(&mut sim, input, peer);
             }

@@ -135,6 +135,77 @@ impl Harness {
             }
         }
     }
+
+    /// SETUP_SIGNING: a new key, the zero key, signed with the key in force or not.
+    fn setup_signing(&mut self, input: &mut Input, link: usize, clock: u64) {
+        let new = if input.bool() {
+            [0u8; 32]
+        } else {
+            *key_of(input.u8()).bytes()
+        };
+        let mut p = Payload::new(42);
+        p.u64(0, clock.saturating_sub(input.below(1000) as u64));
+        p.target(8, (if input.bool() { 1 } else { input.u8() }, 1));
+        p.put(10, &new);
+        let f = wire::frame(&mut self.enc, 256, &p, Version::V2);
+        let signed_ok = input.bool();
+        let f = match (signed_ok, self.key) {
+            (true, Some(k)) => sign(&f, &k, link as u8, clock + 1 + input.below(100) as u64),
+            _ => f,
+        };
+        let _ = self.deliver(input, link, &f);
+    }
+
+    /// Any accepted message, signed with the key in force (`k` 3..=5), with another key (6),
+    /// tampered after signing (7) or unsigned.
+    fn other_message(&mut self, input: &mut Input, link: usize, clock: u64, k: usize) {
+        let spec = MESSAGES[input.below(MESSAGES.len())];
+        let len = input.below(usize::from(spec.len) + 1);
+        let p = Payload::from_slice(input.bytes(len));
+        let f = wire::frame(&mut self.enc, spec.id, &p, Version::V2);
+        let link_id = if input.bool() { link as u8 } else { input.u8() };
+        let ts = match input.below(4) {
+            0 => clock + 1 + input.below(1_000) as u64,
+            1 => clock.saturating_sub(input.u32() as u64),
+            2 => clock + input.u64() % (1 << 40),
+            _ => input.u64() & ((1 << 48) - 1),
+        };
+        let Some(current) = self.key else {
+            // Unkeyed: everything passes; just deliver.
+            let _ = self.deliver(input, link, &f);
+            return;
+        };
+        match k {
+            3..=5 => {
+                let g = sign(&f, &current, link_id, ts);
+                self.expect(input, link, g, true);
+            }
+            6 => {
+                let wrong = key_of(input.u8().wrapping_add(2));
+                let g = sign(&f, &wrong, link_id, ts);
+                let may = wrong == current;
+                self.expect(input, link, g, may);
+            }
+            7 => {
+                // Tampered after signing: one bit anywhere but the magic, the length
+                // and the flags (those change what the parser reads).
+                // Header and payload bits get their CRC fixed up, so they reach
+                // the signature check.
+                let mut g = sign(&f, &current, link_id, ts);
+                let at = 3 + input.below(g.len() - 3);
+                g[at] ^= 1 << input.below(8);
+                if at < 10 + usize::from(g[1]) {
+                    fix_crc(&mut g);
+                }
+                self.expect(input, link, g, false);
+            }
+            _ => {
+                // Unsigned: only HEARTBEAT and RADIO_STATUS may pass (not counted as
+                // accepted either way).
+                self.expect(input, link, f, false);
+            }
+        }
+    }
 }
 
 /// The `signing` target (see the module documentation).
@@ -170,75 +241,8 @@ pub fn signing(data: &[u8]) {
                     h.expect(&mut input, link, f, false);
                 }
             }
-            2 => {
-                // SETUP_SIGNING: a new key, the zero key, signed with the key in force or not.
-                let new = if input.bool() {
-                    [0u8; 32]
-                } else {
-                    *key_of(input.u8()).bytes()
-                };
-                let mut p = Payload::new(42);
-                p.u64(0, clock.saturating_sub(input.below(1000) as u64));
-                p.target(8, (if input.bool() { 1 } else { input.u8() }, 1));
-                p.put(10, &new);
-                let f = wire::frame(&mut h.enc, 256, &p, Version::V2);
-                let signed_ok = input.bool();
-                let f = match (signed_ok, h.key) {
-                    (true, Some(k)) => {
-                        sign(&f, &k, link as u8, clock + 1 + input.below(100) as u64)
-                    }
-                    _ => f,
-                };
-                let _ = h.deliver(&mut input, link, &f);
-            }
-            k => {
-                let spec = MESSAGES[input.below(MESSAGES.len())];
-                let len = input.below(usize::from(spec.len) + 1);
-                let p = Payload::from_slice(input.bytes(len));
-                let f = wire::frame(&mut h.enc, spec.id, &p, Version::V2);
-                let link_id = if input.bool() { link as u8 } else { input.u8() };
-                let ts = match input.below(4) {
-                    0 => clock + 1 + input.below(1_000) as u64,
-                    1 => clock.saturating_sub(input.u32() as u64),
-                    2 => clock + input.u64() % (1 << 40),
-                    _ => input.u64() & ((1 << 48) - 1),
-                };
-                let Some(current) = h.key else {
-                    // Unkeyed: everything passes; just deliver.
-                    let _ = h.deliver(&mut input, link, &f);
-                    continue;
-                };
-                match k {
-                    3..=5 => {
-                        let g = sign(&f, &current, link_id, ts);
-                        h.expect(&mut input, link, g, true);
-                    }
-                    6 => {
-                        let wrong = key_of(input.u8().wrapping_add(2));
-                        let g = sign(&f, &wrong, link_id, ts);
-                        let may = wrong == current;
-                        h.expect(&mut input, link, g, may);
-                    }
-                    7 => {
-                        // Tampered after signing: one bit anywhere but the magic, the length
-                        // and the flags (those change what the parser reads).
-                        // Header and payload bits get their CRC fixed up, so they reach
-                        // the signature check.
-                        let mut g = sign(&f, &current, link_id, ts);
-                        let at = 3 + input.below(g.len() - 3);
-                        g[at] ^= 1 << input.below(8);
-                        if at < 10 + usize::from(g[1]) {
-                            fix_crc(&mut g);
-                        }
-                        h.expect(&mut input, link, g, false);
-                    }
-                    _ => {
-                        // Unsigned: only HEARTBEAT and RADIO_STATUS may pass (not counted as
-                        // accepted either way).
-                        h.expect(&mut input, link, f, false);
-                    }
-                }
-            }
+            2 => h.setup_signing(&mut input, link, clock),
+            k => h.other_message(&mut input, link, clock, k),
         }
     }
     h.transmit_and_check();

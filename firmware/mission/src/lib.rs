@@ -4,7 +4,7 @@
 //! ([`fence`]); the sequencer that flies a mission is `smh_firmware::flight::mission`, and the
 //! core re-exports this crate as `smh_firmware::mission`.
 //!
-//! What the clients send and expect: `shared/design/mission-protocol.md`. Items are stored as
+//! What the clients send and expect: `docs/missions.md`. Items are stored as
 //! the wire carried them (so a download returns exactly what was uploaded) and validated once,
 //! when they arrive ([`check_item`]); a plan is checked whole before it replaces the old one
 //! ([`check_plan`]).
@@ -333,142 +333,194 @@ fn check_non_position_frame(it: &Item) -> Result<(), MissionResult> {
 }
 
 /// Validates one item of a plan of type `t` on its own (the multicopter subset PX4 accepts;
-/// `shared/design/mission-protocol.md` section 6). NaN in an unused parameter is accepted, a
+/// `docs/missions.md` section 6). NaN in an unused parameter is accepted, a
 /// NaN or infinity where a value is required is refused with the parameter's code.
 pub fn check_item(t: MissionType, it: &Item) -> Result<(), MissionResult> {
-    use MissionResult::*;
-    let p = it.params;
     match t {
-        MissionType::Mission => match it.command {
-            cmd::NAV_WAYPOINT => {
-                check_position(it)?;
-                if optional(p[0], InvalidParam1)?.is_some_and(|h| h < 0.0) {
-                    return Err(InvalidParam1);
-                }
-                optional(p[1], InvalidParam2)?;
-                optional(p[2], InvalidParam3)?;
-                optional(p[3], InvalidParam4)?;
-                Ok(())
-            }
-            cmd::NAV_LOITER_UNLIM => {
-                check_position(it)?;
-                optional(p[2], InvalidParam3)?;
-                optional(p[3], InvalidParam4)?;
-                Ok(())
-            }
-            cmd::NAV_LOITER_TIME => {
-                check_position(it)?;
-                if required(p[0], InvalidParam1)? < 0.0 {
-                    return Err(InvalidParam1);
-                }
-                optional(p[2], InvalidParam3)?;
-                optional(p[3], InvalidParam4)?;
-                Ok(())
-            }
-            cmd::NAV_TAKEOFF => {
-                check_position(it)?;
-                optional(p[3], InvalidParam4)?;
-                Ok(())
-            }
-            cmd::NAV_LAND => {
-                // Latitude/longitude 0/0 lands where the vehicle is (as PX4).
-                if !frame::is_global(it.frame) {
-                    return Err(UnsupportedFrame);
-                }
-                if !(-900_000_000..=900_000_000).contains(&it.x) {
-                    return Err(InvalidParam5X);
-                }
-                if !(-1_800_000_000..=1_800_000_000).contains(&it.y) {
-                    return Err(InvalidParam6Y);
-                }
-                optional(p[3], InvalidParam4)?;
-                Ok(())
-            }
-            cmd::NAV_RETURN_TO_LAUNCH => check_non_position_frame(it),
-            cmd::NAV_DELAY => {
-                check_non_position_frame(it)?;
-                let d = required(p[0], InvalidParam1)?;
-                if !(0.0..=86_400.0).contains(&d) {
-                    return Err(InvalidParam1);
-                }
-                Ok(())
-            }
-            cmd::DO_JUMP => {
-                check_non_position_frame(it)?;
-                let target = required(p[0], InvalidParam1)?;
-                if !whole(target) || target < 0.0 || target >= MISSION_CAPACITY as f32 {
-                    return Err(InvalidParam1);
-                }
-                let repeat = required(p[1], InvalidParam2)?;
-                if !whole(repeat) || !(0.0..=65_535.0).contains(&repeat) {
-                    return Err(InvalidParam2);
-                }
-                Ok(())
-            }
-            cmd::DO_CHANGE_SPEED => {
-                check_non_position_frame(it)?;
-                if let Some(kind) = optional(p[0], InvalidParam1)? {
-                    if !whole(kind) || !(0.0..=3.0).contains(&kind) {
-                        return Err(InvalidParam1);
-                    }
-                }
-                let speed = required(p[1], InvalidParam2)?;
-                if speed > 50.0 {
-                    return Err(InvalidParam2);
-                }
-                optional(p[2], InvalidParam3)?;
-                Ok(())
-            }
-            cmd::SMH_FLY_TRAJECTORY => {
-                let kind = required(p[0], InvalidParam1)?;
-                if kind == 1.0 {
-                    check_non_position_frame(it)
-                } else if kind == 2.0 {
-                    check_position(it)?;
-                    if let Some(d) = optional(p[1], InvalidParam2)? {
-                        if d != 0.0 && !(0.5..=3600.0).contains(&d) {
-                            return Err(InvalidParam2);
-                        }
-                    }
-                    optional(p[3], InvalidParam4)?;
-                    Ok(())
-                } else {
-                    Err(InvalidParam1)
-                }
-            }
-            c if cmd::is_fence(c) || c == cmd::NAV_RALLY_POINT => Err(Error),
-            _ => Err(Unsupported),
-        },
-        MissionType::Fence => match it.command {
-            cmd::NAV_FENCE_POLYGON_VERTEX_INCLUSION | cmd::NAV_FENCE_POLYGON_VERTEX_EXCLUSION => {
-                if !frame::is_global(it.frame) {
-                    return Err(UnsupportedFrame);
-                }
-                let n = required(p[0], InvalidParam1)?;
-                if !whole(n) || n < 3.0 {
-                    return Err(Error);
-                }
-                if n > fence::MAX_VERTICES as f32 {
-                    return Err(NoSpace);
-                }
-                check_lat_lon(it)
-            }
-            cmd::NAV_FENCE_CIRCLE_INCLUSION | cmd::NAV_FENCE_CIRCLE_EXCLUSION => {
-                if !frame::is_global(it.frame) {
-                    return Err(UnsupportedFrame);
-                }
-                let r = required(p[0], InvalidParam1)?;
-                if !(r > 0.0 && r <= 100_000.0) {
-                    return Err(InvalidParam1);
-                }
-                check_lat_lon(it)
-            }
-            _ => Err(Unsupported),
-        },
+        MissionType::Mission => check_mission_item(it),
+        MissionType::Fence => check_fence_item(it),
         MissionType::Rally => match it.command {
             cmd::NAV_RALLY_POINT => check_position(it),
-            _ => Err(Unsupported),
+            _ => Err(MissionResult::Unsupported),
         },
+    }
+}
+
+/// [`check_item`] for a mission item.
+fn check_mission_item(it: &Item) -> Result<(), MissionResult> {
+    use MissionResult::*;
+    let p = it.params;
+    match it.command {
+        cmd::NAV_WAYPOINT
+        | cmd::NAV_LOITER_UNLIM
+        | cmd::NAV_LOITER_TIME
+        | cmd::NAV_TAKEOFF
+        | cmd::NAV_LAND => check_nav_item(it),
+        cmd::NAV_RETURN_TO_LAUNCH => check_non_position_frame(it),
+        cmd::NAV_DELAY => {
+            check_non_position_frame(it)?;
+            let d = required(p[0], InvalidParam1)?;
+            if !(0.0..=86_400.0).contains(&d) {
+                return Err(InvalidParam1);
+            }
+            Ok(())
+        }
+        cmd::DO_JUMP => check_do_jump(it),
+        cmd::DO_CHANGE_SPEED => check_change_speed(it),
+        cmd::SMH_FLY_TRAJECTORY => check_fly_trajectory(it),
+        c if cmd::is_fence(c) || c == cmd::NAV_RALLY_POINT => Err(Error),
+        _ => Err(Unsupported),
+    }
+}
+
+/// [`check_item`] for the navigation items with a position: waypoint, loiters, takeoff,
+/// land.
+fn check_nav_item(it: &Item) -> Result<(), MissionResult> {
+    use MissionResult::*;
+    let p = it.params;
+    match it.command {
+        cmd::NAV_WAYPOINT => {
+            check_position(it)?;
+            if optional(p[0], InvalidParam1)?.is_some_and(|h| h < 0.0) {
+                return Err(InvalidParam1);
+            }
+            optional(p[1], InvalidParam2)?;
+            optional(p[2], InvalidParam3)?;
+            optional(p[3], InvalidParam4)?;
+            Ok(())
+        }
+        cmd::NAV_LOITER_UNLIM => {
+            check_position(it)?;
+            optional(p[2], InvalidParam3)?;
+            optional(p[3], InvalidParam4)?;
+            Ok(())
+        }
+        cmd::NAV_LOITER_TIME => {
+            check_position(it)?;
+            if required(p[0], InvalidParam1)? < 0.0 {
+                return Err(InvalidParam1);
+            }
+            optional(p[2], InvalidParam3)?;
+            optional(p[3], InvalidParam4)?;
+            Ok(())
+        }
+        cmd::NAV_TAKEOFF => {
+            check_position(it)?;
+            optional(p[3], InvalidParam4)?;
+            Ok(())
+        }
+        cmd::NAV_LAND => {
+            // Latitude/longitude 0/0 lands where the vehicle is (as PX4).
+            if !frame::is_global(it.frame) {
+                return Err(UnsupportedFrame);
+            }
+            if !(-900_000_000..=900_000_000).contains(&it.x) {
+                return Err(InvalidParam5X);
+            }
+            if !(-1_800_000_000..=1_800_000_000).contains(&it.y) {
+                return Err(InvalidParam6Y);
+            }
+            optional(p[3], InvalidParam4)?;
+            Ok(())
+        }
+        _ => Err(Unsupported),
+    }
+}
+
+/// DO_JUMP: a whole target index inside the plan, a whole repeat count.
+fn check_do_jump(it: &Item) -> Result<(), MissionResult> {
+    use MissionResult::*;
+    let p = it.params;
+    check_non_position_frame(it)?;
+    let target = required(p[0], InvalidParam1)?;
+    if !whole(target) || target < 0.0 || target >= MISSION_CAPACITY as f32 {
+        return Err(InvalidParam1);
+    }
+    let repeat = required(p[1], InvalidParam2)?;
+    if !whole(repeat) || !(0.0..=65_535.0).contains(&repeat) {
+        return Err(InvalidParam2);
+    }
+    Ok(())
+}
+
+/// DO_CHANGE_SPEED: a speed kind 0..3, a speed up to 50 m/s.
+fn check_change_speed(it: &Item) -> Result<(), MissionResult> {
+    use MissionResult::*;
+    let p = it.params;
+    check_non_position_frame(it)?;
+    if let Some(kind) = optional(p[0], InvalidParam1)? {
+        if !whole(kind) || !(0.0..=3.0).contains(&kind) {
+            return Err(InvalidParam1);
+        }
+    }
+    let speed = required(p[1], InvalidParam2)?;
+    if speed > 50.0 {
+        return Err(InvalidParam2);
+    }
+    optional(p[2], InvalidParam3)?;
+    Ok(())
+}
+
+/// SMH_FLY_TRAJECTORY: kind 1 (in place) without a position, kind 2 with one and a duration.
+fn check_fly_trajectory(it: &Item) -> Result<(), MissionResult> {
+    use MissionResult::*;
+    let p = it.params;
+    let kind = required(p[0], InvalidParam1)?;
+    if kind == 1.0 {
+        check_non_position_frame(it)
+    } else if kind == 2.0 {
+        check_position(it)?;
+        if let Some(d) = optional(p[1], InvalidParam2)? {
+            if d != 0.0 && !(0.5..=3600.0).contains(&d) {
+                return Err(InvalidParam2);
+            }
+        }
+        optional(p[3], InvalidParam4)?;
+        Ok(())
+    } else {
+        Err(InvalidParam1)
+    }
+}
+
+/// A fence circle of radius 0: MAVSDK's `upload_geofence` sends one (centre 0/0) next to the
+/// real zones; PX4 accepts the plan and the circle fences nothing, and so does this vehicle.
+pub fn is_placeholder_circle(it: &Item) -> bool {
+    matches!(
+        it.command,
+        cmd::NAV_FENCE_CIRCLE_INCLUSION | cmd::NAV_FENCE_CIRCLE_EXCLUSION
+    ) && it.params[0] == 0.0
+}
+
+/// [`check_item`] for a fence item: polygon vertices and circles, in a global frame.
+fn check_fence_item(it: &Item) -> Result<(), MissionResult> {
+    use MissionResult::*;
+    let p = it.params;
+    match it.command {
+        cmd::NAV_FENCE_POLYGON_VERTEX_INCLUSION | cmd::NAV_FENCE_POLYGON_VERTEX_EXCLUSION => {
+            if !frame::is_global(it.frame) {
+                return Err(UnsupportedFrame);
+            }
+            let n = required(p[0], InvalidParam1)?;
+            if !whole(n) || n < 3.0 {
+                return Err(Error);
+            }
+            if n > fence::MAX_VERTICES as f32 {
+                return Err(NoSpace);
+            }
+            check_lat_lon(it)
+        }
+        cmd::NAV_FENCE_CIRCLE_INCLUSION | cmd::NAV_FENCE_CIRCLE_EXCLUSION => {
+            if !frame::is_global(it.frame) {
+                return Err(UnsupportedFrame);
+            }
+            let r = required(p[0], InvalidParam1)?;
+            // Radius 0: MAVSDK's placeholder circle, taken and ignored as PX4 does.
+            if !(0.0..=100_000.0).contains(&r) {
+                return Err(InvalidParam1);
+            }
+            check_lat_lon(it)
+        }
+        _ => Err(Unsupported),
     }
 }
 
@@ -504,7 +556,9 @@ pub fn check_plan(t: MissionType, items: &[Item]) -> Result<(), MissionResult> {
             let mut vertices = 0;
             while i < items.len() {
                 let it = &items[i];
-                zones += 1;
+                if !is_placeholder_circle(it) {
+                    zones += 1;
+                }
                 if matches!(
                     it.command,
                     cmd::NAV_FENCE_POLYGON_VERTEX_INCLUSION

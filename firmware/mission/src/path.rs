@@ -323,176 +323,58 @@ impl Path {
         r
     }
 
+    /// The plan, on inputs not yet checked.
     fn plan_checked(
         &mut self,
         start: Vector3<f32>,
         points: &[PathPoint],
         limits: &PathLimits,
     ) -> Result<(), PathError> {
-        if points.is_empty() {
-            return Err(PathError::Empty);
-        }
-        if points.len() > MAX_PATH_POINTS {
-            return Err(PathError::TooManyPoints);
-        }
-        limits.check()?;
-        let finite3 = |v: &Vector3<f32>| v.iter().all(|c| c.is_finite());
-        if !finite3(&start) {
-            return Err(PathError::NotFinite);
-        }
-        for p in points {
-            if !finite3(&p.pos) || !p.acceptance_radius_m.is_finite() || !p.speed_m_s.is_finite() {
-                return Err(PathError::NotFinite);
-            }
-            if !(p.acceptance_radius_m > 0.0 && p.speed_m_s > 0.0) {
-                return Err(PathError::BadPoint);
-            }
-        }
-
-        // Vertices: the start (at rest) and the points, duplicates merged into the earlier one
-        // (so a zero-length leg never gives a direction 0/0).
-        const NV_MAX: usize = MAX_PATH_POINTS + 1;
-        let mut vx = [Vertex::default(); NV_MAX];
-        vx[0] = Vertex {
-            pos: start,
-            stop: true,
-            radius: f32::INFINITY,
-            speed_h: 0.0,
-        };
-        let mut nv = 1;
-        let mut vertex_of = [0usize; MAX_PATH_POINTS];
-        for (k, p) in points.iter().enumerate() {
-            let dist = (p.pos - vx[nv - 1].pos).norm();
-            if !dist.is_finite() {
-                return Err(PathError::OutOfRange);
-            }
-            if dist <= MERGE_DISTANCE_M {
-                let last = &mut vx[nv - 1];
-                last.stop |= p.stop;
-                last.radius = last.radius.min(p.acceptance_radius_m);
-            } else {
-                vx[nv] = Vertex {
-                    pos: p.pos,
-                    stop: p.stop,
-                    radius: p.acceptance_radius_m,
-                    speed_h: p.speed_m_s.min(limits.cruise_m_s),
-                };
-                nv += 1;
-            }
-            vertex_of[k] = nv - 1;
-        }
-        vx[nv - 1].stop = true;
-
-        // Legs: leg j ends at vertex j (leg 0 unused).
-        let mut legs = [Leg::default(); NV_MAX];
-        for j in 1..nv {
-            let delta = vx[j].pos - vx[j - 1].pos;
-            let len = delta.norm();
-            let u = delta / len;
-            let (v_max, a_max) = leg_limits(&u, vx[j].speed_h, limits);
-            legs[j] = Leg {
-                u,
-                len,
-                v_max,
-                a_max,
-            };
-        }
-
-        // Corners: speed and half-length at each vertex (0, 0 at stops; d = 0 at a fly-through
-        // point on a straight line).
+        check_points(start, points, limits)?;
+        let route = Route::new(start, points, limits)?;
         let a_c = limits.h_acc.min(limits.v_acc);
         let jerk = limits.jerk;
-        let mut fly = [false; NV_MAX];
-        let mut v = [0.0f32; NV_MAX];
-        let mut d = [0.0f32; NV_MAX];
-        let mut sh = [0.0f32; NV_MAX];
-        for j in 1..nv.saturating_sub(1) {
-            let (ui, uo) = (legs[j].u, legs[j + 1].u);
-            if vx[j].stop || ui.dot(&uo) < STOP_TURN_COS {
-                continue;
-            }
-            let s = ((uo - ui).norm() * 0.5).min(1.0);
-            let v_target = legs[j].v_max.min(legs[j + 1].v_max);
-            let d_max = (BLEND_LEG_FRACTION * legs[j].len.min(legs[j + 1].len))
-                .min(8.0 * vx[j].radius / (3.0 * s));
-            let dj = d_max.min(blend_length(v_target, s, a_c, jerk));
-            // No measurable turn (or its blend underflows): fly straight through.
-            let vj = if dj > 0.0 {
-                v_target.min(blend_speed(dj, s, a_c, jerk))
-            } else {
-                v_target
-            };
-            if vj >= MIN_CORNER_SPEED_M_S {
-                fly[j] = true;
-                v[j] = vj;
-                d[j] = dj.max(0.0);
-                sh[j] = s;
-            }
-        }
-
-        // Feasible corner speeds. The straight lengths carry a margin for the corners' later
-        // rounding to whole microseconds (which can lengthen d by v * 0.5 us).
-        let mut d_pass = [0.0f32; NV_MAX];
-        for j in 0..nv {
-            if fly[j] && d[j] > 0.0 {
-                d_pass[j] = d[j] + v[j] * 1e-6;
-            }
-        }
-        loop {
-            let straight = |j: usize| (legs[j].len - d_pass[j - 1] - d_pass[j]).max(0.0);
-            // Backward: each corner can still slow down to the next one...
-            for j in (1..nv.saturating_sub(1)).rev() {
-                if fly[j] {
-                    v[j] = reach(v[j + 1], straight(j + 1), legs[j + 1].a_max, jerk, v[j]);
-                }
-            }
-            // ...forward: and can be reached from the previous one.
-            for j in 1..nv.saturating_sub(1) {
-                if fly[j] {
-                    v[j] = reach(v[j - 1], straight(j), legs[j].a_max, jerk, v[j]);
-                }
-            }
-            let mut changed = false;
-            for j in 1..nv.saturating_sub(1) {
-                if fly[j] && v[j] < MIN_CORNER_SPEED_M_S {
-                    // Too slow to be worth a curve: stop there instead. Only lowers speeds,
-                    // so the passes start again from the current ones.
-                    fly[j] = false;
-                    v[j] = 0.0;
-                    d[j] = 0.0;
-                    d_pass[j] = 0.0;
-                    changed = true;
-                }
-            }
-            if !changed {
-                break;
-            }
-        }
-
-        // Shrink each corner to what its final speed needs and round it to whole microseconds,
-        // re-deriving d from the rounded duration so the blend meets its legs exactly.
-        let mut blend_us = [0u64; NV_MAX];
-        for j in 0..nv {
-            if fly[j] && d[j] > 0.0 {
-                let dn = d[j].min(blend_length(v[j], sh[j], a_c, jerk));
-                blend_us[j] = ceil_us(2.0 * dn / v[j]);
-                d[j] = 0.5 * v[j] * us_to_s(blend_us[j]);
-            } else {
-                d[j] = 0.0;
-            }
-        }
+        let mut corners = Corners::plan(&route, a_c, jerk);
+        corners.limit_speeds(&route, jerk);
+        corners.round_blends(route.nv, a_c, jerk);
 
         // Pieces.
-        let path = self;
-        path.n_pieces = 0;
-        path.passed_us = [0; MAX_PATH_POINTS];
-        path.corner_m = [0.0; MAX_PATH_POINTS];
-        path.n_points = points.len();
-        path.end = vx[nv - 1].pos;
-        path.duration_us = 0;
+        self.n_pieces = 0;
+        self.passed_us = [0; MAX_PATH_POINTS];
+        self.corner_m = [0.0; MAX_PATH_POINTS];
+        self.n_points = points.len();
+        self.end = route.vx[route.nv - 1].pos;
+        self.duration_us = 0;
         let mut passed = [0u64; NV_MAX];
+        let t = self.push_legs(&route, &corners, jerk, &mut passed)?;
+        if t > MAX_PATH_DURATION_US || !self.pieces[..self.n_pieces].iter().all(Piece::is_finite) {
+            return Err(PathError::OutOfRange);
+        }
+        self.duration_us = t;
+        let c = &corners;
+        for (k, &j) in route.vertex_of.iter().enumerate().take(points.len()) {
+            self.passed_us[k] = passed[j];
+            self.corner_m[k] = if c.fly[j] {
+                0.375 * c.d[j] * c.sh[j]
+            } else {
+                0.0
+            };
+        }
+        Ok(())
+    }
+
+    /// Appends the pieces of every leg (accelerate, cruise, decelerate) and of every corner
+    /// flown through; when the reference passes each vertex goes to `passed`. The duration.
+    fn push_legs(
+        &mut self,
+        route: &Route,
+        c: &Corners,
+        jerk: f32,
+        passed: &mut [u64; NV_MAX],
+    ) -> Result<u64, PathError> {
+        let (vx, legs, v, d) = (&route.vx, &route.legs, &c.v, &c.d);
         let mut t = 0u64;
-        for j in 1..nv {
+        for j in 1..route.nv {
             let leg = legs[j];
             let u = leg.u;
             let s_pos = vx[j - 1].pos + u * d[j - 1];
@@ -511,30 +393,22 @@ impl Path {
                 0
             };
             let t2 = ramp_us((vp - v1).abs(), leg.a_max, jerk);
-            path.push(t, t1, s_pos, u * v0, u * vp)?;
+            self.push(t, t1, s_pos, u * v0, u * vp)?;
             t = t.saturating_add(t1);
-            path.push(t, tc, s_pos + u * d1, u * vp, u * vp)?;
+            self.push(t, tc, s_pos + u * d1, u * vp, u * vp)?;
             t = t.saturating_add(tc);
             // Anchored at the leg's planned end: a stop is reached exactly.
-            path.push(t, t2, e_pos - u * d2, u * vp, u * v1)?;
+            self.push(t, t2, e_pos - u * d2, u * vp, u * v1)?;
             t = t.saturating_add(t2);
             passed[j] = t;
-            if fly[j] && blend_us[j] > 0 {
-                path.push(t, blend_us[j], e_pos, u * v[j], legs[j + 1].u * v[j])?;
+            if c.fly[j] && c.blend_us[j] > 0 {
+                self.push(t, c.blend_us[j], e_pos, u * v[j], legs[j + 1].u * v[j])?;
                 // Closest approach at the blend's middle.
-                passed[j] = t.saturating_add(blend_us[j] / 2);
-                t = t.saturating_add(blend_us[j]);
+                passed[j] = t.saturating_add(c.blend_us[j] / 2);
+                t = t.saturating_add(c.blend_us[j]);
             }
         }
-        if t > MAX_PATH_DURATION_US || !path.pieces[..path.n_pieces].iter().all(Piece::is_finite) {
-            return Err(PathError::OutOfRange);
-        }
-        path.duration_us = t;
-        for (k, &j) in vertex_of.iter().enumerate().take(points.len()) {
-            path.passed_us[k] = passed[j];
-            path.corner_m[k] = if fly[j] { 0.375 * d[j] * sh[j] } else { 0.0 };
-        }
-        Ok(())
+        Ok(t)
     }
 
     /// Appends a piece unless it lasts no time.
@@ -622,6 +496,217 @@ impl Path {
     /// Where the path ends (at rest).
     pub fn end(&self) -> Vector3<f32> {
         self.end
+    }
+}
+
+/// Vertices of a path at most: the start and the points.
+const NV_MAX: usize = MAX_PATH_POINTS + 1;
+
+/// The inputs a plan refuses: no or too many points, bad limits, values not finite, a point
+/// without a positive acceptance radius and speed.
+fn check_points(
+    start: Vector3<f32>,
+    points: &[PathPoint],
+    limits: &PathLimits,
+) -> Result<(), PathError> {
+    if points.is_empty() {
+        return Err(PathError::Empty);
+    }
+    if points.len() > MAX_PATH_POINTS {
+        return Err(PathError::TooManyPoints);
+    }
+    limits.check()?;
+    let finite3 = |v: &Vector3<f32>| v.iter().all(|c| c.is_finite());
+    if !finite3(&start) {
+        return Err(PathError::NotFinite);
+    }
+    for p in points {
+        if !finite3(&p.pos) || !p.acceptance_radius_m.is_finite() || !p.speed_m_s.is_finite() {
+            return Err(PathError::NotFinite);
+        }
+        if !(p.acceptance_radius_m > 0.0 && p.speed_m_s > 0.0) {
+            return Err(PathError::BadPoint);
+        }
+    }
+    Ok(())
+}
+
+/// The straight-line route: the start (at rest) and the points as vertices, duplicates merged
+/// into the earlier one (so a zero-length leg never gives a direction 0/0), and the legs
+/// between them.
+struct Route {
+    vx: [Vertex; NV_MAX],
+    /// Leg j ends at vertex j (leg 0 unused).
+    legs: [Leg; NV_MAX],
+    /// Number of vertices.
+    nv: usize,
+    /// The vertex each point became.
+    vertex_of: [usize; MAX_PATH_POINTS],
+}
+
+impl Route {
+    fn new(
+        start: Vector3<f32>,
+        points: &[PathPoint],
+        limits: &PathLimits,
+    ) -> Result<Route, PathError> {
+        let mut vx = [Vertex::default(); NV_MAX];
+        vx[0] = Vertex {
+            pos: start,
+            stop: true,
+            radius: f32::INFINITY,
+            speed_h: 0.0,
+        };
+        let mut nv = 1;
+        let mut vertex_of = [0usize; MAX_PATH_POINTS];
+        for (k, p) in points.iter().enumerate() {
+            let dist = (p.pos - vx[nv - 1].pos).norm();
+            if !dist.is_finite() {
+                return Err(PathError::OutOfRange);
+            }
+            if dist <= MERGE_DISTANCE_M {
+                let last = &mut vx[nv - 1];
+                last.stop |= p.stop;
+                last.radius = last.radius.min(p.acceptance_radius_m);
+            } else {
+                vx[nv] = Vertex {
+                    pos: p.pos,
+                    stop: p.stop,
+                    radius: p.acceptance_radius_m,
+                    speed_h: p.speed_m_s.min(limits.cruise_m_s),
+                };
+                nv += 1;
+            }
+            vertex_of[k] = nv - 1;
+        }
+        vx[nv - 1].stop = true;
+
+        let mut legs = [Leg::default(); NV_MAX];
+        for j in 1..nv {
+            let delta = vx[j].pos - vx[j - 1].pos;
+            let len = delta.norm();
+            let u = delta / len;
+            let (v_max, a_max) = leg_limits(&u, vx[j].speed_h, limits);
+            legs[j] = Leg {
+                u,
+                len,
+                v_max,
+                a_max,
+            };
+        }
+        Ok(Route {
+            vx,
+            legs,
+            nv,
+            vertex_of,
+        })
+    }
+}
+
+/// The corner at each vertex: flown through (`fly`) at speed `v` on a blend of half-length
+/// `d` and `blend_us`, `sh` the sine of half the turn; or a stop (0, 0).
+struct Corners {
+    fly: [bool; NV_MAX],
+    v: [f32; NV_MAX],
+    d: [f32; NV_MAX],
+    sh: [f32; NV_MAX],
+    blend_us: [u64; NV_MAX],
+}
+
+impl Corners {
+    /// Speed and half-length at each vertex (0, 0 at stops; d = 0 at a fly-through point on
+    /// a straight line).
+    fn plan(route: &Route, a_c: f32, jerk: f32) -> Corners {
+        let (vx, legs) = (&route.vx, &route.legs);
+        let mut c = Corners {
+            fly: [false; NV_MAX],
+            v: [0.0f32; NV_MAX],
+            d: [0.0f32; NV_MAX],
+            sh: [0.0f32; NV_MAX],
+            blend_us: [0u64; NV_MAX],
+        };
+        for j in 1..route.nv.saturating_sub(1) {
+            let (ui, uo) = (legs[j].u, legs[j + 1].u);
+            if vx[j].stop || ui.dot(&uo) < STOP_TURN_COS {
+                continue;
+            }
+            let s = ((uo - ui).norm() * 0.5).min(1.0);
+            let v_target = legs[j].v_max.min(legs[j + 1].v_max);
+            let d_max = (BLEND_LEG_FRACTION * legs[j].len.min(legs[j + 1].len))
+                .min(8.0 * vx[j].radius / (3.0 * s));
+            let dj = d_max.min(blend_length(v_target, s, a_c, jerk));
+            // No measurable turn (or its blend underflows): fly straight through.
+            let vj = if dj > 0.0 {
+                v_target.min(blend_speed(dj, s, a_c, jerk))
+            } else {
+                v_target
+            };
+            if vj >= MIN_CORNER_SPEED_M_S {
+                c.fly[j] = true;
+                c.v[j] = vj;
+                c.d[j] = dj.max(0.0);
+                c.sh[j] = s;
+            }
+        }
+        c
+    }
+
+    /// Feasible corner speeds. The straight lengths carry a margin for the corners' later
+    /// rounding to whole microseconds (which can lengthen d by v * 0.5 us).
+    fn limit_speeds(&mut self, route: &Route, jerk: f32) {
+        let (nv, legs) = (route.nv, &route.legs);
+        let (fly, v, d) = (&mut self.fly, &mut self.v, &mut self.d);
+        let mut d_pass = [0.0f32; NV_MAX];
+        for j in 0..nv {
+            if fly[j] && d[j] > 0.0 {
+                d_pass[j] = d[j] + v[j] * 1e-6;
+            }
+        }
+        loop {
+            let straight = |j: usize| (legs[j].len - d_pass[j - 1] - d_pass[j]).max(0.0);
+            // Backward: each corner can still slow down to the next one...
+            for j in (1..nv.saturating_sub(1)).rev() {
+                if fly[j] {
+                    v[j] = reach(v[j + 1], straight(j + 1), legs[j + 1].a_max, jerk, v[j]);
+                }
+            }
+            // ...forward: and can be reached from the previous one.
+            for j in 1..nv.saturating_sub(1) {
+                if fly[j] {
+                    v[j] = reach(v[j - 1], straight(j), legs[j].a_max, jerk, v[j]);
+                }
+            }
+            let mut changed = false;
+            for j in 1..nv.saturating_sub(1) {
+                if fly[j] && v[j] < MIN_CORNER_SPEED_M_S {
+                    // Too slow to be worth a curve: stop there instead. Only lowers speeds,
+                    // so the passes start again from the current ones.
+                    fly[j] = false;
+                    v[j] = 0.0;
+                    d[j] = 0.0;
+                    d_pass[j] = 0.0;
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+    }
+
+    /// Shrinks each corner to what its final speed needs and rounds it to whole
+    /// microseconds, re-deriving d from the rounded duration so the blend meets its legs
+    /// exactly.
+    fn round_blends(&mut self, nv: usize, a_c: f32, jerk: f32) {
+        for j in 0..nv {
+            if self.fly[j] && self.d[j] > 0.0 {
+                let dn = self.d[j].min(blend_length(self.v[j], self.sh[j], a_c, jerk));
+                self.blend_us[j] = ceil_us(2.0 * dn / self.v[j]);
+                self.d[j] = 0.5 * self.v[j] * us_to_s(self.blend_us[j]);
+            } else {
+                self.d[j] = 0.0;
+            }
+        }
     }
 }
 

@@ -4,7 +4,7 @@
 //! given `now_us` on the links' clock (the wall clock in SITL, so the 250 ms re-requests and
 //! the 5 s timeout mean what the clients expect at any simulation speed).
 //!
-//! Rules (`shared/design/mission-protocol.md` sections 2-5):
+//! Rules (`docs/missions.md` sections 2-5):
 //! - One upload at a time across all links. A COUNT from another partner while an upload runs
 //!   gets ACK ERROR; a repeated COUNT from the same partner restarts it (a retry).
 //! - An upload fills one staging buffer; only a complete upload whose every item and whole plan
@@ -224,19 +224,7 @@ impl MissionService {
         item: Item,
     ) -> Replies {
         let Some(u) = self.upload.filter(|u| u.partner == from) else {
-            // The final ACK was lost and the client sends its last item again: ack again.
-            if let Some(f) = self.finished {
-                // `seq` is any u16 off the wire: 65535 + 1 overflowed (found by fuzzing).
-                if f.partner == from
-                    && t_raw == f.t as u8
-                    && u32::from(seq) + 1 == u32::from(f.count)
-                {
-                    let id = self.plans.opaque_id(f.t);
-                    return one(Self::ack(t_raw, MissionResult::Accepted, id, from));
-                }
-            }
-            self.stats.ignored = self.stats.ignored.wrapping_add(1);
-            return Replies::new();
+            return self.on_item_after_upload(from, t_raw, seq);
         };
         if t_raw != u.t as u8 {
             self.fail_upload();
@@ -285,7 +273,25 @@ impl MissionService {
                 to: from,
             });
         }
-        // Complete: check the whole plan, then swap it in.
+        self.complete_upload(u, t_raw, from)
+    }
+
+    /// An item from a partner with no upload of ours running. The final ACK was lost and
+    /// the client sends its last item again: ack again; anything else is ignored.
+    fn on_item_after_upload(&mut self, from: Partner, t_raw: u8, seq: u16) -> Replies {
+        if let Some(f) = self.finished {
+            // `seq` is any u16 off the wire: 65535 + 1 overflowed (found by fuzzing).
+            if f.partner == from && t_raw == f.t as u8 && u32::from(seq) + 1 == u32::from(f.count) {
+                let id = self.plans.opaque_id(f.t);
+                return one(Self::ack(t_raw, MissionResult::Accepted, id, from));
+            }
+        }
+        self.stats.ignored = self.stats.ignored.wrapping_add(1);
+        Replies::new()
+    }
+
+    /// The upload's last item is staged: check the whole plan, then swap it in.
+    fn complete_upload(&mut self, u: Upload, t_raw: u8, from: Partner) -> Replies {
         self.upload = None;
         if let Err(e) = check_plan(u.t, &self.staging) {
             self.staging.clear();

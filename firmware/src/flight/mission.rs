@@ -13,7 +13,7 @@
 //! passes its corner, a stop on arrival, DO items when the walk passes them, a delay or loiter
 //! when it ends, LAND on touchdown, RTL when it hands over), and the current item as it moves.
 //!
-//! PX4 choices followed (`shared/design/mission-protocol.md` sections 6-8): started on the
+//! PX4 choices followed (`docs/missions.md` sections 6-8): started on the
 //! ground, the vehicle first climbs to `MIS_TAKEOFF_ALT` above home unless the first item is a
 //! TAKEOFF; HOLD pauses and AUTO.MISSION resumes at the current item (re-planned from where the
 //! vehicle stopped); the last waypoint is held with the mission COMPLETE; an RTL item hands over
@@ -404,6 +404,12 @@ impl MissionRun {
     }
 
     /// Leaving AUTO.MISSION: paused where it is (resumed at the current item).
+    /// The cruise speed of the legs planned from now on (DO_CHANGE_SPEED as a command; `None`:
+    /// `MPC_XY_CRUISE`). The section being flown keeps the speed it was planned with.
+    pub(super) fn set_cruise(&mut self, v: Option<f32>) {
+        self.cruise = v;
+    }
+
     pub(super) fn pause(&mut self) {
         if matches!(self.phase, Phase::Done) {
             self.phase = Phase::Idle;
@@ -438,153 +444,175 @@ impl MissionRun {
         };
         // Bounded: each pass either finishes or changes phase; a few items can end per tick.
         for _ in 0..8 {
-            match &mut self.phase {
+            let pass = match self.phase {
                 Phase::Idle => {
                     self.phase = Phase::Brake;
                     let _ = c.shaper.reset(&c.reference);
+                    Pass::Again
                 }
-                Phase::Brake => {
-                    let r = c.shaper.sample();
-                    if r.vel.norm() < 1e-3 && r.acc.norm() < 1e-2 {
-                        // At rest: snap exactly onto it and plan from there.
-                        let rest = ReferenceSample {
-                            vel: Vector3::zeros(),
-                            acc: Vector3::zeros(),
-                            ..r
-                        };
-                        let _ = c.shaper.reset_xyz(rest.pos, rest.vel, rest.acc);
-                        if let Some(a) = self.next_phase(c, input, rest.pos) {
-                            return Some(a);
-                        }
-                        continue;
-                    }
-                    let _ = c.shaper.set_goals(
-                        Goal::Velocity(0.0),
-                        Goal::Velocity(0.0),
-                        Goal::Velocity(0.0),
-                    );
-                    c.shaper.step();
-                    return None;
-                }
-                Phase::Section => {
-                    let s = &mut self.section;
-                    let elapsed = c.now_us.saturating_sub(s.start_us);
-                    let duration = s.path.duration_us();
-                    let t = elapsed.min(duration);
-                    // Events whose anchor has been passed.
-                    let mut fire: Vec<SectionEvent, 48> = Vec::new();
-                    while s.fired < s.events.len() {
-                        let (anchor, ev) = s.events[s.fired];
-                        let at = match anchor {
-                            Anchor::Start => 0,
-                            Anchor::Passed(k) => s.path.passed_us(k as usize),
-                        };
-                        if at > t {
-                            break;
-                        }
-                        let _ = fire.push(ev);
-                        s.fired += 1;
-                    }
-                    let sample = s.path.sample(t);
-                    let end = s.end;
-                    let done = elapsed >= duration && s.fired >= s.events.len();
-                    for ev in fire {
-                        self.apply(c, ev);
-                    }
-                    c.shaper.step();
-                    let _ = c.shaper.reset_xyz(sample.pos, sample.vel, sample.acc);
-                    if !done {
-                        return None;
-                    }
-                    let here = sample.pos;
-                    match end {
-                        SectionEnd::Continue(next) => {
-                            self.set_current(next);
-                            if let Some(a) = self.next_phase(c, input, here) {
-                                return Some(a);
-                            }
-                            return None;
-                        }
-                        SectionEnd::HoldFor(us, next) => {
-                            self.phase = Phase::Hold {
-                                until_us: Some(c.now_us.saturating_add(us)),
-                                next,
-                                reached: None,
-                            };
-                            return None;
-                        }
-                        SectionEnd::HoldForever => {
-                            self.phase = Phase::Hold {
-                                until_us: None,
-                                next: self.current,
-                                reached: None,
-                            };
-                            return None;
-                        }
-                        SectionEnd::Land => {
-                            self.phase = Phase::Landing { seq: self.current };
-                            return Some(MissionAction::Land);
-                        }
-                        SectionEnd::Complete => {
-                            self.phase = Phase::Done;
-                            self.set_state(MissionState::Complete);
-                            return None;
-                        }
-                    }
-                }
+                Phase::Brake => self.brake(c, input),
+                Phase::Section => self.fly_section(c, input),
                 Phase::Hold {
                     until_us,
                     next,
                     reached,
-                } => {
-                    let (until, next, reached) = (*until_us, *next, *reached);
-                    match until {
-                        Some(t) if c.now_us >= t => {
-                            if let Some(seq) = reached {
-                                self.reach(seq);
-                            }
-                            self.set_current(next);
-                            let here = c.shaper.sample().pos;
-                            if let Some(a) = self.next_phase(c, input, here) {
-                                return Some(a);
-                            }
-                            continue;
-                        }
-                        _ => {
-                            self.hold(c);
-                            return None;
-                        }
-                    }
-                }
+                } => self.hold_until(c, input, until_us, next, reached),
                 Phase::Trajectory {
                     traj,
                     start_us,
                     seq,
-                } => {
-                    let (traj, start_us, seq) = (*traj, *start_us, *seq);
-                    let elapsed = c.now_us.saturating_sub(start_us);
-                    let s = traj.sample(elapsed.min(traj.duration_us()));
-                    let _ = c.shaper.reset(&s);
-                    if elapsed < traj.duration_us() {
-                        return None;
-                    }
-                    self.reach(seq);
-                    self.set_current(seq + 1);
-                    self.phase = Phase::Brake;
-                    return None;
-                }
+                } => self.fly_trajectory(c, &traj, start_us, seq),
                 Phase::Landing { .. } => {
                     c.shaper.step();
-                    return None;
+                    Pass::Done(None)
                 }
                 Phase::Done => {
                     self.hold(c);
-                    return None;
+                    Pass::Done(None)
                 }
+            };
+            if let Pass::Done(action) = pass {
+                return action;
             }
         }
         self.hold(c);
         None
+    }
+
+    /// Brakes to rest; at rest snaps exactly onto it and starts the current item from there.
+    fn brake(&mut self, c: &mut Ctx, input: &MissionInput) -> Pass {
+        let r = c.shaper.sample();
+        if r.vel.norm() < 1e-3 && r.acc.norm() < 1e-2 {
+            let rest = ReferenceSample {
+                vel: Vector3::zeros(),
+                acc: Vector3::zeros(),
+                ..r
+            };
+            let _ = c.shaper.reset_xyz(rest.pos, rest.vel, rest.acc);
+            return Pass::after_next_phase(self.next_phase(c, input, rest.pos));
+        }
+        let _ = c.shaper.set_goals(
+            Goal::Velocity(0.0),
+            Goal::Velocity(0.0),
+            Goal::Velocity(0.0),
+        );
+        c.shaper.step();
+        Pass::Done(None)
+    }
+
+    /// Follows the section's path, firing the events whose anchor it has passed; at its end,
+    /// what the section ends with.
+    fn fly_section(&mut self, c: &mut Ctx, input: &MissionInput) -> Pass {
+        let s = &mut self.section;
+        let elapsed = c.now_us.saturating_sub(s.start_us);
+        let duration = s.path.duration_us();
+        let t = elapsed.min(duration);
+        // Events whose anchor has been passed.
+        let mut fire: Vec<SectionEvent, 48> = Vec::new();
+        while s.fired < s.events.len() {
+            let (anchor, ev) = s.events[s.fired];
+            let at = match anchor {
+                Anchor::Start => 0,
+                Anchor::Passed(k) => s.path.passed_us(k as usize),
+            };
+            if at > t {
+                break;
+            }
+            let _ = fire.push(ev);
+            s.fired += 1;
+        }
+        let sample = s.path.sample(t);
+        let end = s.end;
+        let done = elapsed >= duration && s.fired >= s.events.len();
+        for ev in fire {
+            self.apply(c, ev);
+        }
+        c.shaper.step();
+        let _ = c.shaper.reset_xyz(sample.pos, sample.vel, sample.acc);
+        if !done {
+            return Pass::Done(None);
+        }
+        Pass::Done(self.end_section(c, input, end, sample.pos))
+    }
+
+    /// The section's path ended at `here` (at rest).
+    fn end_section(
+        &mut self,
+        c: &mut Ctx,
+        input: &MissionInput,
+        end: SectionEnd,
+        here: Vector3<f32>,
+    ) -> Option<MissionAction> {
+        match end {
+            SectionEnd::Continue(next) => {
+                self.set_current(next);
+                self.next_phase(c, input, here)
+            }
+            SectionEnd::HoldFor(us, next) => {
+                self.phase = Phase::Hold {
+                    until_us: Some(c.now_us.saturating_add(us)),
+                    next,
+                    reached: None,
+                };
+                None
+            }
+            SectionEnd::HoldForever => {
+                self.phase = Phase::Hold {
+                    until_us: None,
+                    next: self.current,
+                    reached: None,
+                };
+                None
+            }
+            SectionEnd::Land => {
+                self.phase = Phase::Landing { seq: self.current };
+                Some(MissionAction::Land)
+            }
+            SectionEnd::Complete => {
+                self.phase = Phase::Done;
+                self.set_state(MissionState::Complete);
+                None
+            }
+        }
+    }
+
+    /// Holds until `until` (None: until told), then item `next` (`reached` reported first).
+    fn hold_until(
+        &mut self,
+        c: &mut Ctx,
+        input: &MissionInput,
+        until: Option<u64>,
+        next: u16,
+        reached: Option<u16>,
+    ) -> Pass {
+        match until {
+            Some(t) if c.now_us >= t => {
+                if let Some(seq) = reached {
+                    self.reach(seq);
+                }
+                self.set_current(next);
+                let here = c.shaper.sample().pos;
+                Pass::after_next_phase(self.next_phase(c, input, here))
+            }
+            _ => {
+                self.hold(c);
+                Pass::Done(None)
+            }
+        }
+    }
+
+    /// Flies a trajectory item; at its end the item is reached and the next follows at rest.
+    fn fly_trajectory(&mut self, c: &mut Ctx, traj: &Trajectory, start_us: u64, seq: u16) -> Pass {
+        let elapsed = c.now_us.saturating_sub(start_us);
+        let s = traj.sample(elapsed.min(traj.duration_us()));
+        let _ = c.shaper.reset(&s);
+        if elapsed < traj.duration_us() {
+            return Pass::Done(None);
+        }
+        self.reach(seq);
+        self.set_current(seq + 1);
+        self.phase = Phase::Brake;
+        Pass::Done(None)
     }
 
     /// Brakes and holds where the reference stops.
@@ -637,34 +665,12 @@ impl MissionRun {
         input: &MissionInput,
         here: Vector3<f32>,
     ) -> Option<MissionAction> {
-        let items = input.items;
         // Started on the ground with no TAKEOFF first: climb to MIS_TAKEOFF_ALT first.
-        if c.on_ground {
-            let first_is_takeoff = items
-                .get(self.current as usize)
-                .is_some_and(|it| it.command == cmd::NAV_TAKEOFF);
-            if !first_is_takeoff {
-                let top = Vector3::new(here.x, here.y, c.home.z + c.params.takeoff_alt_m);
-                let point = PathPoint {
-                    pos: top,
-                    stop: true,
-                    acceptance_radius_m: c.params.acceptance_radius_m,
-                    speed_m_s: c.params.cruise_m_s,
-                };
-                let limits = self.limits(c.params);
-                let s = &mut self.section;
-                if s.path.plan_into(here, &[point], &limits).is_ok() {
-                    s.start_us = c.now_us;
-                    s.events.clear();
-                    s.fired = 0;
-                    s.end = SectionEnd::Continue(self.current);
-                    self.phase = Phase::Section;
-                    return None;
-                }
-            }
+        if c.on_ground && self.plan_takeoff_climb(c, input.items, here) {
+            return None;
         }
         let k = self.current as usize;
-        let Some(it) = items.get(k).copied() else {
+        let Some(it) = input.items.get(k).copied() else {
             self.phase = Phase::Done;
             self.set_state(MissionState::Complete);
             return None;
@@ -691,27 +697,8 @@ impl MissionRun {
                 Some(MissionAction::Land)
             }
             cmd::SMH_FLY_TRAJECTORY => {
-                let yaw = c.shaper.sample().yaw;
-                let traj = if it.params[0] == 2.0 {
-                    let target = item_position(&it, &input.origin, &c.home, &here);
-                    let d = if it.params[1].is_finite() && it.params[1] > 0.0 {
-                        it.params[1]
-                    } else {
-                        10.0
-                    };
-                    let mut q = Quintic::new(here, target, (d as f64 * 1e6) as u64, yaw);
-                    if it.params[3].is_finite() {
-                        let y = frames::paper_yaw_from_ned_deg(it.params[3]);
-                        q.yaw_end = yaw + wrap_pi(y - yaw);
-                    }
-                    Trajectory::Quintic(q)
-                } else {
-                    let mut h = Helix::scenario_b(here);
-                    h.yaw = yaw;
-                    Trajectory::Helix(h)
-                };
                 self.phase = Phase::Trajectory {
-                    traj,
+                    traj: trajectory_item(&it, c, input, here),
                     start_us: c.now_us,
                     seq,
                 };
@@ -732,134 +719,54 @@ impl MissionRun {
         }
     }
 
+    /// On the ground with no TAKEOFF as the current item: a section straight up from `here`
+    /// to `MIS_TAKEOFF_ALT` above home, then the current item. False if none was planned.
+    fn plan_takeoff_climb(&mut self, c: &Ctx, items: &[Item], here: Vector3<f32>) -> bool {
+        let first_is_takeoff = items
+            .get(self.current as usize)
+            .is_some_and(|it| it.command == cmd::NAV_TAKEOFF);
+        if first_is_takeoff {
+            return false;
+        }
+        let top = Vector3::new(here.x, here.y, c.home.z + c.params.takeoff_alt_m);
+        let point = PathPoint {
+            pos: top,
+            stop: true,
+            acceptance_radius_m: c.params.acceptance_radius_m,
+            speed_m_s: c.params.cruise_m_s,
+        };
+        let limits = self.limits(c.params);
+        let s = &mut self.section;
+        if s.path.plan_into(here, &[point], &limits).is_err() {
+            return false;
+        }
+        s.start_us = c.now_us;
+        s.events.clear();
+        s.fired = 0;
+        s.end = SectionEnd::Continue(self.current);
+        self.phase = Phase::Section;
+        true
+    }
+
     /// Walks the items from `current` and plans the section's path (see the module doc).
     fn plan_section(&mut self, c: &Ctx, input: &MissionInput, start: Vector3<f32>) -> bool {
-        let items = input.items;
         let p = c.params;
-        let mut k = self.current as usize;
-        let mut jumps = self.jumps;
-        let mut cruise = self.cruise;
         let mut points: Vec<PathPoint, MAX_PATH_POINTS> = Vec::new();
         let limits = self.limits(p);
-        let events = &mut self.section.events;
-        events.clear();
+        self.section.events.clear();
+        let mut walk = SectionWalk {
+            k: self.current as usize,
+            jumps: self.jumps,
+            cruise: self.cruise,
+            last: start,
+            points: &mut points,
+            events: &mut self.section.events,
+        };
         let mut end = SectionEnd::Complete;
-        let mut last = start;
         for _ in 0..(4 * MISSION_CAPACITY) {
-            let Some(it) = items.get(k).copied() else {
-                end = SectionEnd::Complete;
+            if let Some(e) = walk.take(c, input) {
+                end = e;
                 break;
-            };
-            if events.len() + 4 > events.capacity() || points.is_full() {
-                end = SectionEnd::Continue(k as u16);
-                break;
-            }
-            let seq = k as u16;
-            let anchor = match points.len() {
-                0 => Anchor::Start,
-                n => Anchor::Passed((n - 1) as u8),
-            };
-            match it.command {
-                cmd::DO_CHANGE_SPEED => {
-                    let v = it.params[1];
-                    let kind = it.params[0];
-                    // Horizontal speed (airspeed 0 or ground speed 1); climb/descent speeds
-                    // (2, 3) are accepted and not applied (the vertical limits stay).
-                    if !(kind == 2.0 || kind == 3.0) {
-                        cruise = if v > 0.0 { Some(v) } else { None };
-                        let _ = events.push((anchor, SectionEvent::Cruise(cruise)));
-                    }
-                    let _ = events.push((anchor, SectionEvent::Reached(seq)));
-                    k += 1;
-                }
-                cmd::DO_JUMP => {
-                    let target = it.params[0] as usize;
-                    let repeat = it.params[1] as u16;
-                    let _ = events.push((anchor, SectionEvent::Reached(seq)));
-                    if jumps[k] < repeat {
-                        jumps[k] += 1;
-                        let _ = events.push((anchor, SectionEvent::Jump(seq)));
-                        k = target;
-                    } else {
-                        k += 1;
-                    }
-                }
-                cmd::NAV_WAYPOINT
-                | cmd::NAV_LOITER_TIME
-                | cmd::NAV_LOITER_UNLIM
-                | cmd::NAV_TAKEOFF
-                | cmd::NAV_LAND
-                    if has_position(&it) =>
-                {
-                    let mut pos = item_position(&it, &input.origin, &c.home, &last);
-                    if it.command == cmd::NAV_TAKEOFF
-                        && c.on_ground
-                        && pos.z < c.home.z + p.takeoff_alt_m
-                    {
-                        pos.z = pos.z.max(c.home.z + p.land_alt_tolerance_m * 2.0);
-                    }
-                    let hold_s = match it.command {
-                        cmd::NAV_WAYPOINT | cmd::NAV_LOITER_TIME if it.params[0].is_finite() => {
-                            it.params[0].max(0.0)
-                        }
-                        _ => 0.0,
-                    };
-                    let (stop, stop_end) = match it.command {
-                        cmd::NAV_WAYPOINT => (
-                            hold_s > 0.0 || it.autocontinue == 0,
-                            if hold_s > 0.0 {
-                                SectionEnd::HoldFor((hold_s as f64 * 1e6) as u64, seq + 1)
-                            } else {
-                                SectionEnd::Continue(seq + 1)
-                            },
-                        ),
-                        cmd::NAV_LOITER_TIME => (
-                            true,
-                            SectionEnd::HoldFor((hold_s as f64 * 1e6) as u64, seq + 1),
-                        ),
-                        cmd::NAV_LOITER_UNLIM => (true, SectionEnd::HoldForever),
-                        cmd::NAV_LAND => (true, SectionEnd::Land),
-                        _ => (true, SectionEnd::Continue(seq + 1)),
-                    };
-                    let radius = if it.command == cmd::NAV_WAYPOINT
-                        && it.params[1].is_finite()
-                        && it.params[1] > 0.0
-                    {
-                        it.params[1]
-                    } else {
-                        p.acceptance_radius_m
-                    };
-                    let speed = cruise.unwrap_or(p.cruise_m_s).min(p.shaper.h_vel);
-                    let _ = events.push((anchor, SectionEvent::Current(seq)));
-                    if it.params[3].is_finite() {
-                        let _ = events.push((
-                            anchor,
-                            SectionEvent::Yaw(frames::paper_yaw_from_ned_deg(it.params[3])),
-                        ));
-                    }
-                    let n = points.len() as u8;
-                    let _ = points.push(PathPoint {
-                        pos,
-                        stop,
-                        acceptance_radius_m: radius,
-                        speed_m_s: speed,
-                    });
-                    // Reached on arrival (a fly-through waypoint at its corner); LAND on touchdown.
-                    if it.command != cmd::NAV_LAND {
-                        let _ = events.push((Anchor::Passed(n), SectionEvent::Reached(seq)));
-                    }
-                    last = pos;
-                    k += 1;
-                    if stop {
-                        end = stop_end;
-                        break;
-                    }
-                }
-                _ => {
-                    // Not part of a path: the section ends before it.
-                    end = SectionEnd::Continue(seq);
-                    break;
-                }
             }
         }
         if points.is_empty() {
@@ -878,4 +785,213 @@ impl MissionRun {
         s.end = end;
         s.path.plan_into(start, &points, &limits).is_ok()
     }
+}
+
+/// A trajectory item from the rest at `here`: a rest-to-rest quintic to the item's position
+/// (`params[0] == 2`) or the paper's helix, from the reference's yaw.
+fn trajectory_item(it: &Item, c: &Ctx, input: &MissionInput, here: Vector3<f32>) -> Trajectory {
+    let yaw = c.shaper.sample().yaw;
+    if it.params[0] == 2.0 {
+        let target = item_position(it, &input.origin, &c.home, &here);
+        let d = if it.params[1].is_finite() && it.params[1] > 0.0 {
+            it.params[1]
+        } else {
+            10.0
+        };
+        let mut q = Quintic::new(here, target, (d as f64 * 1e6) as u64, yaw);
+        if it.params[3].is_finite() {
+            let y = frames::paper_yaw_from_ned_deg(it.params[3]);
+            q.yaw_end = yaw + wrap_pi(y - yaw);
+        }
+        Trajectory::Quintic(q)
+    } else {
+        let mut h = Helix::scenario_b(here);
+        h.yaw = yaw;
+        Trajectory::Helix(h)
+    }
+}
+
+/// What one pass of [`MissionRun::step`] ended with.
+enum Pass {
+    /// The tick is over; what the flight manager must do.
+    Done(Option<MissionAction>),
+    /// The phase changed: pass again.
+    Again,
+}
+
+impl Pass {
+    /// After [`MissionRun::next_phase`]: an action ends the tick, else the new phase runs.
+    fn after_next_phase(action: Option<MissionAction>) -> Pass {
+        match action {
+            Some(a) => Pass::Done(Some(a)),
+            None => Pass::Again,
+        }
+    }
+}
+
+/// The walk over the items that makes a section's path points and events (see the module
+/// doc).
+struct SectionWalk<'a> {
+    /// The item taken next.
+    k: usize,
+    /// The DO_JUMP counters as the walk takes them (the run's are taken when the reference
+    /// passes a jump).
+    jumps: [u16; MISSION_CAPACITY],
+    cruise: Option<f32>,
+    /// Where the last point is (a TAKEOFF or LAND without a position stays there).
+    last: Vector3<f32>,
+    points: &'a mut Vec<PathPoint, MAX_PATH_POINTS>,
+    events: &'a mut Vec<(Anchor, SectionEvent), 48>,
+}
+
+impl SectionWalk<'_> {
+    /// Takes item `k`; how the section ends if it ends here.
+    fn take(&mut self, c: &Ctx, input: &MissionInput) -> Option<SectionEnd> {
+        let Some(it) = input.items.get(self.k).copied() else {
+            return Some(SectionEnd::Complete);
+        };
+        if self.events.len() + 4 > self.events.capacity() || self.points.is_full() {
+            return Some(SectionEnd::Continue(self.k as u16));
+        }
+        let seq = self.k as u16;
+        let anchor = match self.points.len() {
+            0 => Anchor::Start,
+            n => Anchor::Passed((n - 1) as u8),
+        };
+        match it.command {
+            cmd::DO_CHANGE_SPEED => {
+                self.change_speed(&it, anchor, seq);
+                None
+            }
+            cmd::DO_JUMP => {
+                self.jump(&it, anchor, seq);
+                None
+            }
+            cmd::NAV_WAYPOINT
+            | cmd::NAV_LOITER_TIME
+            | cmd::NAV_LOITER_UNLIM
+            | cmd::NAV_TAKEOFF
+            | cmd::NAV_LAND
+                if has_position(&it) =>
+            {
+                self.waypoint(&it, anchor, seq, c, input)
+            }
+            // Not part of a path: the section ends before it.
+            _ => Some(SectionEnd::Continue(seq)),
+        }
+    }
+
+    fn change_speed(&mut self, it: &Item, anchor: Anchor, seq: u16) {
+        let v = it.params[1];
+        let kind = it.params[0];
+        // Horizontal speed (airspeed 0 or ground speed 1); climb/descent speeds (2, 3) are
+        // accepted and not applied (the vertical limits stay).
+        if !(kind == 2.0 || kind == 3.0) {
+            self.cruise = if v > 0.0 { Some(v) } else { None };
+            let _ = self
+                .events
+                .push((anchor, SectionEvent::Cruise(self.cruise)));
+        }
+        let _ = self.events.push((anchor, SectionEvent::Reached(seq)));
+        self.k += 1;
+    }
+
+    fn jump(&mut self, it: &Item, anchor: Anchor, seq: u16) {
+        let target = it.params[0] as usize;
+        let repeat = it.params[1] as u16;
+        let _ = self.events.push((anchor, SectionEvent::Reached(seq)));
+        let k = self.k;
+        if self.jumps[k] < repeat {
+            self.jumps[k] += 1;
+            let _ = self.events.push((anchor, SectionEvent::Jump(seq)));
+            self.k = target;
+        } else {
+            self.k += 1;
+        }
+    }
+
+    /// A waypoint-like item with a position: its path point and events; how the section ends
+    /// if the point is a stop.
+    fn waypoint(
+        &mut self,
+        it: &Item,
+        anchor: Anchor,
+        seq: u16,
+        c: &Ctx,
+        input: &MissionInput,
+    ) -> Option<SectionEnd> {
+        let (point, stop_end) = waypoint_point(it, seq, c, input, &self.last, self.cruise);
+        let _ = self.events.push((anchor, SectionEvent::Current(seq)));
+        if it.params[3].is_finite() {
+            let _ = self.events.push((
+                anchor,
+                SectionEvent::Yaw(frames::paper_yaw_from_ned_deg(it.params[3])),
+            ));
+        }
+        let n = self.points.len() as u8;
+        let _ = self.points.push(point);
+        // Reached on arrival (a fly-through waypoint at its corner); LAND on touchdown.
+        if it.command != cmd::NAV_LAND {
+            let _ = self
+                .events
+                .push((Anchor::Passed(n), SectionEvent::Reached(seq)));
+        }
+        self.last = point.pos;
+        self.k += 1;
+        point.stop.then_some(stop_end)
+    }
+}
+
+/// The path point of a waypoint-like item (the previous point at `last`), and how the section
+/// ends if the point is a stop (a hold time, no autocontinue, a loiter, a takeoff or land).
+fn waypoint_point(
+    it: &Item,
+    seq: u16,
+    c: &Ctx,
+    input: &MissionInput,
+    last: &Vector3<f32>,
+    cruise: Option<f32>,
+) -> (PathPoint, SectionEnd) {
+    let p = c.params;
+    let mut pos = item_position(it, &input.origin, &c.home, last);
+    if it.command == cmd::NAV_TAKEOFF && c.on_ground && pos.z < c.home.z + p.takeoff_alt_m {
+        pos.z = pos.z.max(c.home.z + p.land_alt_tolerance_m * 2.0);
+    }
+    let hold_s = match it.command {
+        cmd::NAV_WAYPOINT | cmd::NAV_LOITER_TIME if it.params[0].is_finite() => {
+            it.params[0].max(0.0)
+        }
+        _ => 0.0,
+    };
+    let (stop, stop_end) = match it.command {
+        cmd::NAV_WAYPOINT => (
+            hold_s > 0.0 || it.autocontinue == 0,
+            if hold_s > 0.0 {
+                SectionEnd::HoldFor((hold_s as f64 * 1e6) as u64, seq + 1)
+            } else {
+                SectionEnd::Continue(seq + 1)
+            },
+        ),
+        cmd::NAV_LOITER_TIME => (
+            true,
+            SectionEnd::HoldFor((hold_s as f64 * 1e6) as u64, seq + 1),
+        ),
+        cmd::NAV_LOITER_UNLIM => (true, SectionEnd::HoldForever),
+        cmd::NAV_LAND => (true, SectionEnd::Land),
+        _ => (true, SectionEnd::Continue(seq + 1)),
+    };
+    let radius =
+        if it.command == cmd::NAV_WAYPOINT && it.params[1].is_finite() && it.params[1] > 0.0 {
+            it.params[1]
+        } else {
+            p.acceptance_radius_m
+        };
+    let speed = cruise.unwrap_or(p.cruise_m_s).min(p.shaper.h_vel);
+    let point = PathPoint {
+        pos,
+        stop,
+        acceptance_radius_m: radius,
+        speed_m_s: speed,
+    };
+    (point, stop_end)
 }

@@ -1,5 +1,5 @@
 //! Flight modes: arming, takeoff, land, hold, offboard, RTL and built-in trajectories, with
-//! the PX4 behaviour MAVLink clients expect (`shared/design/mavlink-wire.md` sections 3 and 6).
+//! the PX4 behaviour MAVLink clients expect (`docs/mavlink-wire.md` sections 3 and 6).
 //! It produces the [`ReferenceSample`](crate::ReferenceSample) the controller tracks.
 //!
 //! Plain data in, plain data out, no I/O, no clock: every call takes `now_us` (integer
@@ -10,7 +10,13 @@
 //! - [`shaper`]: the C² setpoint shaper (jerk-limited, per axis, horizontal limits on the xy
 //!   vector, yaw the shortest way).
 //! - [`params`]: [`FlightParams`], named after the PX4 parameters.
-//! - [`modes`]: [`FlightManager`] and its types.
+//! - [`modes`]: [`FlightManager`], the mode state machine composed of one part per concern,
+//!   each with its own state, `blank()` and `reset()`: `arming` (pre-arm checks,
+//!   auto-disarm), `land` (the land detector), `failsafe` (the watches and their reactions;
+//!   `geofence` is one, the offboard loss is watched by `offboard`), `rtl`, `offboard`,
+//!   `builtin` (built-in trajectories) and [`mission`] (AUTO.MISSION execution); `clock` is the
+//!   link clock the watchdogs share, `events` the event queue, `refusal` why a command failed,
+//!   `mode` the flight mode and landed state the parts share, `finite` the finiteness checks.
 //!
 //! # Behaviour
 //! - **Boot**: disarmed, on the ground, Hold. While disarmed the reference is a hold at the
@@ -23,8 +29,11 @@
 //!   `(0, 0.70, 1.0)` m/s, as the curve demands. When a trajectory ends (or is aborted) the
 //!   reference brakes from the trajectory's last sample.
 //! - **Hold / Posctl**: brake within the limits and hold where the reference stops (shaper
-//!   velocity goal 0). On the ground it stays on the ground. Posctl has no stick input here
-//!   and is exactly Hold.
+//!   velocity goal 0). On the ground it stays on the ground. Posctl flies the sticks
+//!   (MANUAL_CONTROL, [`sticks`]) received within `COM_RC_LOSS_T`: velocity demands along and
+//!   across the nose, climb, yaw rate; centred sticks hold. Sticks seen and then lost for
+//!   `COM_RC_LOSS_T` in the air trip `NAV_RCL_ACT`. Without sticks it is exactly Hold.
+//! - **Orbit** ([`orbit`]): a shaped approach to the circle, then round it (DO_ORBIT).
 //! - **Takeoff** (armed): climb holding xy to home z + `MIS_TAKEOFF_ALT`; when there (5 cm,
 //!   5 cm/s) `TakeoffComplete` and Hold.
 //! - **Land**: xy brakes and holds, z descends at `MPC_LAND_SPEED` until the land detector
@@ -56,15 +65,35 @@
 //!   commanded on the ground; `COM_DISARM_PRFLT` after arming when the vehicle never left the
 //!   ground (not while a takeoff is running). 0 disables either.
 
+mod arming;
+mod builtin;
+mod clock;
+mod events;
+mod failsafe;
+mod finite;
+pub mod follow;
+mod geofence;
+mod land;
 pub mod mission;
+mod mode;
 pub mod modes;
+mod offboard;
+pub mod orbit;
 pub mod params;
+mod refusal;
+mod rtl;
 pub mod shaper;
+pub mod sticks;
 
+pub use follow::FollowTarget;
 pub use mission::{MissionAction, MissionInput, MissionRefusal, MissionRun, MissionState};
 pub use modes::{
     BuiltIn, BuiltInKind, DisarmReason, FlightEvent, FlightManager, FlightMode, FlightOutput,
     LandedState, OffboardSetpoint, Refusal,
 };
-pub use params::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
-pub use shaper::{Goal, Shaper, ShaperError, ShaperLimits};
+pub use orbit::{OrbitRequest, OrbitYaw};
+pub use params::{
+    FenceAction, FlightParams, FollowAltitude, FollowParams, LinkLossAction, OffboardLossAction,
+};
+pub use shaper::{Goal, Shaper, ShaperLimits};
+pub use sticks::StickInput;

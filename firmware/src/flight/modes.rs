@@ -1,234 +1,45 @@
-//! The flight-mode state machine: arming, modes, landed detection, failsafes, auto-disarm.
-//! See the module documentation of [`super`] for the behaviour.
+//! The flight manager: a composition of parts (arming, land detector, failsafes, RTL,
+//! offboard, built-in trajectories, mission run) around the mode state machine and the
+//! shaper that holds the reference. See the module documentation of [`super`] for the
+//! behaviour.
 
+use super::arming::{ArmChecks, Arming};
+use super::builtin::{self, Flying};
+use super::clock::LinkClock;
+use super::events::EventQueue;
+use super::failsafe::{Failsafes, Reaction, Trip};
+use super::finite::{finite3, state_finite};
+use super::follow::{Follow, FollowTarget};
+use super::land::{LandDetector, LandInputs, Touch};
 use super::mission::{self, Ctx, MissionAction, MissionInput, MissionRefusal, MissionRun};
-use super::params::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
+use super::mode::{LEG_POS_TOL, LEG_VEL_TOL};
+use super::offboard::{Offboard, SetpointLimits};
+use super::orbit::Orbit;
+use super::params::FlightParams;
+use super::rtl::Rtl;
 use super::shaper::{Goal, Shaper};
+use super::sticks::{StickInput, Sticks};
 use crate::control::{wrap_pi, VehicleState};
-use crate::mission::fence::{Braking, Fence};
-use crate::mission::RALLY_CAPACITY;
-use crate::trajectory::{Helix, Quintic, ReferenceSample, Trajectory};
+use crate::mission::fence::Fence;
+use crate::trajectory::ReferenceSample;
 use heapless::Vec;
 #[allow(unused_imports)]
 use nalgebra::{ComplexField, RealField, Vector3};
 
-/// Margin added to the predicted stopping distance of the geofence check [m].
-pub const FENCE_MARGIN_M: f32 = 0.3;
-/// Largest offboard acceleration setpoint [m/s^2] (about 5 g).
-pub const MAX_SETPOINT_ACC: f32 = 50.0;
-/// Largest offboard yaw-rate setpoint [rad/s].
-pub const MAX_SETPOINT_YAW_RATE: f32 = 20.0;
-/// Largest peak acceleration of a rest-to-rest trajectory [m/s^2].
-pub const MAX_TRAJECTORY_ACC: f32 = 20.0;
-/// Longest rest-to-rest trajectory [us] (one hour).
-pub const MAX_TRAJECTORY_US: u64 = 3_600_000_000;
-/// A built-in trajectory starts only below this speed (reference and measured) [m/s].
-pub const TRAJECTORY_START_SPEED: f32 = 0.3;
-/// Arming (without force) is refused above this measured speed [m/s].
-pub const ARM_MAX_SPEED: f32 = 1.0;
-/// Tolerances at which a shaper-driven leg (takeoff, RTL climb and return) counts as done.
-const LEG_POS_TOL: f32 = 0.05;
-const LEG_VEL_TOL: f32 = 0.05;
+// The parts' public items, where they were before the split.
+pub use super::arming::ARM_MAX_SPEED;
+pub use super::builtin::{
+    BuiltIn, BuiltInKind, MAX_TRAJECTORY_ACC, MAX_TRAJECTORY_US, TRAJECTORY_RETRY_WINDOW_US,
+    TRAJECTORY_START_SPEED,
+};
+pub use super::events::{DisarmReason, FlightEvent};
+pub use super::geofence::FENCE_MARGIN_M;
+pub use super::mode::{FlightMode, LandedState};
+pub use super::offboard::{OffboardSetpoint, MAX_SETPOINT_ACC, MAX_SETPOINT_YAW_RATE};
+pub use super::refusal::Refusal;
+pub use goto::MIN_GOTO_SPEED;
 
-/// Flight modes (PX4 names in the docs).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FlightMode {
-    /// AUTO.LOITER: brake smoothly and hold the position where the reference stops. Boot mode.
-    Hold,
-    /// AUTO.TAKEOFF: climb to home + `MIS_TAKEOFF_ALT`, then Hold.
-    Takeoff,
-    /// AUTO.LAND: descend at `MPC_LAND_SPEED` where it is, detect the ground, auto-disarm.
-    Land,
-    /// OFFBOARD: follow [`OffboardSetpoint`]s.
-    Offboard,
-    /// AUTO.RTL: climb, return over home, land.
-    Rtl,
-    /// A built-in trajectory (entered only through [`FlightManager::fly_trajectory`]).
-    Trajectory,
-    /// POSCTL: accepted for clients that ask for it; with no stick input it behaves exactly
-    /// as Hold.
-    Posctl,
-    /// AUTO.MISSION: fly the uploaded mission (entered through
-    /// [`FlightManager::start_mission`]).
-    Mission,
-}
-
-/// Like MAVLink's `MAV_LANDED_STATE` in EXTENDED_SYS_STATE.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LandedState {
-    OnGround,
-    Takeoff,
-    InAir,
-    Landing,
-}
-
-/// A built-in trajectory to fly.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum BuiltIn {
-    /// The paper's scenario B curve, [`Helix::scenario_b`], from the current hover position,
-    /// yaw kept.
-    Helix,
-    /// A [`Quintic`] rest-to-rest move from the current hover position to `target` (paper
-    /// frame) in `duration_us`; yaw turns (the shortest way) to `yaw`, or is kept if `None`.
-    RestToRest {
-        target: Vector3<f32>,
-        duration_us: u64,
-        yaw: Option<f32>,
-    },
-}
-
-/// Which built-in trajectory is flown (for progress reports).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BuiltInKind {
-    Helix,
-    RestToRest,
-}
-
-impl BuiltIn {
-    pub fn kind(&self) -> BuiltInKind {
-        match self {
-            BuiltIn::Helix => BuiltInKind::Helix,
-            BuiltIn::RestToRest { .. } => BuiltInKind::RestToRest,
-        }
-    }
-}
-
-/// Why the vehicle disarmed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum DisarmReason {
-    /// A disarm command.
-    Command,
-    /// A forced disarm command (in the air).
-    Forced,
-    /// `COM_DISARM_LAND` after landing.
-    AutoLand,
-    /// `COM_DISARM_PRFLT` after arming without taking off.
-    AutoPreflight,
-}
-
-/// Something the node may report (STATUSTEXT).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FlightEvent {
-    ModeChanged(FlightMode),
-    Armed,
-    Disarmed(DisarmReason),
-    /// Offboard setpoints stopped for `COM_OF_LOSS_T`; the failsafe action follows (its
-    /// `ModeChanged` comes right after).
-    OffboardLost,
-    /// Left the ground (measured height above home + the land band).
-    LiftOff,
-    Landed,
-    TakeoffComplete,
-    TrajectoryComplete,
-    /// The mission's last item was reached (or it handed over to RTL).
-    MissionComplete,
-    /// The reference's stopping point left the geofence; the action follows.
-    FenceBreach(FenceAction),
-    /// No GCS HEARTBEAT for `COM_DL_LOSS_T` while armed; the `NAV_DLL_ACT` action follows.
-    DataLinkLost,
-    /// GCS HEARTBEATs again after a loss.
-    DataLinkRegained,
-    /// The state estimate stopped being usable (position source lost beyond the dead-reckoning
-    /// limit, IMU lost); the vehicle lands.
-    NavigationLost,
-    /// The state estimate is usable again.
-    NavigationRegained,
-}
-
-/// Why a command was refused.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Refusal {
-    /// The command needs the vehicle armed.
-    NotArmed,
-    /// Not allowed in the air (arm, disarm without force).
-    InAir,
-    /// Not allowed on the ground (RTL, built-in trajectories).
-    OnGround,
-    /// The vehicle state has a NaN/Inf.
-    NonFiniteState,
-    /// The vehicle moves too fast (arming, trajectory start).
-    Moving,
-    /// A failsafe is in force; command a mode first.
-    Failsafe,
-    /// Offboard needs a valid setpoint received within `COM_OF_LOSS_T`.
-    NoOffboardSignal,
-    /// A setpoint with a NaN/Inf or beyond `max_distance_m` / `max_speed_m_s` / the
-    /// acceleration and yaw-rate bounds.
-    InvalidSetpoint,
-    /// A setpoint combination that is not supported (nothing, or acceleration only).
-    UnsupportedSetpoint,
-    /// A trajectory that is non-finite, too far, too fast or of zero/absurd duration.
-    InvalidTrajectory,
-    /// Trajectory mode is entered with `fly_trajectory`, not `set_mode`.
-    UseFlyTrajectory,
-    /// Arming is not allowed in this mode (Land, RTL).
-    ModeNotArmable,
-    /// Parameters failed [`FlightParams::validate`].
-    InvalidParams,
-    /// AUTO.MISSION without a mission.
-    NoMission,
-    /// A mission item is too far from home or not finite.
-    MissionInfeasible,
-    /// Mission mode is entered with `start_mission`, not `set_mode`.
-    UseStartMission,
-    /// A setpoint, a mission item or a mission leg outside the geofence.
-    OutsideFence,
-    /// The state estimate is not valid (not aligned, position source lost).
-    NoNavigation,
-}
-
-impl Refusal {
-    /// True when retrying later may succeed (COMMAND_ACK TEMPORARILY_REJECTED rather than
-    /// DENIED).
-    pub fn is_temporary(&self) -> bool {
-        matches!(
-            self,
-            Refusal::NotArmed
-                | Refusal::InAir
-                | Refusal::OnGround
-                | Refusal::Moving
-                | Refusal::Failsafe
-                | Refusal::NoOffboardSignal
-                | Refusal::NonFiniteState
-                | Refusal::NoNavigation
-        )
-    }
-
-    /// Short text for a STATUSTEXT (ASCII, under 50 characters).
-    pub fn text(&self) -> &'static str {
-        match self {
-            Refusal::NotArmed => "Denied: not armed",
-            Refusal::InAir => "Denied: vehicle in the air",
-            Refusal::OnGround => "Denied: vehicle on the ground",
-            Refusal::NonFiniteState => "Denied: vehicle state invalid",
-            Refusal::Moving => "Denied: vehicle moving",
-            Refusal::Failsafe => "Denied: failsafe active",
-            Refusal::NoOffboardSignal => "Denied: no offboard setpoint",
-            Refusal::InvalidSetpoint => "Setpoint rejected: invalid",
-            Refusal::UnsupportedSetpoint => "Setpoint rejected: unsupported",
-            Refusal::InvalidTrajectory => "Denied: invalid trajectory",
-            Refusal::UseFlyTrajectory => "Denied: use a trajectory command",
-            Refusal::ModeNotArmable => "Denied: cannot arm in this mode",
-            Refusal::InvalidParams => "Denied: invalid parameters",
-            Refusal::NoMission => "Denied: no valid mission",
-            Refusal::MissionInfeasible => "Denied: mission item too far or invalid",
-            Refusal::UseStartMission => "Denied: start a mission",
-            Refusal::OutsideFence => "Denied: outside the geofence",
-            Refusal::NoNavigation => "Denied: no valid state estimate",
-        }
-    }
-}
-
-/// One offboard setpoint (paper frame, z up, yaw CCW from North). `None` = ignored field
-/// (type_mask bit set). Which combinations do what: see [`super`].
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct OffboardSetpoint {
-    pub pos: Option<Vector3<f32>>,
-    pub vel: Option<Vector3<f32>>,
-    pub acc: Option<Vector3<f32>>,
-    pub yaw: Option<f32>,
-    pub yaw_rate: Option<f32>,
-}
+mod goto;
 
 /// What [`FlightManager::update`] produces each tick.
 #[derive(Clone, Debug, PartialEq)]
@@ -247,88 +58,32 @@ pub struct FlightOutput {
     pub events: Vec<FlightEvent, 4>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum RtlPhase {
-    Climb,
-    Return,
-    Descend,
-}
-
-/// An offboard setpoint fed to the tracker as is.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Direct {
-    pos: Vector3<f32>,
-    vel: Vector3<f32>,
-    acc: Vector3<f32>,
-    /// `(yaw, yaw_rate)` if the setpoint carries a yaw.
-    yaw: Option<(f32, f32)>,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Flying {
-    traj: Trajectory,
-    kind: BuiltInKind,
-    /// The request it was started by (a retry of the same request does not restart it).
-    request: BuiltIn,
-    start_us: u64,
-}
-
-/// A request equal to the trajectory started less than this ago [us] is a client's retry
-/// (MAVSDK resends a command 3 times 0.5 s apart with the same confirmation number after a
-/// lost ACK): accepted again, not restarted.
-pub const TRAJECTORY_RETRY_WINDOW_US: u64 = 3_000_000;
-
 /// The flight-mode manager. Plain data in, plain data out; the caller owns the clock.
 #[derive(Clone, Debug)]
 pub struct FlightManager {
     params: FlightParams,
+    /// Its state is the reference; every mode drives it.
     shaper: Shaper,
     reference: ReferenceSample,
     mode: FlightMode,
-    rtl_phase: RtlPhase,
-    rtl_alt: f32,
-    rtl_target: Vector3<f32>,
-    flying: Option<Flying>,
-    direct: Option<Direct>,
-    armed: bool,
-    failsafe: bool,
-    on_ground: bool,
-    /// Left the ground since arming.
-    flown: bool,
-    armed_at_us: u64,
-    /// When the ground was reached (or Land was commanded on the ground), for COM_DISARM_LAND.
-    landed_at_us: Option<u64>,
-    /// Since when the land detector's conditions hold.
-    ground_since_us: Option<u64>,
     home: Vector3<f32>,
     home_yaw: f32,
-    /// The last valid setpoint with its receive time on the flight clock and on the link clock.
-    last_setpoint: Option<(OffboardSetpoint, u64, Option<u64>)>,
-    /// The links' own clock [us], if the caller keeps one apart from the flight clock (SITL
-    /// faster than real time: the wall clock). See [`FlightManager::set_link_clock`].
-    link_now_us: Option<u64>,
-    rejected: u32,
-    pending: Vec<FlightEvent, 16>,
+    arming: Arming,
+    land: LandDetector,
+    failsafes: Failsafes,
+    rtl: Rtl,
+    offboard: Offboard,
+    /// The built-in trajectory being flown (in Trajectory mode).
+    flying: Option<Flying>,
+    /// The orbit being flown (in Orbit mode).
+    orbit: Option<Orbit>,
+    /// The stick input POSCTL flies on, and its loss watch.
+    sticks: Sticks,
+    /// The follow-me target and station.
+    follow: Follow,
     mission: MissionRun,
-    /// The geofence in force (zones from the fence plan, limits from the parameters).
-    fence: Fence,
-    /// A predicted breach was acted on; cleared when the prediction is inside again.
-    fence_latched: bool,
-    /// Rally points (local frame): RTL goes to the nearest of home and these.
-    rally: Vec<Vector3<f32>, RALLY_CAPACITY>,
-    /// The last GCS HEARTBEAT on the flight clock and on the link clock.
-    last_gcs: Option<(u64, Option<u64>)>,
-    link_lost: bool,
-    /// Whether the state estimate is usable (always, when the vehicle flies on the truth).
-    nav_ok: bool,
-}
-
-fn finite3(v: &Vector3<f32>) -> bool {
-    v.iter().all(|c| c.is_finite())
-}
-
-fn state_finite(s: &VehicleState) -> bool {
-    finite3(&s.pos) && finite3(&s.vel) && finite3(&s.eta) && finite3(&s.eta_dot)
+    link_clock: LinkClock,
+    events: EventQueue,
 }
 
 impl FlightManager {
@@ -353,31 +108,20 @@ impl FlightManager {
             shaper: Shaper::blank(params.shaper, params.dt_s),
             reference: ReferenceSample::hold(home, 0.0),
             mode: FlightMode::Hold,
-            rtl_phase: RtlPhase::Climb,
-            rtl_alt: 0.0,
-            rtl_target: home,
-            flying: None,
-            direct: None,
-            armed: false,
-            failsafe: false,
-            on_ground: true,
-            flown: false,
-            armed_at_us: 0,
-            landed_at_us: None,
-            ground_since_us: None,
             home,
             home_yaw: 0.0,
-            last_setpoint: None,
-            link_now_us: None,
-            rejected: 0,
-            pending: Vec::new(),
+            arming: Arming::blank(),
+            land: LandDetector::blank(),
+            failsafes: Failsafes::blank(),
+            rtl: Rtl::blank(),
+            offboard: Offboard::blank(),
+            flying: None,
+            orbit: None,
+            sticks: Sticks::blank(),
+            follow: Follow::blank(),
             mission: MissionRun::default(),
-            fence: Fence::empty(),
-            fence_latched: false,
-            rally: Vec::new(),
-            last_gcs: None,
-            link_lost: false,
-            nav_ok: true,
+            link_clock: LinkClock::blank(),
+            events: EventQueue::blank(),
         }
     }
 
@@ -398,70 +142,50 @@ impl FlightManager {
         let reference = ReferenceSample::hold(home, wrap_pi(home_yaw));
         let shaper = Shaper::new(params.shaper, params.dt_s, &reference)
             .map_err(|_| Refusal::InvalidParams)?;
-        // Field by field, the big ones cleared in place (`*self = ..` would build the whole
+        // Field by field, the big parts reset in place (`*self = ..` would build the whole
         // value on the stack first: 7 KB). Every field is named: one added must be set here.
         let FlightManager {
             params: m_params,
             shaper: m_shaper,
             reference: m_reference,
             mode,
-            rtl_phase,
-            rtl_alt,
-            rtl_target,
-            flying,
-            direct,
-            armed,
-            failsafe,
-            on_ground,
-            flown,
-            armed_at_us,
-            landed_at_us,
-            ground_since_us,
             home: m_home,
             home_yaw: m_home_yaw,
-            last_setpoint,
-            link_now_us,
-            rejected,
-            pending,
+            arming,
+            land,
+            failsafes,
+            rtl,
+            offboard,
+            flying,
+            orbit,
+            sticks,
+            follow,
             mission,
-            fence,
-            fence_latched,
-            rally,
-            last_gcs,
-            link_lost,
-            nav_ok,
+            link_clock,
+            events,
         } = self;
         *m_params = params;
         *m_shaper = shaper;
         *m_reference = reference;
         *mode = FlightMode::Hold;
-        *rtl_phase = RtlPhase::Climb;
-        *rtl_alt = home.z;
-        *rtl_target = home;
-        *flying = None;
-        *direct = None;
-        *armed = false;
-        *failsafe = false;
-        *on_ground = true;
-        *flown = false;
-        *armed_at_us = 0;
-        *landed_at_us = None;
-        *ground_since_us = None;
         *m_home = home;
         *m_home_yaw = wrap_pi(home_yaw);
-        *last_setpoint = None;
-        *link_now_us = None;
-        *rejected = 0;
-        pending.clear();
+        arming.reset();
+        land.reset();
+        failsafes.reset();
+        rtl.reset(home);
+        offboard.reset();
+        *flying = None;
+        *orbit = None;
+        sticks.reset();
+        follow.reset();
         mission.reset();
-        fence.clear();
-        *fence_latched = false;
-        rally.clear();
-        *last_gcs = None;
-        *link_lost = false;
-        *nav_ok = true;
+        link_clock.reset();
+        events.reset();
         Ok(())
     }
+
+    // ----- settings and state ---------------------------------------------------------------
 
     pub fn params(&self) -> &FlightParams {
         &self.params
@@ -486,52 +210,41 @@ impl FlightManager {
 
     /// Replaces the geofence zones (the limits come from the parameters and home).
     pub fn set_fence(&mut self, fence: Fence) {
-        self.fence = fence;
-        self.fence_latched = false;
+        self.failsafes.geofence.set_fence(fence);
         self.refresh_fence_limits();
     }
 
     pub fn fence(&self) -> &Fence {
-        &self.fence
+        self.failsafes.geofence.fence()
+    }
+
+    fn refresh_fence_limits(&mut self) {
+        self.failsafes
+            .geofence
+            .refresh_limits(self.home, &self.params);
     }
 
     /// Replaces the rally points (local frame; non-finite ones are skipped).
     pub fn set_rally_points(&mut self, points: &[Vector3<f32>]) {
-        self.rally.clear();
-        for p in points.iter().filter(|p| finite3(p)) {
-            let _ = self.rally.push(*p);
-        }
+        self.rtl.set_rally_points(points);
     }
 
     pub fn rally_points(&self) -> &[Vector3<f32>] {
-        &self.rally
-    }
-
-    fn refresh_fence_limits(&mut self) {
-        let p = &self.params;
-        let _ = self
-            .fence
-            .set_limits(self.home, p.fence_max_hor_m, p.fence_max_ver_m);
-    }
-
-    /// How the reference brakes in Hold (the shaper's limits), for the fence prediction.
-    fn braking(&self) -> Braking {
-        let l = &self.params.shaper;
-        Braking {
-            h_acc: l.h_acc,
-            v_acc: l.v_acc,
-            jerk: l.h_jerk.min(l.v_jerk),
-            margin_m: FENCE_MARGIN_M,
-        }
+        self.rtl.rally_points()
     }
 
     /// A HEARTBEAT from a ground station (MAV_TYPE_GCS) arrived.
     pub fn gcs_heartbeat(&mut self, now_us: u64) {
-        self.last_gcs = Some((now_us, self.link_now_us));
-        if self.link_lost {
-            self.link_lost = false;
-            self.push(FlightEvent::DataLinkRegained);
+        if self.failsafes.link.heartbeat(self.link_clock.stamp(now_us)) {
+            self.events.push(FlightEvent::DataLinkRegained);
         }
+    }
+
+    /// Sets the link clock [us, monotonic]: the clock the clients' setpoint streams run on, when
+    /// it differs from the flight clock (SITL at `--speed N`: the wall clock). Without it the
+    /// offboard watchdog uses the flight clock alone, as on the vehicle.
+    pub fn set_link_clock(&mut self, link_now_us: u64) {
+        self.link_clock.set(link_now_us);
     }
 
     pub fn mode(&self) -> FlightMode {
@@ -539,11 +252,11 @@ impl FlightManager {
     }
 
     pub fn armed(&self) -> bool {
-        self.armed
+        self.arming.armed()
     }
 
     pub fn failsafe(&self) -> bool {
-        self.failsafe
+        self.failsafes.active
     }
 
     pub fn home(&self) -> Vector3<f32> {
@@ -561,7 +274,7 @@ impl FlightManager {
 
     /// Number of offboard setpoints rejected so far (saturating).
     pub fn rejected_setpoints(&self) -> u32 {
-        self.rejected
+        self.offboard.rejected()
     }
 
     /// Sets home (refused if not finite). Arming also sets home to the position at arming,
@@ -576,8 +289,8 @@ impl FlightManager {
     }
 
     pub fn landed_state(&self) -> LandedState {
-        if self.on_ground {
-            if self.armed && self.mode == FlightMode::Takeoff {
+        if self.land.on_ground() {
+            if self.armed() && self.mode == FlightMode::Takeoff {
                 LandedState::Takeoff
             } else {
                 LandedState::OnGround
@@ -586,68 +299,143 @@ impl FlightManager {
             match self.mode {
                 FlightMode::Takeoff => LandedState::Takeoff,
                 FlightMode::Land => LandedState::Landing,
-                FlightMode::Rtl if self.rtl_phase == RtlPhase::Descend => LandedState::Landing,
+                FlightMode::Rtl if self.rtl.descending() => LandedState::Landing,
                 FlightMode::Mission if self.mission.landing() => LandedState::Landing,
                 _ => LandedState::InAir,
             }
         }
     }
 
-    fn push(&mut self, e: FlightEvent) {
-        if self.pending.is_full() {
-            self.pending.remove(0);
+    /// Descending to land on purpose (Land, RTL's last leg, a mission's LAND).
+    fn descending(&self) -> bool {
+        self.mode == FlightMode::Land
+            || (self.mode == FlightMode::Rtl && self.rtl.descending())
+            || (self.mode == FlightMode::Mission && self.mission.landing())
+    }
+
+    /// Where RTL returns to (home or the nearest rally point).
+    pub fn rtl_target(&self) -> Vector3<f32> {
+        self.rtl.target()
+    }
+
+    /// The estimator's verdict, every tick: whether its estimate can be flown on. Losing it in
+    /// the air lands (PX4's navigation failsafe with no position: descend); arming waits for it.
+    pub fn set_navigation(&mut self, now_us: u64, ok: bool) {
+        if !self.failsafes.set_nav(ok) {
+            return;
         }
-        let _ = self.pending.push(e);
+        if ok {
+            self.events.push(FlightEvent::NavigationRegained);
+            return;
+        }
+        let in_air = self.armed() && !self.land.on_ground() && self.mode != FlightMode::Land;
+        let trip = Trip {
+            event: FlightEvent::NavigationLost,
+            reaction: in_air.then_some(Reaction::Land),
+        };
+        self.trip(now_us, trip);
+    }
+
+    /// The vehicle flies on an estimator that is not valid yet: arming waits for
+    /// [`FlightManager::set_navigation`] to report it valid (no event: nothing was lost).
+    pub fn require_navigation(&mut self) {
+        let _ = self.failsafes.set_nav(false);
+    }
+
+    /// Whether the state estimate is usable ([`FlightManager::set_navigation`]).
+    pub fn navigation_ok(&self) -> bool {
+        self.failsafes.nav_ok()
+    }
+
+    // ----- mode switching -------------------------------------------------------------------
+
+    /// A follow-me target fix (FOLLOW_TARGET, paper frame); refused if not finite, beyond
+    /// `max_distance_m` from home or faster than `max_speed_m_s`.
+    pub fn follow_target(&mut self, now_us: u64, t: FollowTarget) -> Result<(), Refusal> {
+        let ok = t.pos.iter().chain(t.vel.iter()).all(|c| c.is_finite());
+        let far = (t.pos - self.home).norm() > self.params.max_distance_m;
+        if !ok || far || t.vel.norm() > self.params.max_speed_m_s {
+            return Err(Refusal::InvalidSetpoint);
+        }
+        self.follow
+            .receive(t, self.link_clock.stamp(now_us), now_us);
+        Ok(())
+    }
+
+    /// AUTO.FOLLOW_TARGET: armed and in the air; holds until a target comes.
+    fn start_follow(&mut self) -> Result<(), Refusal> {
+        if !self.armed() {
+            return Err(Refusal::NotArmed);
+        }
+        if self.land.on_ground() {
+            return Err(Refusal::OnGround);
+        }
+        self.enter(FlightMode::FollowMe);
+        self.failsafes.active = false;
+        self.cap_speed(self.params.follow.max_vel_m_s);
+        Ok(())
+    }
+
+    /// A stick input (MANUAL_CONTROL, normalised); refused unless [`StickInput::is_valid`].
+    /// Flown in POSCTL; elsewhere it only keeps the loss watch fed.
+    pub fn manual_control(&mut self, now_us: u64, input: StickInput) -> Result<(), Refusal> {
+        if !input.is_valid() {
+            return Err(Refusal::InvalidSetpoint);
+        }
+        let _ = self.sticks.receive(input, self.link_clock.stamp(now_us));
+        Ok(())
     }
 
     /// Switches the recorded mode (event on change) and restarts the shaper from the last
     /// reference: every mode starts bumpless.
     fn enter(&mut self, mode: FlightMode) {
         if mode != self.mode {
-            self.push(FlightEvent::ModeChanged(mode));
+            self.events.push(FlightEvent::ModeChanged(mode));
             if self.mode == FlightMode::Mission {
                 self.mission.pause();
             }
         }
         self.mode = mode;
         self.flying = None;
-        self.direct = None;
+        self.orbit = None;
+        self.offboard.stop_direct();
         let _ = self.shaper.reset(&self.reference);
+        // A go-to's speed cap lasts until the next mode change.
+        if self.shaper.limits() != &self.params.shaper {
+            let _ = self.shaper.set_limits(self.params.shaper);
+        }
     }
 
-    /// A valid setpoint arrived within `COM_OF_LOSS_T`. With a link clock the setpoint counts
-    /// as fresh while it is fresh on either clock: a client streaming on the wall clock into a
-    /// simulation running N times faster than real time must not trip the failsafe (PX4 had
-    /// that bug), and a client pacing itself on the vehicle's clock must not either.
-    fn offboard_fresh(&self, now_us: u64) -> bool {
-        let limit = self.params.offboard_loss_timeout_us;
-        self.last_setpoint
-            .is_some_and(|(_, t, link_t)| self.fresh_on_either_clock(now_us, t, link_t, limit))
-    }
-
-    /// Whether something received at `t_us` on the flight clock (and `link_t_us` on the link
-    /// clock) is at most `limit_us` old on either clock: the rule of the offboard and the GCS
-    /// link watchdogs.
-    fn fresh_on_either_clock(
-        &self,
-        now_us: u64,
-        t_us: u64,
-        link_t_us: Option<u64>,
-        limit_us: u64,
-    ) -> bool {
-        let on_flight_clock = now_us.saturating_sub(t_us) <= limit_us;
-        let on_link_clock = match (self.link_now_us, link_t_us) {
-            (Some(now), Some(t)) => now.saturating_sub(t) <= limit_us,
-            _ => false,
+    /// A failsafe tripped: report it, then react (and set the failsafe flag).
+    fn trip(&mut self, now_us: u64, trip: Trip) {
+        self.events.push(trip.event);
+        let Some(reaction) = trip.reaction else {
+            return;
         };
-        on_flight_clock || on_link_clock
-    }
-
-    /// Sets the link clock [us, monotonic]: the clock the clients' setpoint streams run on, when
-    /// it differs from the flight clock (SITL at `--speed N`: the wall clock). Without it the
-    /// offboard watchdog uses the flight clock alone, as on the vehicle.
-    pub fn set_link_clock(&mut self, link_now_us: u64) {
-        self.link_now_us = Some(link_now_us);
+        match reaction {
+            Reaction::Hold => {
+                if self.mode != FlightMode::Hold {
+                    self.enter(FlightMode::Hold);
+                }
+            }
+            Reaction::HoldUnlessLanding => {
+                if !matches!(self.mode, FlightMode::Hold | FlightMode::Land) {
+                    self.enter(FlightMode::Hold);
+                }
+            }
+            Reaction::Return => {
+                if self.mode != FlightMode::Rtl && self.rtl().is_err() {
+                    self.enter(FlightMode::Hold);
+                }
+            }
+            Reaction::Land => {
+                if self.mode != FlightMode::Land {
+                    self.enter(FlightMode::Land);
+                    self.start_descent(now_us);
+                }
+            }
+        }
+        self.failsafes.active = true;
     }
 
     // ----- commands -------------------------------------------------------------------------
@@ -657,51 +445,36 @@ impl FlightManager {
     /// With `force` only finiteness is checked. Arming when armed is Ok and changes nothing.
     /// Sets home to the position (and yaw) at arming.
     pub fn arm(&mut self, now_us: u64, state: &VehicleState, force: bool) -> Result<(), Refusal> {
-        if self.armed {
+        if self.armed() {
             return Ok(());
         }
-        if !state_finite(state) {
-            return Err(Refusal::NonFiniteState);
-        }
-        if !force {
-            if !self.on_ground {
-                return Err(Refusal::InAir);
-            }
-            if self.failsafe {
-                return Err(Refusal::Failsafe);
-            }
-            if !self.nav_ok {
-                return Err(Refusal::NoNavigation);
-            }
-            if matches!(self.mode, FlightMode::Land | FlightMode::Rtl) {
-                return Err(Refusal::ModeNotArmable);
-            }
-            let speed = state.vel.norm();
-            if speed.is_nan() || speed >= ARM_MAX_SPEED {
-                return Err(Refusal::Moving);
-            }
-        }
+        let checks = ArmChecks {
+            on_ground: self.land.on_ground(),
+            failsafe: self.failsafes.active,
+            nav_ok: self.failsafes.nav_ok(),
+            mode: self.mode,
+        };
+        Arming::check(state, force, &checks)?;
         self.home = state.pos;
         self.home_yaw = wrap_pi(state.eta.z);
         self.refresh_fence_limits();
         self.reference = ReferenceSample::hold(state.pos, self.home_yaw);
         let _ = self.shaper.reset(&self.reference);
-        self.armed = true;
-        self.on_ground = true;
-        self.flown = false;
-        self.armed_at_us = now_us;
-        self.landed_at_us = None;
-        self.ground_since_us = None;
-        self.push(FlightEvent::Armed);
+        self.arming.arm(now_us);
+        self.land.armed();
+        self.events.push(FlightEvent::Armed);
         match self.mode {
             FlightMode::Offboard => {
-                if let Some((sp, _, _)) = self.last_setpoint {
-                    self.apply_offboard(&sp);
+                if let Some(sp) = self.offboard.last_setpoint() {
+                    self.offboard.apply(&sp, &mut self.shaper);
                 }
             }
-            FlightMode::Land | FlightMode::Rtl | FlightMode::Takeoff | FlightMode::Trajectory => {
-                self.enter(FlightMode::Hold)
-            }
+            FlightMode::Land
+            | FlightMode::Rtl
+            | FlightMode::Takeoff
+            | FlightMode::Trajectory
+            | FlightMode::Orbit
+            | FlightMode::FollowMe => self.enter(FlightMode::Hold),
             // Armed in AUTO.MISSION: the mission starts (with a takeoff), as in PX4.
             FlightMode::Mission => self.mission.start(true),
             FlightMode::Hold | FlightMode::Posctl => {}
@@ -711,13 +484,13 @@ impl FlightManager {
 
     /// Disarms. Refused in the air unless `force`. Disarming when disarmed is Ok.
     pub fn disarm(&mut self, _now_us: u64, force: bool) -> Result<(), Refusal> {
-        if !self.armed {
+        if !self.armed() {
             return Ok(());
         }
-        if !self.on_ground && !force {
+        if !self.land.on_ground() && !force {
             return Err(Refusal::InAir);
         }
-        let reason = if self.on_ground {
+        let reason = if self.land.on_ground() {
             DisarmReason::Command
         } else {
             DisarmReason::Forced
@@ -727,11 +500,9 @@ impl FlightManager {
     }
 
     fn do_disarm(&mut self, reason: DisarmReason) {
-        self.armed = false;
-        self.on_ground = true;
-        self.landed_at_us = None;
-        self.ground_since_us = None;
-        self.push(FlightEvent::Disarmed(reason));
+        self.arming.disarm();
+        self.land.disarmed();
+        self.events.push(FlightEvent::Disarmed(reason));
         self.mission.landed();
         if matches!(
             self.mode,
@@ -740,6 +511,8 @@ impl FlightManager {
                 | FlightMode::Rtl
                 | FlightMode::Trajectory
                 | FlightMode::Mission
+                | FlightMode::Orbit
+                | FlightMode::FollowMe
         ) {
             self.enter(FlightMode::Hold);
         }
@@ -749,29 +522,31 @@ impl FlightManager {
     /// nothing. Clears the failsafe flag when accepted.
     pub fn set_mode(&mut self, now_us: u64, mode: FlightMode) -> Result<(), Refusal> {
         if mode == self.mode {
-            self.failsafe = false;
+            self.failsafes.active = false;
             return Ok(());
         }
         match mode {
             FlightMode::Hold | FlightMode::Posctl => {
                 self.enter(mode);
-                self.failsafe = false;
+                self.failsafes.active = false;
                 Ok(())
             }
             FlightMode::Takeoff => self.takeoff(now_us),
             FlightMode::Land => self.land(now_us),
             FlightMode::Rtl => self.rtl(),
             FlightMode::Trajectory => Err(Refusal::UseFlyTrajectory),
+            FlightMode::Orbit => Err(Refusal::UseOrbitCommand),
+            FlightMode::FollowMe => self.start_follow(),
             FlightMode::Mission => Err(Refusal::UseStartMission),
             FlightMode::Offboard => {
-                if !self.offboard_fresh(now_us) {
+                if !self.offboard.fresh(now_us, &self.link_clock, &self.params) {
                     return Err(Refusal::NoOffboardSignal);
                 }
                 self.enter(FlightMode::Offboard);
-                self.failsafe = false;
-                if let Some((sp, _, _)) = self.last_setpoint {
-                    if self.armed {
-                        self.apply_offboard(&sp);
+                self.failsafes.active = false;
+                if let Some(sp) = self.offboard.last_setpoint() {
+                    if self.armed() {
+                        self.offboard.apply(&sp, &mut self.shaper);
                     }
                 }
                 Ok(())
@@ -782,15 +557,15 @@ impl FlightManager {
     /// Takeoff: climb (holding xy) to home z + `MIS_TAKEOFF_ALT`, then Hold. Armed required.
     pub fn takeoff(&mut self, now_us: u64) -> Result<(), Refusal> {
         let _ = now_us;
-        if !self.armed {
+        if !self.armed() {
             return Err(Refusal::NotArmed);
         }
         if self.mode == FlightMode::Takeoff {
-            self.failsafe = false;
+            self.failsafes.active = false;
             return Ok(());
         }
         self.enter(FlightMode::Takeoff);
-        self.failsafe = false;
+        self.failsafes.active = false;
         let z = self.home.z + self.params.takeoff_alt_m;
         let _ = self
             .shaper
@@ -804,14 +579,14 @@ impl FlightManager {
             self.enter(FlightMode::Land);
             self.start_descent(now_us);
         }
-        self.failsafe = false;
+        self.failsafes.active = false;
         Ok(())
     }
 
     fn start_descent(&mut self, now_us: u64) {
-        let vz = if self.on_ground {
-            if self.armed && self.landed_at_us.is_none() {
-                self.landed_at_us = Some(now_us);
+        let vz = if self.land.on_ground() {
+            if self.armed() {
+                self.land.land_commanded(now_us);
             }
             0.0
         } else {
@@ -823,41 +598,22 @@ impl FlightManager {
     }
 
     fn rtl(&mut self) -> Result<(), Refusal> {
-        if !self.armed {
+        if !self.armed() {
             return Err(Refusal::NotArmed);
         }
-        if self.on_ground {
+        if self.land.on_ground() {
             return Err(Refusal::OnGround);
         }
         self.enter(FlightMode::Rtl);
-        self.failsafe = false;
-        self.rtl_phase = RtlPhase::Climb;
-        self.rtl_alt = self
-            .reference
-            .pos
-            .z
-            .max(self.home.z + self.params.rtl_return_alt_m);
-        let _ = self.shaper.set_goals(
-            Goal::Velocity(0.0),
-            Goal::Velocity(0.0),
-            Goal::Position(self.rtl_alt),
+        self.failsafes.active = false;
+        let return_alt_m = self.params.rtl_return_alt_m;
+        self.rtl.start(
+            &mut self.shaper,
+            self.reference.pos,
+            self.home,
+            return_alt_m,
         );
-        // Return to the nearest of home and the rally points (horizontally).
-        let here = self.reference.pos;
-        let d = |p: &Vector3<f32>| (p.xy() - here.xy()).norm();
-        let mut target = self.home;
-        for r in self.rally.iter() {
-            if d(r) < d(&target) {
-                target = *r;
-            }
-        }
-        self.rtl_target = target;
         Ok(())
-    }
-
-    /// Where RTL returns to (home or the nearest rally point).
-    pub fn rtl_target(&self) -> Vector3<f32> {
-        self.rtl_target
     }
 
     /// Flies a built-in trajectory from the current hover (reference position and yaw). In the
@@ -870,71 +626,27 @@ impl FlightManager {
         state: &VehicleState,
         kind: BuiltIn,
     ) -> Result<(), Refusal> {
-        if !self.armed {
+        if !self.armed() {
             return Err(Refusal::NotArmed);
         }
-        if let Some(f) = &self.flying {
-            let retry = self.mode == FlightMode::Trajectory
-                && f.request == kind
-                && now_us.saturating_sub(f.start_us) < TRAJECTORY_RETRY_WINDOW_US;
-            if retry {
-                return Ok(());
-            }
+        let retry = self.mode == FlightMode::Trajectory
+            && self.flying.is_some_and(|f| f.is_retry(kind, now_us));
+        if retry {
+            return Ok(());
         }
         if !state_finite(state) {
             return Err(Refusal::NonFiniteState);
         }
-        if self.on_ground {
+        if self.land.on_ground() {
             return Err(Refusal::OnGround);
         }
-        if !(state.vel.norm() < TRAJECTORY_START_SPEED
-            && self.reference.vel.norm() < TRAJECTORY_START_SPEED)
-        {
+        if !builtin::at_rest(state, &self.reference) {
             return Err(Refusal::Moving);
         }
-        let origin = self.reference.pos;
-        let yaw = self.reference.yaw;
-        let traj = match kind {
-            BuiltIn::Helix => {
-                let mut h = Helix::scenario_b(origin);
-                h.yaw = yaw;
-                Trajectory::Helix(h)
-            }
-            BuiltIn::RestToRest {
-                target,
-                duration_us,
-                yaw: yaw_end,
-            } => {
-                let d = (target - origin).norm();
-                let t = duration_us as f32 * 1e-6;
-                let ok = finite3(&target)
-                    && yaw_end.is_none_or(|y| y.is_finite())
-                    && duration_us > 0
-                    && duration_us <= MAX_TRAJECTORY_US
-                    && d.is_finite()
-                    && 1.875 * d <= self.params.max_speed_m_s * t
-                    && 5.7735 * d <= MAX_TRAJECTORY_ACC * t * t;
-                if !ok {
-                    return Err(Refusal::InvalidTrajectory);
-                }
-                let mut q = Quintic::new(origin, target, duration_us, yaw);
-                q.yaw_end = yaw + wrap_pi(yaw_end.unwrap_or(yaw) - yaw);
-                Trajectory::Quintic(q)
-            }
-        };
-        let end = traj.sample(traj.duration_us()).pos;
-        let dist = (end - self.home).norm();
-        if dist.is_nan() || dist > self.params.max_distance_m {
-            return Err(Refusal::InvalidTrajectory);
-        }
+        let flying = Flying::start(kind, &self.reference, self.home, &self.params, now_us)?;
         self.enter(FlightMode::Trajectory);
-        self.failsafe = false;
-        self.flying = Some(Flying {
-            traj,
-            kind: kind.kind(),
-            request: kind,
-            start_us: now_us,
-        });
+        self.failsafes.active = false;
+        self.flying = Some(flying);
         Ok(())
     }
 
@@ -944,82 +656,18 @@ impl FlightManager {
     /// is counted and is not proof of life. An accepted one is stored (proof of life for
     /// entering Offboard) and, in Offboard while armed, applied at once.
     pub fn offboard_setpoint(&mut self, now_us: u64, sp: OffboardSetpoint) -> Result<(), Refusal> {
-        if let Err(e) = self.check_setpoint(&sp) {
-            self.rejected = self.rejected.saturating_add(1);
-            if e == Refusal::OutsideFence {
-                // The client now wants to go outside: the setpoint it sent before must not be
-                // taken as proof of life (entering OFFBOARD needs a new valid one; in OFFBOARD
-                // the loss failsafe follows).
-                self.last_setpoint = None;
-            }
-            return Err(e);
-        }
-        self.last_setpoint = Some((sp, now_us, self.link_now_us));
-        if self.mode == FlightMode::Offboard && self.armed {
-            self.apply_offboard(&sp);
+        let limits = SetpointLimits {
+            params: &self.params,
+            home: self.home,
+            fence: self.failsafes.geofence.fence(),
+        };
+        self.offboard
+            .receive(sp, self.link_clock.stamp(now_us), &limits)?;
+        if self.mode == FlightMode::Offboard && self.armed() {
+            self.offboard.apply(&sp, &mut self.shaper);
         }
         Ok(())
     }
-
-    fn check_setpoint(&self, sp: &OffboardSetpoint) -> Result<(), Refusal> {
-        let p = &self.params;
-        let pos_ok = sp
-            .pos
-            .is_none_or(|v| finite3(&v) && (v - self.home).norm() <= p.max_distance_m);
-        let vel_ok = sp
-            .vel
-            .is_none_or(|v| finite3(&v) && v.norm() <= p.max_speed_m_s);
-        let acc_ok = sp
-            .acc
-            .is_none_or(|v| finite3(&v) && v.norm() <= MAX_SETPOINT_ACC);
-        let yaw_ok = sp.yaw.is_none_or(|y| y.is_finite());
-        let rate_ok = sp
-            .yaw_rate
-            .is_none_or(|r| r.is_finite() && r.abs() <= MAX_SETPOINT_YAW_RATE);
-        if !(pos_ok && vel_ok && acc_ok && yaw_ok && rate_ok) {
-            return Err(Refusal::InvalidSetpoint);
-        }
-        if sp.pos.is_some_and(|v| !self.fence.contains(&v)) {
-            return Err(Refusal::OutsideFence);
-        }
-        let any_motion = sp.pos.is_some() || sp.vel.is_some();
-        let any_yaw = sp.yaw.is_some() || sp.yaw_rate.is_some();
-        if !any_motion && (sp.acc.is_some() || !any_yaw) {
-            return Err(Refusal::UnsupportedSetpoint);
-        }
-        Ok(())
-    }
-
-    /// Points the reference at a (validated) setpoint. The shaper state is the current
-    /// reference, so the change is bumpless unless the setpoint is fed directly.
-    fn apply_offboard(&mut self, sp: &OffboardSetpoint) {
-        let z = Vector3::zeros();
-        self.direct = match (sp.pos, sp.vel) {
-            (Some(pos), Some(vel)) => Some(Direct {
-                pos,
-                vel,
-                acc: sp.acc.unwrap_or(z),
-                yaw: sp.yaw.map(|y| (y, sp.yaw_rate.unwrap_or(0.0))),
-            }),
-            _ => None,
-        };
-        let _ = match (sp.pos, sp.vel) {
-            (Some(_), Some(_)) => Ok(()),
-            (Some(p), None) => self.shaper.set_position_target(p),
-            (None, Some(v)) => self.shaper.set_velocity_target(v),
-            (None, None) => self.shaper.set_velocity_target(z),
-        };
-        let direct_yaw = self.direct.is_some_and(|d| d.yaw.is_some());
-        if !direct_yaw {
-            let _ = match (sp.yaw, sp.yaw_rate) {
-                (Some(y), _) => self.shaper.set_yaw_target(y),
-                (None, Some(r)) => self.shaper.set_yaw_rate_target(r),
-                (None, None) => self.shaper.set_yaw_rate_target(0.0),
-            };
-        }
-    }
-
-    // ----- the tick -------------------------------------------------------------------------
 
     // ----- missions -------------------------------------------------------------------------
 
@@ -1041,18 +689,18 @@ impl FlightManager {
         // does (the mode is about to be set anyway).
         self.mission
             .sync_plan(input.opaque_id, input.items.len() as u16);
-        mission::feasible(input, &self.home, &self.params, &self.fence).map_err(|e| match e {
+        mission::feasible(input, &self.home, &self.params, self.fence()).map_err(|e| match e {
             MissionRefusal::NoMission => Refusal::NoMission,
             MissionRefusal::Infeasible => Refusal::MissionInfeasible,
             MissionRefusal::OutsideFence => Refusal::OutsideFence,
         })?;
         if self.mode == FlightMode::Mission {
-            self.failsafe = false;
+            self.failsafes.active = false;
             return Ok(());
         }
         self.enter(FlightMode::Mission);
-        self.failsafe = false;
-        self.mission.start(self.armed);
+        self.failsafes.active = false;
+        self.mission.start(self.armed());
         Ok(())
     }
 
@@ -1069,11 +717,13 @@ impl FlightManager {
     /// DO_SET_MISSION_CURRENT: the next item to fly (re-planned at once when flying).
     pub fn set_mission_current(&mut self, seq: u16, reset_jumps: bool) -> bool {
         let ok = self.mission.jump_to(seq, reset_jumps);
-        if ok && self.mode == FlightMode::Mission && self.armed {
+        if ok && self.mode == FlightMode::Mission && self.armed() {
             let _ = self.shaper.reset(&self.reference);
         }
         ok
     }
+
+    // ----- the tick -------------------------------------------------------------------------
 
     /// Advances everything by one controller tick, with no mission in force.
     pub fn update(&mut self, now_us: u64, state: &VehicleState) -> FlightOutput {
@@ -1097,304 +747,187 @@ impl FlightManager {
         }
         let finite = state_finite(state);
         // Offboard loss (armed or not: PX4 leaves Offboard either way).
-        if self.mode == FlightMode::Offboard && !self.offboard_fresh(now_us) {
-            self.push(FlightEvent::OffboardLost);
-            match self.params.offboard_loss_action {
-                OffboardLossAction::Hold => self.enter(FlightMode::Hold),
-                OffboardLossAction::Land => {
-                    self.enter(FlightMode::Land);
-                    self.start_descent(now_us);
-                }
-            }
-            self.failsafe = true;
+        if self.mode == FlightMode::Offboard
+            && !self.offboard.fresh(now_us, &self.link_clock, &self.params)
+        {
+            let reaction = Reaction::for_offboard_loss(self.params.offboard_loss_action);
+            let trip = Trip {
+                event: FlightEvent::OffboardLost,
+                reaction: Some(reaction),
+            };
+            self.trip(now_us, trip);
         }
         let mut progress = None;
-        if !self.armed {
-            let hold = if finite {
-                ReferenceSample::hold(state.pos, wrap_pi(state.eta.z))
-            } else {
-                ReferenceSample::hold(self.reference.pos, self.reference.yaw)
-            };
-            self.reference = hold;
-            let _ = self.shaper.reset(&hold);
+        if !self.armed() {
+            self.hold_disarmed(state, finite);
         } else {
             progress = self.advance(now_us, mission);
-            let mut r = self.shaper.sample();
-            r.yaw = wrap_pi(r.yaw);
-            if r.is_finite() {
-                self.reference = r;
-            } else {
-                self.reference = ReferenceSample::hold(self.reference.pos, self.reference.yaw);
-                let _ = self.shaper.reset(&self.reference);
-            }
+            self.take_reference();
             if finite {
                 self.detect_ground(now_us, state);
             }
-            self.check_fence(now_us);
-            self.check_link(now_us);
-            self.auto_disarm(now_us);
-        }
-        let mut events = Vec::new();
-        while !events.is_full() && !self.pending.is_empty() {
-            let _ = events.push(self.pending.remove(0));
+            self.check_failsafes(now_us);
+            if let Some(reason) =
+                self.arming
+                    .auto_disarm_due(now_us, &self.land, self.mode, &self.params)
+            {
+                self.do_disarm(reason);
+            }
         }
         FlightOutput {
             reference: self.reference,
-            motors_on: self.armed,
+            motors_on: self.armed(),
             mode: self.mode,
             landed: self.landed_state(),
-            armed: self.armed,
-            failsafe: self.failsafe,
+            armed: self.armed(),
+            failsafe: self.failsafes.active,
             trajectory_progress: progress,
-            events,
+            events: self.events.take_tick(),
+        }
+    }
+
+    /// Disarmed: the reference holds at the measured position (so arming is bumpless).
+    fn hold_disarmed(&mut self, state: &VehicleState, finite: bool) {
+        let hold = if finite {
+            ReferenceSample::hold(state.pos, wrap_pi(state.eta.z))
+        } else {
+            ReferenceSample::hold(self.reference.pos, self.reference.yaw)
+        };
+        self.reference = hold;
+        let _ = self.shaper.reset(&hold);
+    }
+
+    /// The shaper's sample becomes the reference (yaw wrapped); a non-finite one is replaced
+    /// by a hold at the last reference.
+    fn take_reference(&mut self) {
+        let mut r = self.shaper.sample();
+        r.yaw = wrap_pi(r.yaw);
+        if r.is_finite() {
+            self.reference = r;
+        } else {
+            self.reference = ReferenceSample::hold(self.reference.pos, self.reference.yaw);
+            let _ = self.shaper.reset(&self.reference);
         }
     }
 
     /// Steps the active mode; the shaper then holds the new reference.
     fn advance(&mut self, now_us: u64, input: Option<&MissionInput>) -> Option<(BuiltInKind, f32)> {
         match self.mode {
-            FlightMode::Mission => {
-                let mut ctx = Ctx {
-                    now_us,
-                    shaper: &mut self.shaper,
-                    reference: self.reference,
-                    params: &self.params,
-                    home: self.home,
-                    on_ground: self.on_ground,
-                    input,
-                };
-                let was_complete = self.mission.state() == super::MissionState::Complete;
-                let action = self.mission.step(&mut ctx);
-                if !was_complete && self.mission.state() == super::MissionState::Complete {
-                    self.push(FlightEvent::MissionComplete);
+            FlightMode::Mission => self.advance_mission(now_us, input),
+            FlightMode::Posctl => {
+                let p = &self.params;
+                if let Some(input) = self.sticks.fresh(now_us, &self.link_clock, p) {
+                    Sticks::apply(&input, self.reference.yaw, &mut self.shaper);
                 }
-                match action {
-                    Some(MissionAction::Land) => self.start_descent(now_us),
-                    Some(MissionAction::Rtl) => {
-                        if self.rtl().is_err() {
-                            self.enter(FlightMode::Land);
-                            self.start_descent(now_us);
-                        }
-                    }
-                    Some(MissionAction::Trajectory) | None => {}
-                }
-                return None;
+                self.shaper.step();
             }
-            FlightMode::Hold | FlightMode::Posctl | FlightMode::Land => {
+            FlightMode::Hold | FlightMode::Land => {
                 self.shaper.step();
             }
             FlightMode::Takeoff => {
                 self.shaper.step();
                 if self.shaper.settled(LEG_POS_TOL, LEG_VEL_TOL) {
-                    self.push(FlightEvent::TakeoffComplete);
+                    self.events.push(FlightEvent::TakeoffComplete);
                     self.reference = self.shaper.sample();
                     self.enter(FlightMode::Hold);
                 }
             }
-            FlightMode::Rtl => {
-                self.shaper.step();
-                if self.rtl_phase != RtlPhase::Descend
-                    && self.shaper.settled(LEG_POS_TOL, LEG_VEL_TOL)
-                {
-                    let _ = if self.rtl_phase == RtlPhase::Climb {
-                        self.rtl_phase = RtlPhase::Return;
-                        self.shaper.set_position_target(Vector3::new(
-                            self.rtl_target.x,
-                            self.rtl_target.y,
-                            self.rtl_alt,
-                        ))
-                    } else {
-                        self.rtl_phase = RtlPhase::Descend;
-                        self.shaper.set_velocity_target(Vector3::new(
-                            0.0,
-                            0.0,
-                            -self.params.land_speed_m_s,
-                        ))
-                    };
-                }
-            }
-            FlightMode::Offboard => {
-                self.shaper.step();
-                if let Some(d) = self.direct {
-                    let _ = self.shaper.reset_xyz(d.pos, d.vel, d.acc);
-                    if let Some((y, r)) = d.yaw {
-                        let _ = self.shaper.reset_yaw(y, r, 0.0);
-                    }
-                }
-            }
-            FlightMode::Trajectory => {
-                let Some(f) = self.flying else {
-                    // Not reachable (entered only with a trajectory); hold.
-                    self.enter(FlightMode::Hold);
-                    self.shaper.step();
-                    return None;
-                };
-                let elapsed = now_us.saturating_sub(f.start_us);
-                let duration = f.traj.duration_us();
-                let done = elapsed >= duration;
-                let s = f.traj.sample(elapsed.min(duration));
-                if self.shaper.reset(&s).is_err() {
-                    self.shaper.step();
-                }
-                if done {
-                    self.reference = self.shaper.sample();
-                    self.push(FlightEvent::TrajectoryComplete);
-                    self.enter(FlightMode::Hold);
-                    return Some((f.kind, 1.0));
-                }
-                return Some((f.kind, f.traj.progress(elapsed)));
-            }
+            FlightMode::Rtl => self.rtl.step(&mut self.shaper, self.params.land_speed_m_s),
+            FlightMode::Offboard => self.offboard.step(&mut self.shaper),
+            FlightMode::Trajectory => return self.advance_trajectory(now_us),
+            FlightMode::Orbit => self.advance_orbit(now_us),
+            FlightMode::FollowMe => self.follow.step(
+                now_us,
+                &self.link_clock,
+                &self.params,
+                self.home.z,
+                self.reference.pos,
+                &mut self.shaper,
+            ),
         }
         None
     }
 
-    /// Predicted geofence breach: the reference's stopping point (braking at the shaper's
-    /// limits plus a margin) leaves the fence -> `GF_ACTION`, once per breach.
-    fn check_fence(&mut self, now_us: u64) {
-        if self.on_ground || self.fence.is_empty() {
-            self.fence_latched = false;
-            return;
-        }
-        let r = self.reference;
-        let breach = self.fence.predict_breach(&r.pos, &r.vel, &self.braking());
-        if !breach {
-            self.fence_latched = false;
-            return;
-        }
-        if self.fence_latched {
-            return;
-        }
-        self.fence_latched = true;
-        let action = self.params.fence_action;
-        if action == FenceAction::None {
-            return;
-        }
-        self.push(FlightEvent::FenceBreach(action));
-        match action {
-            FenceAction::None | FenceAction::Warning => {}
-            FenceAction::Hold => {
-                if !matches!(self.mode, FlightMode::Hold | FlightMode::Land) {
-                    self.enter(FlightMode::Hold);
-                }
-                self.failsafe = true;
+    /// A tick of Orbit; the asked turns flown, Hold (braking from the circle).
+    fn advance_orbit(&mut self, now_us: u64) {
+        let done = match self.orbit.as_mut() {
+            Some(o) => o.step(now_us, &mut self.shaper),
+            None => {
+                self.shaper.step();
+                false
             }
-            FenceAction::Return => {
-                if self.mode != FlightMode::Rtl && self.rtl().is_err() {
-                    self.enter(FlightMode::Hold);
-                }
-                self.failsafe = true;
-            }
-            FenceAction::Land => {
-                if self.mode != FlightMode::Land {
-                    self.enter(FlightMode::Land);
-                    self.start_descent(now_us);
-                }
-                self.failsafe = true;
-            }
-        }
-    }
-
-    /// Data-link loss: armed, a GCS was seen, and no HEARTBEAT for `COM_DL_LOSS_T` on either
-    /// clock (the offboard watchdog's rule) -> `NAV_DLL_ACT`, once per loss.
-    fn check_link(&mut self, now_us: u64) {
-        let Some((t, link_t)) = self.last_gcs else {
-            return;
         };
-        if self.link_lost || self.params.link_loss_action == LinkLossAction::Off {
-            return;
+        if done {
+            self.take_reference();
+            self.enter(FlightMode::Hold);
         }
-        if self.fresh_on_either_clock(now_us, t, link_t, self.params.link_loss_timeout_us) {
-            return;
+    }
+
+    /// A tick of AUTO.MISSION: the mission run drives the shaper and may ask for a landing or
+    /// an RTL.
+    fn advance_mission(&mut self, now_us: u64, input: Option<&MissionInput>) {
+        let mut ctx = Ctx {
+            now_us,
+            shaper: &mut self.shaper,
+            reference: self.reference,
+            params: &self.params,
+            home: self.home,
+            on_ground: self.land.on_ground(),
+            input,
+        };
+        let was_complete = self.mission.state() == mission::MissionState::Complete;
+        let action = self.mission.step(&mut ctx);
+        if !was_complete && self.mission.state() == mission::MissionState::Complete {
+            self.events.push(FlightEvent::MissionComplete);
         }
-        self.link_lost = true;
-        self.push(FlightEvent::DataLinkLost);
-        if self.on_ground {
-            return;
-        }
-        match self.params.link_loss_action {
-            LinkLossAction::Off => {}
-            LinkLossAction::Hold => {
-                if self.mode != FlightMode::Hold {
-                    self.enter(FlightMode::Hold);
-                }
-            }
-            LinkLossAction::Return => {
-                if self.mode != FlightMode::Rtl && self.rtl().is_err() {
-                    self.enter(FlightMode::Hold);
-                }
-            }
-            LinkLossAction::Land => {
-                if self.mode != FlightMode::Land {
+        match action {
+            Some(MissionAction::Land) => self.start_descent(now_us),
+            Some(MissionAction::Rtl) => {
+                if self.rtl().is_err() {
                     self.enter(FlightMode::Land);
                     self.start_descent(now_us);
                 }
             }
-        }
-        self.failsafe = true;
-    }
-
-    /// The estimator's verdict, every tick: whether its estimate can be flown on. Losing it in
-    /// the air lands (PX4's navigation failsafe with no position: descend); arming waits for it.
-    pub fn set_navigation(&mut self, now_us: u64, ok: bool) {
-        if ok == self.nav_ok {
-            return;
-        }
-        self.nav_ok = ok;
-        if ok {
-            self.push(FlightEvent::NavigationRegained);
-            return;
-        }
-        self.push(FlightEvent::NavigationLost);
-        if self.armed && !self.on_ground && self.mode != FlightMode::Land {
-            self.enter(FlightMode::Land);
-            self.start_descent(now_us);
-            self.failsafe = true;
+            Some(MissionAction::Trajectory) | None => {}
         }
     }
 
-    /// The vehicle flies on an estimator that is not valid yet: arming waits for
-    /// [`FlightManager::set_navigation`] to report it valid (no event: nothing was lost).
-    pub fn require_navigation(&mut self) {
-        self.nav_ok = false;
+    /// A tick of a built-in trajectory; at its end the reference brakes from its last sample
+    /// in Hold.
+    fn advance_trajectory(&mut self, now_us: u64) -> Option<(BuiltInKind, f32)> {
+        let Some(f) = self.flying else {
+            // Not reachable (entered only with a trajectory); hold.
+            self.enter(FlightMode::Hold);
+            self.shaper.step();
+            return None;
+        };
+        if let Some(progress) = f.follow(now_us, &mut self.shaper) {
+            return Some((f.kind(), progress));
+        }
+        self.reference = self.shaper.sample();
+        self.events.push(FlightEvent::TrajectoryComplete);
+        self.enter(FlightMode::Hold);
+        Some((f.kind(), 1.0))
     }
 
-    /// Whether the state estimate is usable ([`FlightManager::set_navigation`]).
-    pub fn navigation_ok(&self) -> bool {
-        self.nav_ok
-    }
-
-    /// Land detector (see [`super`]).
+    /// The land detector's tick (see [`super`]); a touchdown ends a mission's LAND and stops
+    /// a descent smoothly.
     fn detect_ground(&mut self, now_us: u64, state: &VehicleState) {
-        let p = &self.params;
-        let tol = p.land_alt_tolerance_m;
-        if self.on_ground {
-            // Without a valid estimate the height cannot tell a lift-off (a frozen or drifting
-            // estimate would make the detector flip between landed and flying).
-            if self.nav_ok && state.pos.z > self.home.z + tol {
-                self.on_ground = false;
-                self.flown = true;
-                self.landed_at_us = None;
-                self.ground_since_us = None;
-                self.push(FlightEvent::LiftOff);
-            }
-            return;
-        }
-        let descending = self.mode == FlightMode::Land
-            || (self.mode == FlightMode::Rtl && self.rtl_phase == RtlPhase::Descend)
-            || (self.mode == FlightMode::Mission && self.mission.landing());
-        let near_home =
-            (state.pos.z - self.home.z).abs() < tol && self.reference.pos.z < self.home.z + tol;
-        let stalled = descending && self.reference.pos.z < state.pos.z - 2.0 * tol;
-        if state.vel.z.abs() < p.land_vz_max_m_s && (near_home || stalled) {
-            let since = *self.ground_since_us.get_or_insert(now_us);
-            if now_us.saturating_sub(since) >= p.land_detect_us {
-                self.on_ground = true;
-                self.landed_at_us = Some(now_us);
-                self.ground_since_us = None;
-                self.push(FlightEvent::Landed);
+        let descending = !self.land.on_ground() && self.descending();
+        let inputs = LandInputs {
+            params: &self.params,
+            home_z: self.home.z,
+            reference_z: self.reference.pos.z,
+            descending,
+            nav_ok: self.failsafes.nav_ok(),
+        };
+        match self.land.update(now_us, state, &inputs) {
+            Some(Touch::LiftOff) => self.events.push(FlightEvent::LiftOff),
+            Some(Touch::Landed) => {
+                self.events.push(FlightEvent::Landed);
                 if self.mission.landing() {
                     self.mission.landed();
-                    self.push(FlightEvent::MissionComplete);
+                    self.events.push(FlightEvent::MissionComplete);
                 }
                 if descending {
                     // Stop the descent smoothly (keeps pressing a little into the ground).
@@ -1405,26 +938,35 @@ impl FlightManager {
                     );
                 }
             }
-        } else {
-            self.ground_since_us = None;
+            None => {}
         }
     }
 
-    fn auto_disarm(&mut self, now_us: u64) {
-        if !(self.armed && self.on_ground) {
-            return;
-        }
-        let p = &self.params;
-        if let Some(t) = self.landed_at_us {
-            if p.disarm_land_us > 0 && now_us.saturating_sub(t) >= p.disarm_land_us {
-                self.do_disarm(DisarmReason::AutoLand);
-            }
-        } else if !self.flown
-            && self.mode != FlightMode::Takeoff
-            && p.disarm_preflight_us > 0
-            && now_us.saturating_sub(self.armed_at_us) >= p.disarm_preflight_us
+    /// The failsafe watches of an armed tick, in order; each trip reacts at once. (A battery
+    /// check goes here.)
+    fn check_failsafes(&mut self, now_us: u64) {
+        let on_ground = self.land.on_ground();
+        if let Some(trip) = self
+            .failsafes
+            .check_fence(on_ground, &self.reference, &self.params)
         {
-            self.do_disarm(DisarmReason::AutoPreflight);
+            self.trip(now_us, trip);
+        }
+        let on_ground = self.land.on_ground();
+        if let Some(trip) =
+            self.failsafes
+                .check_link(now_us, on_ground, &self.link_clock, &self.params)
+        {
+            self.trip(now_us, trip);
+        }
+        // Stick loss matters where the sticks fly the vehicle: POSCTL in the air.
+        let sticks_fly = self.mode == FlightMode::Posctl && !self.land.on_ground();
+        if sticks_fly && self.sticks.new_loss(now_us, &self.link_clock, &self.params) {
+            let trip = Trip {
+                event: FlightEvent::ManualControlLost,
+                reaction: Reaction::for_link(self.params.rc_loss_action),
+            };
+            self.trip(now_us, trip);
         }
     }
 }

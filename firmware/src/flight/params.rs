@@ -43,6 +43,62 @@ pub enum FenceAction {
     Land,
 }
 
+/// `FLW_TGT_ALT_M`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FollowAltitude {
+    /// 0: `FLW_TGT_HT` above home.
+    #[default]
+    Constant,
+    /// 1: above the terrain in PX4; flown as [`FollowAltitude::Constant`] (no terrain model).
+    Terrain,
+    /// 2: `FLW_TGT_HT` above the target's altitude.
+    Target,
+}
+
+/// Follow me (`FLW_TGT_*`, PX4's names and defaults, except the speed: `MPC_XY_VEL_MAX` caps it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FollowParams {
+    /// `FLW_TGT_HT`: height above home (or the target) [m]. PX4 8.
+    pub height_m: f32,
+    /// `FLW_TGT_DST`: horizontal distance from the target [m]. PX4 8.
+    pub distance_m: f32,
+    /// `FLW_TGT_FA`: angle from the target's heading [deg], 0 front, 180 behind, + right.
+    pub angle_deg: f32,
+    /// `FLW_TGT_RS`: 0 responsive .. 1 sluggish (the station's low-pass: RS x 5 s). PX4 0.1.
+    pub responsiveness: f32,
+    /// `FLW_TGT_ALT_M`.
+    pub altitude: FollowAltitude,
+    /// `FLW_TGT_MAX_VEL`: horizontal speed cap while following [m/s]. PX4 5.
+    pub max_vel_m_s: f32,
+}
+
+impl FollowParams {
+    /// Heights and distances up to 1 km, the angle within +-180 deg, responsiveness in
+    /// `[0, 1]`, a positive speed.
+    pub fn is_valid(&self) -> bool {
+        let f = self;
+        (0.0..=1000.0).contains(&f.height_m)
+            && (0.0..=1000.0).contains(&f.distance_m)
+            && (-180.0..=180.0).contains(&f.angle_deg)
+            && (0.0..=1.0).contains(&f.responsiveness)
+            && f.max_vel_m_s.is_finite()
+            && f.max_vel_m_s > 0.0
+    }
+}
+
+impl Default for FollowParams {
+    fn default() -> Self {
+        FollowParams {
+            height_m: 8.0,
+            distance_m: 8.0,
+            angle_deg: 180.0,
+            responsiveness: 0.1,
+            altitude: FollowAltitude::Constant,
+            max_vel_m_s: 5.0,
+        }
+    }
+}
+
 /// Parameters of [`super::FlightManager`]. Times are integer microseconds; `0` disables an
 /// auto-disarm timer (PX4 uses a negative value for that).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -93,12 +149,19 @@ pub struct FlightParams {
     pub link_loss_action: LinkLossAction,
     /// `COM_DL_LOSS_T`: GCS heartbeat timeout [us]. PX4 default 10 s.
     pub link_loss_timeout_us: u64,
+    /// `NAV_RCL_ACT`: stick (MANUAL_CONTROL) loss action in POSCTL, the values of
+    /// `NAV_DLL_ACT`. PX4 default 2, return.
+    pub rc_loss_action: LinkLossAction,
+    /// `COM_RC_LOSS_T`: stick input timeout [us]. PX4 default 0.5 s.
+    pub rc_loss_timeout_us: u64,
     /// `GF_ACTION`.
     pub fence_action: FenceAction,
     /// `GF_MAX_HOR_DIST`: largest horizontal distance from home [m], 0 = none.
     pub fence_max_hor_m: f32,
     /// `GF_MAX_VER_DIST`: largest height above home [m], 0 = none.
     pub fence_max_ver_m: f32,
+    /// `FLW_TGT_*`.
+    pub follow: FollowParams,
 }
 
 impl Default for FlightParams {
@@ -122,9 +185,12 @@ impl Default for FlightParams {
             acceptance_radius_m: 1.0,
             link_loss_action: LinkLossAction::Off,
             link_loss_timeout_us: 10_000_000,
+            rc_loss_action: LinkLossAction::Return,
+            rc_loss_timeout_us: 500_000,
             fence_action: FenceAction::Hold,
             fence_max_hor_m: 0.0,
             fence_max_ver_m: 0.0,
+            follow: FollowParams::default(),
         }
     }
 }
@@ -156,7 +222,10 @@ impl FlightParams {
             && pos(self.acceptance_radius_m, 1000.0)
             && self.link_loss_timeout_us > 0
             && self.link_loss_timeout_us <= HOUR_US
+            && self.rc_loss_timeout_us > 0
+            && self.rc_loss_timeout_us <= HOUR_US
             && (0.0..=100_000.0).contains(&self.fence_max_hor_m)
             && (0.0..=100_000.0).contains(&self.fence_max_ver_m)
+            && self.follow.is_valid()
     }
 }

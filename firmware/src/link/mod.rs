@@ -17,7 +17,7 @@
 //!   [`Priority`] and a drop policy that never sacrifices `Critical` frames (HEARTBEAT,
 //!   COMMAND_ACK) for less important ones.
 //!
-//! Wire contract: `shared/design/mavlink-wire.md`, section 0 (framing) and 7 (other input).
+//! Wire contract: `docs/mavlink-wire.md`, section 0 (framing) and 7 (other input).
 
 pub mod encoder;
 pub mod parser;

@@ -250,11 +250,22 @@ impl<const N: usize> OutQueue<N> {
         encoder: &mut Encoder,
         msg: &M,
     ) -> PushOutcome {
+        self.push_encoded(prio, &mut |slot| encoder.encode(msg, slot))
+    }
+
+    /// Lets `encode` write a frame straight into a slot and return its length (`None`: nothing
+    /// written). When the frame is dropped by the policy, `encode` is not called. Not generic
+    /// over the message, so one copy serves every message type.
+    pub fn push_encoded(
+        &mut self,
+        prio: Priority,
+        encode: &mut dyn FnMut(&mut [u8]) -> Option<usize>,
+    ) -> PushOutcome {
         let Some((slot, outcome)) = self.make_room(prio) else {
             return PushOutcome::Dropped;
         };
         let s = &mut self.slots[slot];
-        match encoder.encode(msg, &mut s.data) {
+        match encode(&mut s.data) {
             Some(n) => {
                 s.len = n as u16;
                 s.prio = prio;

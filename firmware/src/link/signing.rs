@@ -1,7 +1,7 @@
 //! MAVLink 2 message signing: checking incoming signatures and signing outgoing frames.
 //!
 //! Rules (MAVLink signing guide, the C reference's `mavlink_signature_check`, PX4 v1.18;
-//! `shared/design/signing-fuzzing-links.md`):
+//! `docs/signing.md`):
 //!
 //! - signature = the first 6 bytes of SHA-256(key ‖ frame from the 0xFD magic through the CRC
 //!   ‖ link id ‖ 48-bit timestamp); timestamps count 10 µs since 2015-01-01 00:00 UTC;
@@ -216,10 +216,20 @@ impl Signing {
     }
 
     /// Sets the key (`None` or the all-zero key: signing off) and moves the clock to at least
-    /// `timestamp`. The stream table is kept: emptying it would let frames of the last 60 s be
-    /// replayed after a SETUP_SIGNING that sets the same key again (found by fuzzing).
+    /// `timestamp`. Setting the same key again, or turning signing on or off, keeps the stream
+    /// table: emptying it would let frames of the last 60 s be replayed (found by fuzzing).
+    /// Changing one key for another empties it: no frame signed with the old key passes the
+    /// new one, and a client that restarts its clock at the change (pymavlink's and MAVProxy's
+    /// `setup_signing` start from the wall clock, which can be behind the timestamps they
+    /// last sent, the vehicle's clock having pulled them ahead) is not refused as a replay.
     pub fn set_key(&mut self, key: Option<SecretKey>, timestamp: u64) {
-        self.key = key.filter(|k| !k.is_zero());
+        let key = key.filter(|k| !k.is_zero());
+        if let (Some(old), Some(new)) = (self.key, key) {
+            if old != new {
+                self.streams.clear();
+            }
+        }
+        self.key = key;
         self.advance_to(timestamp);
     }
 

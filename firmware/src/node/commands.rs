@@ -2,11 +2,13 @@
 //! reception, within the call that received it. Handling is idempotent (a retry of an
 //! accepted command is accepted again).
 
+use super::constants::FORCE_MAGIC;
+use super::payload::{f32_at, i32_at};
 use super::telemetry::{Override, Stream};
-use super::{f32_at, Node, FORCE_MAGIC};
+use super::Node;
 use crate::flight::{BuiltIn, FlightMode, Refusal};
 use crate::frames;
-use crate::link::{Frame, Priority, MAX_FRAME_LEN};
+use crate::link::{Frame, Priority};
 use crate::params::is_whole;
 use nalgebra::Vector3;
 use smh_dialect::smh::{
@@ -42,6 +44,11 @@ pub mod cmd {
     pub const DO_SET_MISSION_CURRENT: u16 = 224;
     pub const MISSION_START: u16 = 300;
     pub const REQUEST_PROTOCOL_VERSION: u16 = 519;
+    pub const DO_CHANGE_SPEED: u16 = 178;
+    pub const DO_FLIGHTTERMINATION: u16 = 185;
+    pub const DO_CHANGE_ALTITUDE: u16 = 186;
+    pub const DO_REPOSITION: u16 = 192;
+    pub const DO_ORBIT: u16 = 34;
 }
 
 /// Message ids of REQUEST_MESSAGE answers beyond the streams.
@@ -53,12 +60,15 @@ const COMPONENT_METADATA_ID: f32 = 397.0;
 /// enums do not know still reach us). COMMAND_INT's x, y arrive as integers and z as a float.
 struct Params([f32; 7]);
 
-fn i32_at(p: &[u8], i: usize) -> i32 {
-    i32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
+/// How a command's position came: COMMAND_LONG (p5, p6 floats) or COMMAND_INT (its frame and
+/// the integers x, y, kept whole: 1e-7 degree in an f32 would lose up to 0.4 m).
+pub(super) enum CommandAt {
+    Long,
+    Int { frame: u8, x: i32, y: i32 },
 }
 
 /// A required parameter: finite, or the command is DENIED.
-fn required(v: f32) -> Result<f32, CmdResult> {
+pub(super) fn required(v: f32) -> Result<f32, CmdResult> {
     if v.is_finite() {
         Ok(v)
     } else {
@@ -68,7 +78,7 @@ fn required(v: f32) -> Result<f32, CmdResult> {
 
 /// An optional parameter: NaN means "not set" (MAVSDK sends NaN for unused params); an
 /// infinity is refused.
-fn optional(v: f32) -> Result<Option<f32>, CmdResult> {
+pub(super) fn optional(v: f32) -> Result<Option<f32>, CmdResult> {
     if v.is_nan() {
         Ok(None)
     } else if v.is_finite() {
@@ -83,11 +93,20 @@ impl<const Q: usize> Node<Q> {
         let p = &f.payload;
         let target_system = p[30];
         let target_component = p[31];
-        if !self.for_us(target_system, target_component) {
+        if !self.outbox().for_us(target_system, target_component) {
             return;
         }
         let Some(id) = f.command_id() else {
             return;
+        };
+        let at = if f.msg_id == COMMAND_INT_DATA::ID {
+            CommandAt::Int {
+                frame: p[32],
+                x: i32_at(p, 16),
+                y: i32_at(p, 20),
+            }
+        } else {
+            CommandAt::Long
         };
         let params = if f.msg_id == COMMAND_INT_DATA::ID {
             // x, y: local positions in 1e-4 m for local frames (we support LOCAL_NED only).
@@ -105,8 +124,8 @@ impl<const Q: usize> Node<Q> {
         } else {
             Params(core::array::from_fn(|i| f32_at(p, 4 * i)))
         };
-        self.stats.commands = self.stats.commands.wrapping_add(1);
-        let result = match self.run_command(id, &params.0, f) {
+        self.out.stats.commands = self.out.stats.commands.wrapping_add(1);
+        let result = match self.run_command(id, &params.0, &at) {
             Ok(()) => CmdResult::Accepted,
             Err(r) => r,
         };
@@ -122,18 +141,15 @@ impl<const Q: usize> Node<Q> {
         payload[2] = result as u8;
         payload[8] = to_system;
         payload[9] = to_component;
-        let mut frame = [0u8; MAX_FRAME_LEN];
-        if let Some(n) = self.encoder.encode_payload(
+        self.push_raw(
+            Priority::Critical,
             COMMAND_ACK_DATA::ID,
             COMMAND_ACK_DATA::EXTRA_CRC,
             &payload,
-            &mut frame,
-        ) {
-            self.queue.push(Priority::Critical, &frame[..n]);
-        }
+        );
     }
 
-    fn flight_result(&mut self, r: Result<(), Refusal>) -> Result<(), CmdResult> {
+    pub(super) fn flight_result(&mut self, r: Result<(), Refusal>) -> Result<(), CmdResult> {
         r.map_err(|e| {
             self.status_text(MavSeverity::MAV_SEVERITY_WARNING, e.text());
             // PX4 answers DENIED to refused arming, disarming and mode changes; only what a
@@ -145,23 +161,11 @@ impl<const Q: usize> Node<Q> {
         })
     }
 
-    fn run_command(&mut self, id: u16, p: &[f32; 7], f: &Frame) -> Result<(), CmdResult> {
+    fn run_command(&mut self, id: u16, p: &[f32; 7], at: &CommandAt) -> Result<(), CmdResult> {
         let now = self.now_us;
-        let state = self.state;
         self.sync_mission();
         match id {
-            cmd::COMPONENT_ARM_DISARM => {
-                let arm = required(p[0])?;
-                let force = p[1] == FORCE_MAGIC;
-                let r = if arm == 1.0 {
-                    self.flight.arm(now, &state, force)
-                } else if arm == 0.0 {
-                    self.flight.disarm(now, force)
-                } else {
-                    return Err(CmdResult::Denied);
-                };
-                self.flight_result(r)
-            }
+            cmd::COMPONENT_ARM_DISARM => self.arm_disarm(p),
             cmd::DO_SET_MODE => self.do_set_mode(p[0], p[1], p[2]),
             cmd::NAV_TAKEOFF => {
                 // PX4: climbs to MIS_TAKEOFF_ALT; a finite p7 (AMSL altitude) is not used here.
@@ -176,44 +180,9 @@ impl<const Q: usize> Node<Q> {
                 let r = self.flight.set_mode(now, FlightMode::Rtl);
                 self.flight_result(r)
             }
-            cmd::SET_MESSAGE_INTERVAL => {
-                let msg_id = required(p[0])?;
-                let interval = required(p[1])?;
-                let stream = stream_of(msg_id).ok_or(CmdResult::Unsupported)?;
-                let o = if interval == -1.0 {
-                    Override::Off
-                } else if interval == 0.0 {
-                    Override::Default
-                } else if interval > 0.0 && interval < 100e6 {
-                    Override::Interval(interval as u64)
-                } else {
-                    return Err(CmdResult::Denied);
-                };
-                if self.scheduler.set(stream, o, now) {
-                    Ok(())
-                } else {
-                    Err(CmdResult::Denied)
-                }
-            }
-            cmd::GET_MESSAGE_INTERVAL => {
-                let msg_id = required(p[0])?;
-                let stream = stream_of(msg_id).ok_or(CmdResult::Unsupported)?;
-                let interval_us = match self.scheduler.interval_us(stream, &self.settings.telemetry)
-                {
-                    Some(i) => i.min(i32::MAX as u64) as i32,
-                    None => -1,
-                };
-                let m = MESSAGE_INTERVAL_DATA {
-                    interval_us,
-                    message_id: stream.msg_id() as u16,
-                };
-                self.push(&m);
-                Ok(())
-            }
-            cmd::REQUEST_MESSAGE => {
-                let msg_id = required(p[0])?;
-                self.send_requested(msg_id)
-            }
+            cmd::SET_MESSAGE_INTERVAL => self.set_message_interval(p),
+            cmd::GET_MESSAGE_INTERVAL => self.get_message_interval(p),
+            cmd::REQUEST_MESSAGE => self.send_requested(required(p[0])?),
             cmd::REQUEST_AUTOPILOT_CAPABILITIES => {
                 let m = self.autopilot_version();
                 self.push(&m);
@@ -225,57 +194,116 @@ impl<const Q: usize> Node<Q> {
                 Ok(())
             }
             cmd::SMH_FLY_TRAJECTORY => self.fly_trajectory(p),
-            cmd::MISSION_START => {
-                // p1: first item (NaN / -1: the current one); p2 (last item) is not used.
-                if self.missions.plans().mission.is_empty() {
-                    // Refused with its reason ("no valid mission") before p1 is looked at.
-                    return self.start_mission();
-                }
-                if let Some(first) = optional(p[0])?.filter(|f| *f >= 0.0) {
-                    if !is_whole(first) || !self.flight.set_mission_current(first as u16, false) {
-                        self.status_text(
-                            MavSeverity::MAV_SEVERITY_WARNING,
-                            "Denied: mission item out of range",
-                        );
-                        return Err(CmdResult::Denied);
-                    }
-                }
-                self.start_mission()?;
-                if !self.flight.armed() {
-                    // PX4 switches to AUTO.MISSION and arms.
-                    let r = self.flight.arm(now, &state, false);
-                    self.flight_result(r)?;
-                }
-                Ok(())
-            }
-            cmd::DO_SET_MISSION_CURRENT => {
-                // p1: seq (-1 or NaN keeps it), p2 = 1 resets the DO_JUMP counters. The mode
-                // does not change.
-                let seq = optional(p[0])?.unwrap_or(-1.0);
-                let reset = optional(p[1])?.is_some_and(|r| r == 1.0);
-                let seq = if seq == -1.0 {
-                    self.flight.mission().current() as f32
-                } else {
-                    seq
-                };
-                if !is_whole(seq) || seq < 0.0 || seq > u16::MAX as f32 {
-                    return Err(CmdResult::Failed);
-                }
-                if !self.flight.set_mission_current(seq as u16, reset) {
-                    return Err(CmdResult::Failed);
-                }
-                self.send_mission_current();
-                Ok(())
-            }
+            cmd::MISSION_START => self.mission_start(p),
+            cmd::DO_SET_MISSION_CURRENT => self.set_mission_current(p),
             cmd::REQUEST_PROTOCOL_VERSION => {
                 self.send_protocol_version();
                 Ok(())
             }
-            _ => {
-                let _ = f;
-                Err(CmdResult::Unsupported)
+            cmd::DO_REPOSITION => self.reposition(p, at),
+            cmd::DO_ORBIT => self.do_orbit(p, at),
+            cmd::DO_CHANGE_ALTITUDE => self.change_altitude(p),
+            cmd::DO_CHANGE_SPEED => self.change_speed(p),
+            cmd::DO_FLIGHTTERMINATION => self.flight_termination(p),
+            _ => Err(CmdResult::Unsupported),
+        }
+    }
+
+    /// COMPONENT_ARM_DISARM: p1 = 1 arm, 0 disarm; p2 = [`FORCE_MAGIC`] forces it.
+    fn arm_disarm(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        let (now, state) = (self.now_us, self.last.state);
+        let arm = required(p[0])?;
+        let force = p[1] == FORCE_MAGIC;
+        let r = if arm == 1.0 {
+            self.flight.arm(now, &state, force)
+        } else if arm == 0.0 {
+            self.flight.disarm(now, force)
+        } else {
+            return Err(CmdResult::Denied);
+        };
+        self.flight_result(r)
+    }
+
+    /// SET_MESSAGE_INTERVAL: p1 = message id, p2 = interval [us] (-1 off, 0 the default).
+    fn set_message_interval(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        let msg_id = required(p[0])?;
+        let interval = required(p[1])?;
+        let stream = stream_of(msg_id).ok_or(CmdResult::Unsupported)?;
+        let o = if interval == -1.0 {
+            Override::Off
+        } else if interval == 0.0 {
+            Override::Default
+        } else if interval > 0.0 && interval < 100e6 {
+            Override::Interval(interval as u64)
+        } else {
+            return Err(CmdResult::Denied);
+        };
+        if self.scheduler.set(stream, o, self.now_us) {
+            Ok(())
+        } else {
+            Err(CmdResult::Denied)
+        }
+    }
+
+    /// GET_MESSAGE_INTERVAL: MESSAGE_INTERVAL with the interval in force (-1: off).
+    fn get_message_interval(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        let msg_id = required(p[0])?;
+        let stream = stream_of(msg_id).ok_or(CmdResult::Unsupported)?;
+        let interval_us = match self.scheduler.interval_us(stream, &self.settings.telemetry) {
+            Some(i) => i.min(i32::MAX as u64) as i32,
+            None => -1,
+        };
+        let m = MESSAGE_INTERVAL_DATA {
+            interval_us,
+            message_id: stream.msg_id() as u16,
+        };
+        self.push(&m);
+        Ok(())
+    }
+
+    /// MISSION_START: p1 = first item (NaN / -1: the current one); p2 (last item) is not used.
+    fn mission_start(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        if self.missions.plans().mission.is_empty() {
+            // Refused with its reason ("no valid mission") before p1 is looked at.
+            return self.start_mission();
+        }
+        if let Some(first) = optional(p[0])?.filter(|f| *f >= 0.0) {
+            if !is_whole(first) || !self.flight.set_mission_current(first as u16, false) {
+                self.status_text(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    "Denied: mission item out of range",
+                );
+                return Err(CmdResult::Denied);
             }
         }
+        self.start_mission()?;
+        if !self.flight.armed() {
+            // PX4 switches to AUTO.MISSION and arms.
+            let (now, state) = (self.now_us, self.last.state);
+            let r = self.flight.arm(now, &state, false);
+            self.flight_result(r)?;
+        }
+        Ok(())
+    }
+
+    /// DO_SET_MISSION_CURRENT: p1 = seq (-1 or NaN keeps it), p2 = 1 resets the DO_JUMP
+    /// counters. The mode does not change.
+    fn set_mission_current(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        let seq = optional(p[0])?.unwrap_or(-1.0);
+        let reset = optional(p[1])?.is_some_and(|r| r == 1.0);
+        let seq = if seq == -1.0 {
+            self.flight.mission().current() as f32
+        } else {
+            seq
+        };
+        if !is_whole(seq) || seq < 0.0 || seq > u16::MAX as f32 {
+            return Err(CmdResult::Failed);
+        }
+        if !self.flight.set_mission_current(seq as u16, reset) {
+            return Err(CmdResult::Failed);
+        }
+        self.send_mission_current();
+        Ok(())
     }
 
     /// DO_SET_MODE (and legacy SET_MODE): p1 = base mode flags (must hold
@@ -292,7 +320,7 @@ impl<const Q: usize> Node<Q> {
             return Err(CmdResult::Denied);
         }
         // MANUAL/ALTCTL/ACRO/STABILIZED and the rest need sticks this vehicle has not.
-        let mode = super::mode_from_px4(main as u32, sub as u32).ok_or(CmdResult::Denied)?;
+        let mode = super::modes::mode_from_px4(main as u32, sub as u32).ok_or(CmdResult::Denied)?;
         if mode == FlightMode::Mission {
             return self.start_mission();
         }
@@ -368,7 +396,7 @@ impl<const Q: usize> Node<Q> {
         } else {
             return Err(CmdResult::Denied);
         };
-        let (now, state) = (self.now_us, self.state);
+        let (now, state) = (self.now_us, self.last.state);
         let r = self.flight.fly_trajectory(now, &state, built_in);
         self.flight_result(r)
     }

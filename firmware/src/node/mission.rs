@@ -6,10 +6,13 @@
 // MISSION_ITEM, MISSION_REQUEST and MISSION_SET_CURRENT are deprecated, and clients send them.
 #![allow(deprecated)]
 
-use super::{f32_at, Node, COMP_ID};
+use super::constants::COMP_ID;
+use super::outbox::Outbox;
+use super::payload::{f32_at, i32_at};
+use super::Node;
 use crate::flight::MissionInput;
 use crate::frames::GeoOrigin;
-use crate::link::{Frame, Priority, MAX_FRAME_LEN};
+use crate::link::{Frame, Priority};
 use crate::mission::fence::{self, Fence, ZoneKind};
 use crate::mission::protocol::MissionService;
 use crate::mission::protocol::{Out, Partner, Replies};
@@ -28,10 +31,6 @@ const COMP_ID_MISSIONPLANNER: u8 = 190;
 
 fn u16_at(p: &[u8], i: usize) -> u16 {
     u16::from_le_bytes([p[i], p[i + 1]])
-}
-
-fn i32_at(p: &[u8], i: usize) -> i32 {
-    i32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]])
 }
 
 /// An item from a MISSION_ITEM_INT (`int`) or MISSION_ITEM payload (both 38 bytes, same
@@ -72,16 +71,16 @@ impl<const Q: usize> Node<Q> {
     /// A mission message addressed to us: our system (or broadcast) and our autopilot, all
     /// components, or the mission planner id.
     fn mission_for_us(&mut self, target_system: u8, target_component: u8) -> bool {
-        let ok = (target_system == self.sysid || target_system == 0)
+        let ok = (target_system == self.out.sysid() || target_system == 0)
             && matches!(target_component, 0 | COMP_ID | COMP_ID_MISSIONPLANNER);
         if !ok {
-            self.stats.frames_not_for_us = self.stats.frames_not_for_us.wrapping_add(1);
+            self.outbox().count_not_for_us();
         }
         ok
     }
 
-    /// Handles a mission-protocol frame; false if `f` is not one.
-    pub(super) fn handle_mission_frame(&mut self, f: &Frame) -> bool {
+    /// Handles a mission-protocol frame ([`super::route::Route::Missions`]).
+    pub(super) fn handle_mission_frame(&mut self, f: &Frame) {
         let p = &f.payload;
         let from = Partner {
             sysid: f.sysid,
@@ -91,27 +90,27 @@ impl<const Q: usize> Node<Q> {
         let replies = match f.msg_id {
             MISSION_COUNT_DATA::ID => {
                 if !self.mission_for_us(p[2], p[3]) {
-                    return true;
+                    return;
                 }
                 self.missions.on_count(now, from, p[4], u16_at(p, 0))
             }
             MISSION_ITEM_INT_DATA::ID | MISSION_ITEM_DATA::ID => {
                 if !self.mission_for_us(p[32], p[33]) {
-                    return true;
+                    return;
                 }
                 let item = item_from_payload(p, f.msg_id == MISSION_ITEM_INT_DATA::ID);
                 self.missions.on_item(now, from, p[37], u16_at(p, 28), item)
             }
             MISSION_REQUEST_INT_DATA::ID | MISSION_REQUEST_DATA::ID => {
                 if !self.mission_for_us(p[2], p[3]) {
-                    return true;
+                    return;
                 }
                 let legacy = f.msg_id == MISSION_REQUEST_DATA::ID;
                 self.missions.on_request(from, p[4], u16_at(p, 0), legacy)
             }
             MISSION_REQUEST_LIST_DATA::ID => {
                 if !self.mission_for_us(p[0], p[1]) {
-                    return true;
+                    return;
                 }
                 self.missions.on_request_list(from, p[2])
             }
@@ -119,11 +118,11 @@ impl<const Q: usize> Node<Q> {
                 if self.mission_for_us(p[0], p[1]) {
                     self.missions.on_ack(from, p[3]);
                 }
-                return true;
+                return;
             }
             MISSION_CLEAR_ALL_DATA::ID => {
                 if !self.mission_for_us(p[0], p[1]) {
-                    return true;
+                    return;
                 }
                 self.missions.on_clear_all(from, p[2])
             }
@@ -140,13 +139,12 @@ impl<const Q: usize> Node<Q> {
                     }
                     self.send_mission_current();
                 }
-                return true;
+                return;
             }
-            _ => return false,
+            _ => return,
         };
         self.send_mission_replies(replies);
         self.apply_plan_changes();
-        true
     }
 
     /// Once per tick: transfer timers.
@@ -198,6 +196,7 @@ impl<const Q: usize> Node<Q> {
                     ok &= fence.add_polygon(kind, &v).is_ok();
                     i += n.max(1);
                 }
+                _ if crate::mission::is_placeholder_circle(&it) => i += 1,
                 cmd::NAV_FENCE_CIRCLE_INCLUSION | cmd::NAV_FENCE_CIRCLE_EXCLUSION => {
                     let kind = if it.command == cmd::NAV_FENCE_CIRCLE_INCLUSION {
                         ZoneKind::Inclusion
@@ -303,115 +302,123 @@ impl<const Q: usize> Node<Q> {
     }
 
     fn send_mission_replies(&mut self, replies: Replies) {
+        let current = self.flight.mission().current();
+        let mut out = self.outbox();
         for r in replies {
-            match r {
-                Out::Request { t, seq, to } => {
-                    let mut p = [0u8; 5];
-                    p[0..2].copy_from_slice(&seq.to_le_bytes());
-                    p[2] = to.sysid;
-                    p[3] = to.compid;
-                    p[4] = t as u8;
-                    self.push_raw(
-                        Priority::High,
-                        MISSION_REQUEST_INT_DATA::ID,
-                        MISSION_REQUEST_INT_DATA::EXTRA_CRC,
-                        &p,
-                    );
-                }
-                Out::Ack {
-                    t_raw,
-                    result,
-                    opaque_id,
-                    to,
-                } => {
-                    let mut p = [0u8; 8];
-                    p[0] = to.sysid;
-                    p[1] = to.compid;
-                    p[2] = result as u8;
-                    p[3] = t_raw;
-                    p[4..8].copy_from_slice(&opaque_id.to_le_bytes());
-                    self.push_raw(
-                        Priority::Critical,
-                        MISSION_ACK_DATA::ID,
-                        MISSION_ACK_DATA::EXTRA_CRC,
-                        &p,
-                    );
-                }
-                Out::Count {
-                    t,
-                    count,
-                    opaque_id,
-                    to,
-                } => {
-                    let mut p = [0u8; 9];
-                    p[0..2].copy_from_slice(&count.to_le_bytes());
-                    p[2] = to.sysid;
-                    p[3] = to.compid;
-                    p[4] = t as u8;
-                    p[5..9].copy_from_slice(&opaque_id.to_le_bytes());
-                    self.push_raw(
-                        Priority::High,
-                        MISSION_COUNT_DATA::ID,
-                        MISSION_COUNT_DATA::EXTRA_CRC,
-                        &p,
-                    );
-                }
-                Out::Item {
-                    t,
-                    seq,
-                    item,
-                    legacy,
-                    to,
-                } => {
-                    let current =
-                        t == MissionType::Mission && seq == self.flight.mission().current();
-                    let mut p = [0u8; 38];
-                    for (i, v) in item.params.iter().enumerate() {
-                        p[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
-                    }
-                    if legacy {
-                        let scale = if frame::is_global(item.frame) {
-                            1e-7
-                        } else {
-                            1.0
-                        };
-                        let x = (item.x as f64 * scale) as f32;
-                        let y = (item.y as f64 * scale) as f32;
-                        p[16..20].copy_from_slice(&x.to_le_bytes());
-                        p[20..24].copy_from_slice(&y.to_le_bytes());
-                    } else {
-                        p[16..20].copy_from_slice(&item.x.to_le_bytes());
-                        p[20..24].copy_from_slice(&item.y.to_le_bytes());
-                    }
-                    p[24..28].copy_from_slice(&item.z.to_le_bytes());
-                    p[28..30].copy_from_slice(&seq.to_le_bytes());
-                    p[30..32].copy_from_slice(&item.command.to_le_bytes());
-                    p[32] = to.sysid;
-                    p[33] = to.compid;
-                    p[34] = item.frame;
-                    p[35] = current as u8;
-                    p[36] = item.autocontinue;
-                    p[37] = t as u8;
-                    let (id, crc) = if legacy {
-                        (MISSION_ITEM_DATA::ID, MISSION_ITEM_DATA::EXTRA_CRC)
-                    } else {
-                        (MISSION_ITEM_INT_DATA::ID, MISSION_ITEM_INT_DATA::EXTRA_CRC)
-                    };
-                    self.push_raw(Priority::High, id, crc, &p);
-                }
-                Out::Text(text) => self.status_text(MavSeverity::MAV_SEVERITY_WARNING, text),
-            }
+            send_reply(&mut out, r, current);
         }
     }
+}
 
-    /// Queues a frame built from a raw payload (trailing zeros truncated by the encoder).
-    pub(super) fn push_raw(&mut self, prio: Priority, id: u32, crc_extra: u8, payload: &[u8]) {
-        let mut frame = [0u8; MAX_FRAME_LEN];
-        if let Some(n) = self
-            .encoder
-            .encode_payload(id, crc_extra, payload, &mut frame)
-        {
-            self.queue.push(prio, &frame[..n]);
+/// One reply of the mission service on the wire; `current` is the mission item in force.
+fn send_reply(out: &mut Outbox, r: Out, current: u16) {
+    match r {
+        Out::Request { t, seq, to } => {
+            let mut p = [0u8; 5];
+            p[0..2].copy_from_slice(&seq.to_le_bytes());
+            p[2] = to.sysid;
+            p[3] = to.compid;
+            p[4] = t as u8;
+            out.push_raw(
+                Priority::High,
+                MISSION_REQUEST_INT_DATA::ID,
+                MISSION_REQUEST_INT_DATA::EXTRA_CRC,
+                &p,
+            );
         }
+        Out::Ack {
+            t_raw,
+            result,
+            opaque_id,
+            to,
+        } => {
+            let mut p = [0u8; 8];
+            p[0] = to.sysid;
+            p[1] = to.compid;
+            p[2] = result as u8;
+            p[3] = t_raw;
+            p[4..8].copy_from_slice(&opaque_id.to_le_bytes());
+            out.push_raw(
+                Priority::Critical,
+                MISSION_ACK_DATA::ID,
+                MISSION_ACK_DATA::EXTRA_CRC,
+                &p,
+            );
+        }
+        Out::Count {
+            t,
+            count,
+            opaque_id,
+            to,
+        } => {
+            let mut p = [0u8; 9];
+            p[0..2].copy_from_slice(&count.to_le_bytes());
+            p[2] = to.sysid;
+            p[3] = to.compid;
+            p[4] = t as u8;
+            p[5..9].copy_from_slice(&opaque_id.to_le_bytes());
+            out.push_raw(
+                Priority::High,
+                MISSION_COUNT_DATA::ID,
+                MISSION_COUNT_DATA::EXTRA_CRC,
+                &p,
+            );
+        }
+        Out::Item {
+            t,
+            seq,
+            item,
+            legacy,
+            to,
+        } => {
+            let is_current = t == MissionType::Mission && seq == current;
+            send_item(out, t, seq, &item, legacy, to, is_current);
+        }
+        Out::Text(text) => out.status_text(MavSeverity::MAV_SEVERITY_WARNING, text),
     }
+}
+
+/// MISSION_ITEM_INT, or MISSION_ITEM (`legacy`: x/y as floats, degrees in global frames).
+fn send_item(
+    out: &mut Outbox,
+    t: MissionType,
+    seq: u16,
+    item: &Item,
+    legacy: bool,
+    to: Partner,
+    current: bool,
+) {
+    let mut p = [0u8; 38];
+    for (i, v) in item.params.iter().enumerate() {
+        p[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    if legacy {
+        let scale = if frame::is_global(item.frame) {
+            1e-7
+        } else {
+            1.0
+        };
+        let x = (item.x as f64 * scale) as f32;
+        let y = (item.y as f64 * scale) as f32;
+        p[16..20].copy_from_slice(&x.to_le_bytes());
+        p[20..24].copy_from_slice(&y.to_le_bytes());
+    } else {
+        p[16..20].copy_from_slice(&item.x.to_le_bytes());
+        p[20..24].copy_from_slice(&item.y.to_le_bytes());
+    }
+    p[24..28].copy_from_slice(&item.z.to_le_bytes());
+    p[28..30].copy_from_slice(&seq.to_le_bytes());
+    p[30..32].copy_from_slice(&item.command.to_le_bytes());
+    p[32] = to.sysid;
+    p[33] = to.compid;
+    p[34] = item.frame;
+    p[35] = current as u8;
+    p[36] = item.autocontinue;
+    p[37] = t as u8;
+    let (id, crc) = if legacy {
+        (MISSION_ITEM_DATA::ID, MISSION_ITEM_DATA::EXTRA_CRC)
+    } else {
+        (MISSION_ITEM_INT_DATA::ID, MISSION_ITEM_INT_DATA::EXTRA_CRC)
+    };
+    out.push_raw(Priority::High, id, crc, &p);
 }

@@ -1,5 +1,6 @@
 //! The sensing path of the node: samples in (from the caller, or from the standard HIL and
-//! external-vision messages), the on-board estimator, and the estimated tick.
+//! external-vision messages) and the on-board estimator (the host's methods and the tick flown
+//! on the estimate are in `estimation.rs`).
 //!
 //! Messages, converted to the paper frame through [`crate::frames`] only:
 //! - HIL_SENSOR (107): the IMU (FRD body) and, when flagged, magnetometer and barometer.
@@ -13,8 +14,10 @@
 //! clock: its fixes are stamped at arrival minus `EKF2_EV_DELAY`, as PX4 does without
 //! timesync.
 
-use super::Node;
-use crate::frames;
+use super::constants::TICK_US;
+use super::outbox::Outbox;
+use crate::frames::{self, GeoOrigin};
+use crate::link::Frame;
 use crate::VehicleState;
 use nalgebra::{Vector2, Vector3};
 use smh_dialect::smh::*;
@@ -63,223 +66,298 @@ pub fn push_to(estimator: &mut Estimator, m: &Measurement) -> SampleCheck {
     }
 }
 
-impl<const Q: usize> Node<Q> {
-    /// Feeds one sensor sample to the estimator; refusals (NaN, frozen, out of order) are
-    /// counted by the estimator and reported at most once a second as a STATUSTEXT.
-    pub fn push_measurement(&mut self, m: &Measurement) -> SampleCheck {
+/// The sensing path's state: the estimator and what the sensor messages left for the tick.
+pub(super) struct SensorInput {
+    /// The on-board state estimator ([`super::Node::tick_estimated`]).
+    pub(super) estimator: Estimator,
+    /// Whether the vehicle flies on the estimate.
+    pub(super) estimated: bool,
+    /// HIL with sensors: the tick time a HIL_SENSOR completed, not yet taken.
+    pub(super) hil_sensor_tick: Option<u64>,
+    /// The latest SMH_HIL_STATE received and not yet taken (hardware in the loop).
+    pub(super) hil_state: Option<(u64, VehicleState)>,
+    /// When a refused sensor sample was last reported (STATUSTEXT at most 1 Hz).
+    last_text_us: Option<u64>,
+    /// The latest accepted samples, for GPS_RAW_INT and HIGHRES_IMU.
+    pub(super) last: LastSamples,
+}
+
+/// The latest sample of each kind the estimator accepted, whichever path it came by (HIL
+/// messages or the SITL's direct samples).
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct LastSamples {
+    pub(super) imu: Option<ImuSample>,
+    pub(super) mag: Option<MagSample>,
+    pub(super) height: Option<HeightFix>,
+    /// A GNSS fix: a position followed by a velocity of the same time (only a GNSS receiver
+    /// gives both; motion capture gives a position and a yaw).
+    pub(super) gnss: Option<(PositionFix, VelocityFix)>,
+    position: Option<PositionFix>,
+}
+
+impl LastSamples {
+    fn record(&mut self, m: &Measurement) {
+        match m {
+            Measurement::Imu(s) => self.imu = Some(*s),
+            Measurement::Mag(s) => self.mag = Some(*s),
+            Measurement::Height(f) => self.height = Some(*f),
+            Measurement::Position(f) => self.position = Some(*f),
+            Measurement::Velocity(v) => {
+                if let Some(p) = self.position.filter(|p| p.t_us == v.t_us) {
+                    self.gnss = Some((p, *v));
+                }
+            }
+            Measurement::Yaw(_) => {}
+        }
+    }
+}
+
+impl SensorInput {
+    #[inline(always)]
+    pub(super) fn new() -> Self {
+        SensorInput {
+            estimator: Estimator::new(Default::default()),
+            estimated: false,
+            hil_sensor_tick: None,
+            hil_state: None,
+            last_text_us: None,
+            last: LastSamples {
+                imu: None,
+                mag: None,
+                height: None,
+                gnss: None,
+                position: None,
+            },
+        }
+    }
+
+    pub(super) fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    pub(super) fn flies_estimated(&self) -> bool {
+        self.estimated
+    }
+
+    /// Switches to flying on the estimate; true when the flight manager must now wait for a
+    /// valid estimate (there is none yet).
+    pub(super) fn start_estimating(&mut self) -> bool {
+        if self.estimated {
+            return false;
+        }
+        self.estimated = true;
+        self.estimator.estimate().is_none()
+    }
+
+    /// Feeds one sample; refusals (NaN, frozen, out of order) are counted by the estimator
+    /// and reported at most once a second as a STATUSTEXT.
+    pub(super) fn push(&mut self, m: &Measurement, out: &mut Outbox) -> SampleCheck {
         let check = push_to(&mut self.estimator, m);
-        if !check.accepted() {
+        if check.accepted() {
+            self.last.record(m);
+        } else {
+            let now = out.now_us;
             let due = self
-                .last_sensor_text_us
+                .last_text_us
                 // Not `t + 1 s`: the clock can be anywhere up to u64::MAX (hardware in the loop
                 // ticks at the time stamp of the last SMH_HIL_STATE; found by fuzzing).
-                .is_none_or(|t| self.now_us.saturating_sub(t) >= 1_000_000);
+                .is_none_or(|t| now.saturating_sub(t) >= 1_000_000);
             if due {
-                self.last_sensor_text_us = Some(self.now_us);
-                self.status_text(MavSeverity::MAV_SEVERITY_WARNING, check.text());
+                self.last_text_us = Some(now);
+                out.status_text(MavSeverity::MAV_SEVERITY_WARNING, check.text());
             }
         }
         check
     }
 
-    /// The on-board estimator (status, health).
-    pub fn estimator(&self) -> &Estimator {
-        &self.estimator
-    }
-
-    /// The estimator itself (a board's boot benchmark; tests).
-    pub fn estimator_mut(&mut self) -> &mut Estimator {
-        &mut self.estimator
-    }
-
-    /// From now on the vehicle flies on its estimator: arming waits for a valid estimate. Called
-    /// by a caller that knows it (SITL); a board switches on its first HIL_SENSOR.
-    pub fn fly_on_estimator(&mut self) {
-        if !self.estimated {
-            self.estimated = true;
-            if self.estimator.estimate().is_none() {
-                self.flight.require_navigation();
-            }
-        }
-    }
-
-    /// Whether the last tick flew on the estimate (rather than on a given state).
-    pub fn flies_estimated(&self) -> bool {
-        self.estimated
-    }
-
-    /// One controller tick on the estimate: the estimator predicts with the IMU samples pushed
-    /// since the last tick and fuses the fixes, its health goes to the flight manager (no valid
-    /// estimate: arming refused, landing if in the air), then [`Node::tick`] with it. `servo`
-    /// is the servo-position measurement, if the hardware has one.
-    pub fn tick_estimated(
-        &mut self,
-        now_us: u64,
-        servo: Option<Vector2<f32>>,
-    ) -> super::ActuatorOutput {
-        self.fly_on_estimator();
-        self.estimator.update(now_us);
-        let nav_ok = !self.estimator.failsafe() && self.estimator.estimate().is_some();
-        self.flight.set_navigation(now_us, nav_ok);
-        let state = match self.estimator.estimate() {
-            Some(e) => VehicleState {
-                pos: e.pos,
-                vel: e.vel,
-                eta: e.eta,
-                eta_dot: e.eta_dot,
-                servo,
-            },
-            // Not aligned yet (or lost): the last state, at rest; the flight manager keeps the
-            // vehicle disarmed or lands it.
-            None => VehicleState {
-                vel: Vector3::zeros(),
-                eta_dot: Vector3::zeros(),
-                servo,
-                ..self.state
-            },
-        };
-        self.tick(now_us, &state)
-    }
-
-    /// Hardware in the loop with sensors: the time of the lockstep tick that the last
-    /// HIL_SENSOR completed (the IMU sample stamped on a tick boundary), once.
-    pub fn take_hil_sensor_tick(&mut self) -> Option<u64> {
-        self.hil_sensor_tick.take()
-    }
-
-    /// Sensor and external-vision messages; true if `f` was one of them.
-    pub(super) fn handle_sensor_frame(&mut self, f: &crate::link::Frame) -> bool {
+    /// A sensor, external-vision or SMH_HIL_STATE frame; true when the flight manager must
+    /// now wait for a valid estimate (the first HIL_SENSOR switched to the estimate).
+    pub(super) fn handle(&mut self, f: &Frame, out: &mut Outbox, origin: &GeoOrigin) -> bool {
+        let now = out.now_us;
         match f.msg_id {
             HIL_SENSOR_DATA::ID => {
                 if let Some(m) = f.decode::<HIL_SENSOR_DATA>() {
-                    self.hil_sensor(&m);
+                    return self.hil_sensor(&m, out, origin);
                 }
             }
             ATT_POS_MOCAP_DATA::ID => {
                 if let Some(m) = f.decode::<ATT_POS_MOCAP_DATA>() {
-                    let t = self.fix_time(m.time_usec);
+                    let t = fix_time(m.time_usec);
                     let yaw = frames::paper_yaw_from_ned_quat(&m.q);
-                    self.vision_fix(t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
+                    self.vision_fix(out, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             HIL_GPS_DATA::ID => {
                 if let Some(m) = f.decode::<HIL_GPS_DATA>() {
-                    self.hil_gps(&m);
+                    self.hil_gps(&m, out, origin);
                 }
             }
             VISION_POSITION_ESTIMATE_DATA::ID => {
                 if let Some(m) = f.decode::<VISION_POSITION_ESTIMATE_DATA>() {
-                    let t = self.now_us.saturating_sub(EV_DELAY_US);
+                    let t = now.saturating_sub(EV_DELAY_US);
                     let yaw = frames::paper_yaw_from_ned(m.yaw);
-                    self.vision_fix(t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
+                    self.vision_fix(out, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             ODOMETRY_DATA::ID => {
                 if let Some(m) = f.decode::<ODOMETRY_DATA>() {
-                    // Local NED (PX4 also accepts LOCAL_FRD, the same axes for a vision
-                    // system aligned with North); anything else is ignored.
-                    if matches!(
-                        m.frame_id,
-                        MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
-                    ) {
-                        let t = self.now_us.saturating_sub(EV_DELAY_US);
-                        let yaw =
-                            m.q.iter()
-                                .all(|c| c.is_finite())
-                                .then(|| frames::paper_yaw_from_ned_quat(&m.q));
-                        self.vision_fix(t, [m.x, m.y, m.z], &m.pose_covariance, yaw);
-                    }
+                    self.odometry(&m, out);
                 }
             }
-            _ => return false,
+            SMH_HIL_STATE_DATA::ID => {
+                if let Some(m) = f.decode::<SMH_HIL_STATE_DATA>() {
+                    self.hil_state = Some((m.time_usec, hil_state(&m)));
+                }
+            }
+            _ => {}
         }
-        true
+        false
+    }
+
+    /// ODOMETRY in local NED (PX4 also accepts LOCAL_FRD, the same axes for a vision system
+    /// aligned with North); anything else is ignored.
+    fn odometry(&mut self, m: &ODOMETRY_DATA, out: &mut Outbox) {
+        if matches!(
+            m.frame_id,
+            MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
+        ) {
+            let t = out.now_us.saturating_sub(EV_DELAY_US);
+            let yaw =
+                m.q.iter()
+                    .all(|c| c.is_finite())
+                    .then(|| frames::paper_yaw_from_ned_quat(&m.q));
+            self.vision_fix(out, t, [m.x, m.y, m.z], &m.pose_covariance, yaw);
+        }
     }
 
     /// One motion-capture / external-vision fix: NED position and its pose covariance (upper
     /// triangle, x..yaw), the yaw already in the paper's convention.
-    fn vision_fix(&mut self, t_us: u64, ned: [f32; 3], cov: &[f32; 21], yaw: Option<f32>) {
+    fn vision_fix(
+        &mut self,
+        out: &mut Outbox,
+        t_us: u64,
+        ned: [f32; 3],
+        cov: &[f32; 21],
+        yaw: Option<f32>,
+    ) {
         let pos = frames::paper_from_ned(&Vector3::from(ned));
-        self.push_measurement(&Measurement::Position(PositionFix {
-            t_us,
-            pos,
-            sigma: Vector3::repeat(sigma_from_var(cov[0], EV_POS_SIGMA)),
-        }));
-        if let Some(psi) = yaw {
-            self.push_measurement(&Measurement::Yaw(YawFix {
+        self.push(
+            &Measurement::Position(PositionFix {
                 t_us,
-                psi,
-                sigma: sigma_from_var(cov[20], EV_YAW_SIGMA),
-            }));
+                pos,
+                sigma: Vector3::repeat(sigma_from_var(cov[0], EV_POS_SIGMA)),
+            }),
+            out,
+        );
+        if let Some(psi) = yaw {
+            self.push(
+                &Measurement::Yaw(YawFix {
+                    t_us,
+                    psi,
+                    sigma: sigma_from_var(cov[20], EV_YAW_SIGMA),
+                }),
+                out,
+            );
         }
     }
 
-    /// The time a HIL fix was taken: its stamp, which is the vehicle's clock in lockstep.
-    fn fix_time(&self, time_usec: u64) -> u64 {
-        time_usec
-    }
-
-    fn hil_sensor(&mut self, m: &HIL_SENSOR_DATA) {
+    /// HIL_SENSOR; true when its IMU sample switched the vehicle to the estimate without one.
+    fn hil_sensor(&mut self, m: &HIL_SENSOR_DATA, out: &mut Outbox, origin: &GeoOrigin) -> bool {
         let t = m.time_usec;
         let frd = |x: f32, y: f32, z: f32| frames::flu_from_frd(&Vector3::new(x, y, z));
         let updated = m.fields_updated.bits();
         // Bits 0-5: accelerometer and gyro.
         let imu = updated & 0x3F != 0;
+        let mut needs_navigation = false;
         if imu {
-            self.fly_on_estimator();
-            self.push_measurement(&Measurement::Imu(ImuSample {
-                t_us: t,
-                gyro: frd(m.xgyro, m.ygyro, m.zgyro),
-                accel: frd(m.xacc, m.yacc, m.zacc),
-            }));
+            needs_navigation = self.start_estimating();
+            self.push(
+                &Measurement::Imu(ImuSample {
+                    t_us: t,
+                    gyro: frd(m.xgyro, m.ygyro, m.zgyro),
+                    accel: frd(m.xacc, m.yacc, m.zacc),
+                }),
+                out,
+            );
         }
         // Bits 6-8: magnetometer; bit 11: pressure altitude (HIL_SENSOR_UPDATED_FLAGS).
         if updated & (0x7 << 6) != 0 {
-            self.push_measurement(&Measurement::Mag(MagSample {
-                t_us: t,
-                field: frd(m.xmag, m.ymag, m.zmag),
-            }));
+            self.push(
+                &Measurement::Mag(MagSample {
+                    t_us: t,
+                    field: frd(m.xmag, m.ymag, m.zmag),
+                }),
+                out,
+            );
         }
         if updated & (1 << 11) != 0 {
-            self.push_measurement(&Measurement::Height(HeightFix {
-                t_us: t,
-                z: m.pressure_alt - self.origin.alt_mm as f32 * 1e-3,
-                sigma: BARO_SIGMA,
-            }));
+            self.push(
+                &Measurement::Height(HeightFix {
+                    t_us: t,
+                    z: m.pressure_alt - origin.alt_mm as f32 * 1e-3,
+                    sigma: BARO_SIGMA,
+                }),
+                out,
+            );
         }
-        if imu && t.is_multiple_of(super::TICK_US) {
+        if imu && t.is_multiple_of(TICK_US) {
             self.hil_sensor_tick = Some(t);
         }
+        needs_navigation
     }
 
-    fn hil_gps(&mut self, m: &HIL_GPS_DATA) {
+    fn hil_gps(&mut self, m: &HIL_GPS_DATA, out: &mut Outbox, origin: &GeoOrigin) {
         if m.fix_type < 3 {
             return;
         }
-        let t = self.fix_time(m.time_usec);
-        let (north, east) = self.origin.ned_from_global(m.lat, m.lon);
+        let t = fix_time(m.time_usec);
+        let (north, east) = origin.ned_from_global(m.lat, m.lon);
         // In i64: any i32 altitude from the wire minus the origin's overflowed i32 (found by
         // fuzzing).
-        let down = -((i64::from(m.alt) - i64::from(self.origin.alt_mm)) as f32) * 1e-3;
+        let down = -((i64::from(m.alt) - i64::from(origin.alt_mm)) as f32) * 1e-3;
         let pos = frames::paper_from_ned(&Vector3::new(north, east, down));
         // eph/epv are HDOP/VDOP * 100 in the message; the simulator sends the 1-sigma in cm.
         let h = (m.eph as f32 * 0.01).max(0.01);
         let v = (m.epv as f32 * 0.01).max(0.01);
-        self.push_measurement(&Measurement::Position(PositionFix {
-            t_us: t,
-            pos,
-            sigma: Vector3::new(h, h, v),
-        }));
+        self.push(
+            &Measurement::Position(PositionFix {
+                t_us: t,
+                pos,
+                sigma: Vector3::new(h, h, v),
+            }),
+            out,
+        );
         let vel = frames::paper_from_ned(&Vector3::new(
             m.vn as f32 * 0.01,
             m.ve as f32 * 0.01,
             m.vd as f32 * 0.01,
         ));
-        self.push_measurement(&Measurement::Velocity(VelocityFix {
-            t_us: t,
-            vel,
-            sigma: Vector3::repeat(GPS_VEL_SIGMA),
-        }));
+        self.push(
+            &Measurement::Velocity(VelocityFix {
+                t_us: t,
+                vel,
+                sigma: Vector3::repeat(GPS_VEL_SIGMA),
+            }),
+            out,
+        );
+    }
+}
+
+/// The time a HIL fix was taken: its stamp, which is the vehicle's clock in lockstep.
+fn fix_time(time_usec: u64) -> u64 {
+    time_usec
+}
+
+/// The true state an SMH_HIL_STATE carries (paper frame; a servo position with a NaN is none).
+fn hil_state(m: &SMH_HIL_STATE_DATA) -> VehicleState {
+    let v = |a: [f32; 3]| Vector3::from(a);
+    let servo = Vector2::from(m.servo);
+    VehicleState {
+        pos: v(m.pos),
+        vel: v(m.vel),
+        eta: v(m.eta),
+        eta_dot: v(m.eta_dot),
+        servo: servo.iter().all(|c| c.is_finite()).then_some(servo),
     }
 }
 

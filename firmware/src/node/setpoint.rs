@@ -1,13 +1,26 @@
-//! SET_POSITION_TARGET_LOCAL_NED -> an offboard setpoint in the paper frame.
+//! SET_POSITION_TARGET_LOCAL_NED and SET_POSITION_TARGET_GLOBAL_INT -> an offboard setpoint in
+//! the paper frame; MANUAL_CONTROL -> the stick input.
+//!
+//! Frames, as PX4 reads them: LOCAL_NED (1) as is; LOCAL_OFFSET_NED (7) a position relative to
+//! where the vehicle is; BODY_NED (8) and BODY_OFFSET_NED (9) position, velocity and
+//! acceleration in the heading frame (forward, right, down), the position relative to where the
+//! vehicle is. Yaw and yaw rate are always the local frame's. SET_POSITION_TARGET_GLOBAL_INT
+//! (the same layout, x/y latitude/longitude in 1e-7 deg): GLOBAL (0) / GLOBAL_INT (5) altitude
+//! AMSL, GLOBAL_RELATIVE_ALT (3) / _INT (6) above home; velocity and acceleration NED.
 //!
 //! Read from the raw payload so that an unknown frame or mask value is refused by us, counted,
 //! and never half-decoded. A setpoint is validated whole before the flight manager sees it.
 
-use super::{f32_at, Node};
-use crate::flight::OffboardSetpoint;
+use super::outbox::Outbox;
+use super::payload::{f32_at, i32_at};
+
+use crate::flight::{FlightManager, OffboardSetpoint, Refusal, StickInput};
 use crate::frames;
+use crate::frames::GeoOrigin;
 use crate::link::Frame;
+use crate::VehicleState;
 use nalgebra::Vector3;
+use smh_dialect::smh::{MavSeverity, MANUAL_CONTROL_DATA};
 
 /// type_mask bits (1 = ignore the field).
 const IGNORE_POS: u16 = 0b111;
@@ -17,6 +30,9 @@ const FORCE: u16 = 1 << 9;
 const IGNORE_YAW: u16 = 1 << 10;
 const IGNORE_YAW_RATE: u16 = 1 << 11;
 const MAV_FRAME_LOCAL_NED: u8 = 1;
+const MAV_FRAME_LOCAL_OFFSET_NED: u8 = 7;
+const MAV_FRAME_BODY_NED: u8 = 8;
+const MAV_FRAME_BODY_OFFSET_NED: u8 = 9;
 
 /// Why a setpoint was rejected (counted in `NodeStats::setpoints_rejected`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -28,14 +44,49 @@ pub enum SetpointError {
     Empty,
 }
 
-/// Decodes the payload of a SET_POSITION_TARGET_LOCAL_NED into a paper-frame setpoint.
-/// Returns the target ids too, for addressing.
-pub fn decode(p: &[u8]) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
+/// What a setpoint's position is relative to.
+pub enum SetpointFrame<'a> {
+    /// SET_POSITION_TARGET_LOCAL_NED: the vehicle's state (offset and body frames).
+    Local(&'a VehicleState),
+    /// SET_POSITION_TARGET_GLOBAL_INT: the geodetic origin and home's height (paper z).
+    Global {
+        origin: &'a GeoOrigin,
+        home_z: f32,
+        here: &'a VehicleState,
+    },
+}
+
+/// Decodes the payload of a SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT (as `frame_of` says)
+/// into a paper-frame setpoint. Returns the target ids too, for addressing.
+pub fn decode(
+    p: &[u8],
+    frame_of: &SetpointFrame,
+) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
     let mask = u16::from_le_bytes([p[48], p[49]]);
     let (target_system, target_component, frame) = (p[50], p[51], p[52]);
-    if frame != MAV_FRAME_LOCAL_NED {
-        return Err(SetpointError::Frame);
-    }
+    // (offset, body, global relative altitude)
+    let (offset, body, relative) = match (frame_of, frame) {
+        (SetpointFrame::Local(_), MAV_FRAME_LOCAL_NED) => (false, false, false),
+        (SetpointFrame::Local(_), MAV_FRAME_LOCAL_OFFSET_NED) => (true, false, false),
+        (SetpointFrame::Local(_), MAV_FRAME_BODY_NED | MAV_FRAME_BODY_OFFSET_NED) => {
+            (true, true, false)
+        }
+        (SetpointFrame::Global { .. }, 0 | 5) => (false, false, false),
+        (SetpointFrame::Global { .. }, 3 | 6) => (false, false, true),
+        _ => return Err(SetpointError::Frame),
+    };
+    let here = match frame_of {
+        SetpointFrame::Local(h) | SetpointFrame::Global { here: h, .. } => *h,
+    };
+    // Heading frame (forward, right, down) -> NED: a rotation about down by the NED yaw.
+    let (sn, cs) = crate::trig::sin_cos(frames::ned_yaw_from_paper(here.eta.z));
+    let to_ned = |v: Vector3<f32>| {
+        if body {
+            Vector3::new(cs * v.x - sn * v.y, sn * v.x + cs * v.y, v.z)
+        } else {
+            v
+        }
+    };
     if mask & FORCE != 0 {
         return Err(SetpointError::Mask);
     }
@@ -44,7 +95,7 @@ pub fn decode(p: &[u8]) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
             0 => {
                 let v = Vector3::new(f32_at(p, at), f32_at(p, at + 4), f32_at(p, at + 8));
                 if v.iter().all(|c| c.is_finite()) {
-                    Ok(Some(frames::paper_from_ned(&v)))
+                    Ok(Some(frames::paper_from_ned(&to_ned(v))))
                 } else {
                     Err(SetpointError::NotFinite)
                 }
@@ -64,8 +115,32 @@ pub fn decode(p: &[u8]) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
             Err(SetpointError::NotFinite)
         }
     };
+    let pos = match frame_of {
+        SetpointFrame::Local(_) => {
+            triple(IGNORE_POS, 4)?.map(|d| if offset { here.pos + d } else { d })
+        }
+        SetpointFrame::Global { origin, home_z, .. } => match mask & IGNORE_POS {
+            0 => {
+                let (lat, lon) = (i32_at(p, 4), i32_at(p, 8));
+                let alt = f32_at(p, 12);
+                let ok = frames::lat_lon_valid(lat, lon) && alt.is_finite();
+                if !ok {
+                    return Err(SetpointError::NotFinite);
+                }
+                let (x, y) = origin.paper_xy_from_global(lat, lon);
+                let z = if relative {
+                    home_z + alt
+                } else {
+                    origin.paper_z_from_amsl(alt)
+                };
+                Some(Vector3::new(x, y, z))
+            }
+            b if b == IGNORE_POS => None,
+            _ => return Err(SetpointError::Mask),
+        },
+    };
     let sp = OffboardSetpoint {
-        pos: triple(IGNORE_POS, 4)?,
+        pos,
         vel: triple(IGNORE_VEL, 16)?,
         acc: triple(IGNORE_ACC, 28)?,
         yaw: scalar(IGNORE_YAW, 40)?.map(frames::paper_yaw_from_ned),
@@ -77,26 +152,99 @@ pub fn decode(p: &[u8]) -> Result<(u8, u8, OffboardSetpoint), SetpointError> {
     Ok((target_system, target_component, sp))
 }
 
-impl<const Q: usize> Node<Q> {
-    pub(super) fn handle_setpoint_frame(&mut self, f: &Frame) {
-        let p = &f.payload;
-        if !self.for_us(p[50], p[51]) {
+/// MANUAL_CONTROL scaled as PX4 reads a ground station's: x (forward), y (right), r (yaw
+/// clockwise) over `[-1000, 1000]`, z (throttle) over `[0, 1000]`; INT16_MAX (the spec's
+/// "invalid") is a centred stick. `None` when an axis is out of its range.
+pub fn stick_input(m: &MANUAL_CONTROL_DATA) -> Option<StickInput> {
+    let axis = |v: i16, centre: f32| {
+        if v == i16::MAX {
+            Some(centre)
+        } else {
+            let f = v as f32 / 1000.0;
+            (f.abs() <= 1.0).then_some(f)
+        }
+    };
+    let input = StickInput {
+        pitch: axis(m.x, 0.0)?,
+        roll: axis(m.y, 0.0)?,
+        throttle: axis(m.z, 0.5)?,
+        yaw: axis(m.r, 0.0)?,
+    };
+    input.is_valid().then_some(input)
+}
+
+/// The offboard setpoint input: what it remembers between frames.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct SetpointInput {
+    /// When a refused setpoint was last reported (STATUSTEXT at most 1 Hz).
+    last_text_us: Option<u64>,
+}
+
+impl SetpointInput {
+    pub(super) const fn new() -> Self {
+        SetpointInput { last_text_us: None }
+    }
+
+    /// MANUAL_CONTROL to us: the stick input for POSCTL; an axis out of range is refused,
+    /// counted with the setpoints, and reported once a second.
+    pub(super) fn handle_sticks(
+        &mut self,
+        f: &Frame,
+        out: &mut Outbox,
+        flight: &mut FlightManager,
+    ) {
+        let Some(m) = f.decode::<MANUAL_CONTROL_DATA>() else {
+            return;
+        };
+        if m.target != out.sysid() {
+            out.count_not_for_us();
             return;
         }
-        let result = match decode(p) {
-            Ok((_, _, sp)) => self.flight.offboard_setpoint(self.now_us, sp),
-            Err(_) => Err(crate::flight::Refusal::InvalidSetpoint),
+        let now = out.now_us;
+        let accepted = stick_input(&m).is_some_and(|i| flight.manual_control(now, i).is_ok());
+        if !accepted {
+            out.stats.setpoints_rejected = out.stats.setpoints_rejected.wrapping_add(1);
+            let quiet = self
+                .last_text_us
+                .is_some_and(|t| now.saturating_sub(t) < 1_000_000);
+            if !quiet {
+                self.last_text_us = Some(now);
+                out.status_text(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    "Manual control refused: axis out of range",
+                );
+            }
+        }
+    }
+
+    /// SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT to us: decoded (relative to `frame_of`),
+    /// then given to the flight manager.
+    pub(super) fn handle(
+        &mut self,
+        f: &Frame,
+        out: &mut Outbox,
+        flight: &mut FlightManager,
+        frame_of: &SetpointFrame,
+    ) {
+        let p = &f.payload;
+        if !out.for_us(p[50], p[51]) {
+            return;
+        }
+        let now = out.now_us;
+        let result = match decode(p, frame_of) {
+            Ok((_, _, sp)) => flight.offboard_setpoint(now, sp),
+            Err(_) => Err(Refusal::InvalidSetpoint),
         };
         if let Err(e) = result {
-            self.stats.setpoints_rejected = self.stats.setpoints_rejected.wrapping_add(1);
+            out.stats.setpoints_rejected = out.stats.setpoints_rejected.wrapping_add(1);
             // A stream of refused setpoints says so once a second, not at the stream's rate.
             let quiet = self
-                .last_refusal_text_us
-                .is_some_and(|t| self.now_us.saturating_sub(t) < 1_000_000);
-            if e == crate::flight::Refusal::OutsideFence && !quiet {
-                self.last_refusal_text_us = Some(self.now_us);
-                self.status_text(
-                    smh_dialect::smh::MavSeverity::MAV_SEVERITY_WARNING,
+                .last_text_us
+                .is_some_and(|t| now.saturating_sub(t) < 1_000_000);
+            if e == Refusal::OutsideFence && !quiet {
+                self.last_text_us = Some(now);
+                out.status_text(
+                    MavSeverity::MAV_SEVERITY_WARNING,
                     "Setpoint refused: outside the geofence",
                 );
             }

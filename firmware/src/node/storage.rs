@@ -249,7 +249,7 @@ impl<const Q: usize> Node<Q> {
             payload[..32].copy_from_slice(r.key.bytes());
             payload[32..40].copy_from_slice(&r.timestamp.to_le_bytes());
         }
-        payload[40] = u8::from(self.signing_shutdown);
+        payload[40] = u8::from(self.signing.shutdown);
         crate::storage::encode_record(RecordKind::Signing, &payload, out)
     }
 
@@ -296,7 +296,7 @@ impl<const Q: usize> Node<Q> {
     /// signing record then marks its clock exact, and the restored clock needs no save
     /// interval of margin.
     pub fn prepare_shutdown(&mut self) {
-        self.signing_shutdown = true;
+        self.signing.shutdown = true;
     }
 
     /// The parameter record: every parameter of the table by name, type and value.

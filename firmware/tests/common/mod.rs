@@ -215,6 +215,14 @@ impl Gcs {
 
 pub const NAN7: [f32; 7] = [f32::NAN; 7];
 
+/// The STATUSTEXTs in the inbox, oldest first.
+pub fn texts(g: &Gcs) -> Vec<String> {
+    g.messages(|m| match m {
+        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
+        _ => None,
+    })
+}
+
 /// A COMMAND_LONG with parameters `p` for `(sys, comp)`.
 pub fn command_long(command: MavCmd, p: [f32; 7], sys: u8, comp: u8) -> MavMessage {
     MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {

@@ -1,4 +1,4 @@
-//! UDP links of the SITL vehicle, following PX4 SITL conventions (mavlink-wire.md section 0).
+//! UDP links of the SITL vehicle, following PX4 SITL conventions (docs/mavlink-wire.md section 0).
 //!
 //! Each link is one UDP socket bound to a local address, with
 //!

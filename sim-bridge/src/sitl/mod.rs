@@ -1,6 +1,7 @@
+//! Software in the loop: a session of simulated vehicles over MAVLink/UDP, paced in real
+//! time or faster, with their data directories and tlogs.
 pub mod links;
 pub mod pacing;
 pub mod session;
 pub mod store;
 pub mod tlog;
-pub mod vehicle;

@@ -11,12 +11,10 @@
 //! given up in [`Pacer::lag_skipped`]. Simulated time itself never jumps: the simulation only
 //! runs slower than asked for a while, and [`Pacer::achieved_speed`] reports it.
 
+use crate::simulated::CONTROL_PERIOD_US;
 use std::fmt;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
-
-/// Controller tick [us]: 100 Hz, the same period as the offline scenarios.
-pub const TICK_US: u64 = crate::scenario::CONTROL_PERIOD_US;
 
 /// How late (wall time) the loop may be before the pacer resyncs instead of catching up.
 pub const DEFAULT_MAX_LAG: Duration = Duration::from_millis(50);
@@ -58,9 +56,9 @@ impl SimClock {
 }
 
 impl Default for SimClock {
-    /// The controller tick, [`TICK_US`].
+    /// The controller tick, [`CONTROL_PERIOD_US`] (the same as the offline runs').
     fn default() -> Self {
-        SimClock::new(TICK_US)
+        SimClock::new(CONTROL_PERIOD_US)
     }
 }
 

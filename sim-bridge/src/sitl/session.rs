@@ -21,12 +21,12 @@
 use super::links::{self, LinkSpec, LinkStats, UdpLinks};
 use super::pacing::{Pacer, SimClock, Speed};
 use super::tlog::TlogWriter;
-use super::vehicle::Vehicle;
-use crate::closed_loop::{ClosedLoop, LoopConfig, StateSource};
-use crate::plant::{Actuation, TrueState};
-use crate::report::{CsvLog, RunLog};
-use crate::scenario::{PlantKind, TickRecord};
-use crate::sensors::SensorProfile;
+use crate::runs::report::{CsvLog, RunLog};
+use crate::runs::scenario::TickRecord;
+use crate::simulated::closed_loop::{ClosedLoop, LoopConfig, StateSource};
+use crate::simulated::plant::{Actuation, PlantKind, TrueState};
+use crate::simulated::sensors::SensorProfile;
+use crate::vehicle::Vehicle;
 use nalgebra::Vector3;
 use smh_dialect::smh::{MavMessage, MavModeFlag, SMH_CONTROLLER_DATA};
 use smh_dialect::{MavlinkReader, MavlinkVersion};
@@ -304,7 +304,7 @@ impl Instance<'_> {
             disturbance: None,
             sensors: (opts.state == StateSource::Estimated)
                 .then(|| (opts.sensors.clone(), m.sensor_seed)),
-            model: crate::plant::PlantModel::nominal(),
+            model: crate::simulated::plant::PlantModel::nominal(),
         })?;
         let (tlog, csv) = match &m.log_dir {
             Some(dir) => {
@@ -429,7 +429,7 @@ impl Instance<'_> {
             } else {
                 format!("SITL flight, sysid {}", self.label)
             };
-            crate::report::plot_run(&self.plot_log, &title, path)
+            crate::runs::report::plot_run(&self.plot_log, &title, path)
                 .map_err(|e| format!("--plot {}: {e}", path.display()))?;
         }
         let stats = self.links.total_stats();
@@ -511,37 +511,10 @@ pub fn run_group(
 
         // Wait for the wall clock, serving every link meanwhile.
         if let Some(deadline) = pacer.deadline(clock.now_us()) {
-            loop {
-                let now = Instant::now();
-                if now >= deadline {
-                    break;
-                }
-                let _ = links::wait_readable_any(group.iter().map(|i| &i.links), deadline - now);
-                for inst in group.iter_mut() {
-                    inst.serve(clock.now_us(), &mut s);
-                }
-            }
+            serve_until(deadline, clock.now_us(), &mut group, &mut s);
         }
-
         if opts.console != Console::Quiet {
-            let now = Instant::now();
-            if interactive && now >= next_status {
-                next_status = now + Duration::from_millis(200);
-                print!("\r{}\x1b[K", group_status_line(clock.now_us(), &group));
-                let _ = std::io::stdout().flush();
-            }
-            for inst in group.iter_mut() {
-                let mode = (inst.watch.custom_mode, inst.watch.armed);
-                if !interactive && mode != inst.last_mode {
-                    println!(
-                        "[{:9.2} s] {}{}",
-                        clock.now_s(),
-                        inst.tag,
-                        status_line(clock.now_us(), &inst.sim.truth(), &inst.watch, &inst.links)
-                    );
-                }
-                inst.last_mode = mode;
-            }
+            print_status(&clock, &mut group, interactive, &mut next_status);
         }
     }
     if interactive {
@@ -563,6 +536,48 @@ pub fn run_group(
         reports.push(r);
     }
     Ok(reports)
+}
+
+/// Serves every member's links until the wall clock reaches `deadline`.
+fn serve_until(deadline: Instant, now_us: u64, group: &mut [Instance<'_>], s: &mut Scratch) {
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            break;
+        }
+        let _ = links::wait_readable_any(group.iter().map(|i| &i.links), deadline - now);
+        for inst in group.iter_mut() {
+            inst.serve(now_us, s);
+        }
+    }
+}
+
+/// The console: on a terminal a status line of the group, redrawn every 200 ms (next at
+/// `next_status`); otherwise one log line per member whose flight mode or arming changed.
+fn print_status(
+    clock: &SimClock,
+    group: &mut [Instance<'_>],
+    interactive: bool,
+    next_status: &mut Instant,
+) {
+    let now = Instant::now();
+    if interactive && now >= *next_status {
+        *next_status = now + Duration::from_millis(200);
+        print!("\r{}\x1b[K", group_status_line(clock.now_us(), group));
+        let _ = std::io::stdout().flush();
+    }
+    for inst in group.iter_mut() {
+        let mode = (inst.watch.custom_mode, inst.watch.armed);
+        if !interactive && mode != inst.last_mode {
+            println!(
+                "[{:9.2} s] {}{}",
+                clock.now_s(),
+                inst.tag,
+                status_line(clock.now_us(), &inst.sim.truth(), &inst.watch, &inst.links)
+            );
+        }
+        inst.last_mode = mode;
+    }
 }
 
 fn tick_record(

@@ -14,8 +14,8 @@
 //! - Record kinds come from [`RecordKind::ALL`]: a kind added to the firmware is stored here
 //!   without a change to this file.
 
-use super::vehicle::{InProcess, Vehicle};
-use crate::closed_loop::VehicleInput;
+use crate::simulated::closed_loop::VehicleInput;
+use crate::vehicle::{InProcess, Vehicle};
 use smh_firmware::link::ParserStats;
 use smh_firmware::node::{ActuatorOutput, Node, NodeStats};
 use smh_firmware::params::{Settings, PARAMS};

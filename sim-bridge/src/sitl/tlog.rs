@@ -15,10 +15,10 @@
 //! are left out: they carry the signing key, which is never logged. Nothing here panics on
 //! any input.
 
+use crate::vehicle::unix_now_us;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 /// The first byte of a MAVLink 2 frame.
 pub const MAGIC_V2: u8 = 0xFD;
@@ -54,13 +54,6 @@ fn redact_keys(datagram: &[u8]) -> std::borrow::Cow<'_, [u8]> {
         copy[start..end].fill(0);
     }
     std::borrow::Cow::Owned(copy)
-}
-
-/// Microseconds since the Unix epoch, now (0 if the system clock is before 1970).
-pub fn unix_now_us() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as u64)
 }
 
 /// Length of the frame starting at `bytes[0]` if it is a MAVLink 1/2 magic byte and the

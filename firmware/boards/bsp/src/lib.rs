@@ -270,7 +270,7 @@ impl Records {
 pub fn run(board: &mut impl Board) -> ! {
     go_safe(board, &OutputParams::default());
     let cal = Calibration::measure();
-    let (ctl_mean, ctl_max) = figures::bench_controller(&cal);
+    let ctl = figures::bench_controller(&cal);
     let (libm_sc, trig_sc) = figures::bench_sin_cos(&cal);
     let sig = figures::bench_signing(&cal);
 
@@ -281,24 +281,26 @@ pub fn run(board: &mut impl Board) -> ! {
     reset_estimator(node);
     let mut tx = [0u8; 300];
     // The boot figures, once (the host may not be listening yet on a real board).
-    for (name, v) in [
-        (&b"CTL_INS"[..], ctl_mean),
-        (b"CTL_MAX", ctl_max),
-        (b"IPC_Q10", cal.ins_per_cycle_q10),
-        (b"CAL_CYC", cal.cycles),
-        (b"LIBM_SC", libm_sc),
-        (b"TRIG_SC", trig_sc),
-        (b"SIG_VFY9", sig[0]),
-        (b"SIG_SGN9", sig[1]),
-        (b"SIG_VFY255", sig[2]),
-        (b"SIG_SGN255", sig[3]),
-        (b"STACK_BOOT", boot_stack as u64),
-        (b"EST_INS", est_mean),
-        (b"EST_MAX", est_max),
-    ] {
-        node.send_named_value_int(name, v);
-        flush(board, node, &mut tx);
-    }
+    send_figures(
+        board,
+        node,
+        &mut tx,
+        &[
+            (&b"CTL_INS"[..], ctl.0),
+            (b"CTL_MAX", ctl.1),
+            (b"IPC_Q10", cal.ins_per_cycle_q10),
+            (b"CAL_CYC", cal.cycles),
+            (b"LIBM_SC", libm_sc),
+            (b"TRIG_SC", trig_sc),
+            (b"SIG_VFY9", sig[0]),
+            (b"SIG_SGN9", sig[1]),
+            (b"SIG_VFY255", sig[2]),
+            (b"SIG_SGN255", sig[3]),
+            (b"STACK_BOOT", boot_stack as u64),
+            (b"EST_INS", est_mean),
+            (b"EST_MAX", est_max),
+        ],
+    );
     // SAFETY: `run` runs once; RECORD is used by this loop only.
     let record: &'static mut [u8; MAX_RECORD_LEN] =
         unsafe { &mut *core::ptr::addr_of_mut!(RECORD) };
@@ -308,47 +310,14 @@ pub fn run(board: &mut impl Board) -> ! {
     report_pulses(board, node);
     flush(board, node, &mut tx);
 
-    let mut rx = [0u8; 64];
-    let mut now_us = 0u64;
-    let mut hil_ticks = 0u32;
-    let mut last_hil_systick: Option<u32> = None;
-    let mut timed_out = false;
-    let (mut node_sum, mut node_max) = (0u64, 0u64);
+    let mut ls = Lockstep::new();
     loop {
-        let mut n = 0;
-        while n < rx.len() {
-            match board.read() {
-                Some(b) => {
-                    rx[n] = b;
-                    n += 1;
-                }
-                None => break,
-            }
-        }
-        let mut m = 0;
-        let mut telemetry = [0u8; 64];
-        while m < telemetry.len() {
-            match board.read_telemetry() {
-                Some(b) => {
-                    telemetry[m] = b;
-                    m += 1;
-                }
-                None => break,
-            }
-        }
-        let next = if last_hil_systick.is_some() {
-            now_us + TICK_US
+        let next = if ls.last_hil_systick.is_some() {
+            ls.now_us + TICK_US
         } else {
             0
         };
-        if m > 0 {
-            receive(node, LINK_TELEMETRY, &telemetry[..m], next);
-        }
-        if n > 0 {
-            // Bytes between two lockstep ticks belong to the next tick, as in the SITL loop
-            // (which hands datagrams to the node at the time of the tick that follows).
-            receive(node, LINK_SERIAL, &rx[..n], next);
-        }
+        poll_links(board, node, next);
         // A lockstep tick: SMH_HIL_STATE (the truth) or the IMU sample that ends the tick
         // (HIL_SENSOR stamped on a tick boundary: the estimator flies).
         let tick = match node.take_hil_state() {
@@ -356,68 +325,173 @@ pub fn run(board: &mut impl Board) -> ! {
             None => node.take_hil_sensor_tick().map(|t| (t, None)),
         };
         if let Some((t, state)) = tick {
-            now_us = t;
-            TICK_IN_PROGRESS_MS.store((t / 1000) as u32, Ordering::Relaxed);
-            let c0 = clock::cycles();
-            let out = node_tick(node, t, state.as_ref());
-            let dc = clock::cycles() - c0;
-            let params = node.settings().outputs;
-            remember_safe(safe_pulses_us(&params));
-            board.set_pulses(
-                pulses_us(&out, node.flight().armed(), &params),
-                params.rate_hz,
-            );
-            let ins = cal.instructions(dc);
-            node_sum += ins;
-            node_max = node_max.max(ins);
-            hil_ticks += 1;
-            last_hil_systick = Some(clock::systicks());
-            timed_out = false;
+            ls.tick(board, node, t, state.as_ref(), &cal);
             #[cfg(feature = "panic-test")]
-            if hil_ticks == 300 {
+            if ls.hil_ticks == 300 {
                 panic!("panic-test");
             }
             // Disarmed only: a flash sector erase (a compaction) stalls the core for 1-2 s.
-            if hil_ticks.is_multiple_of(SAVE_EVERY) && !node.flight().armed() {
+            if ls.hil_ticks.is_multiple_of(SAVE_EVERY) && !node.flight().armed() {
                 records.save_changed(board, node, record);
             }
-            if hil_ticks.is_multiple_of(REPORT_EVERY) {
-                let (hw, size) = stack_high_water();
-                for (name, v) in [
-                    (&b"CTL_INS"[..], ctl_mean),
-                    (b"CTL_MAX", ctl_max),
-                    (b"NODE_INS", node_sum / hil_ticks as u64),
-                    (b"NODE_MAX", node_max),
-                    (b"STACK_HW", hw as u64),
-                    (b"STACK_SZ", size as u64),
-                    (b"IPC_Q10", cal.ins_per_cycle_q10),
-                    (b"CAL_CYC", cal.cycles),
-                    (b"SYSTICKS", clock::systicks() as u64),
-                    (b"REC_SAVES", records.saves as u64),
-                    (b"REC_ERRS", records.errors as u64),
-                ] {
-                    node.send_named_value_int(name, v);
-                    flush(board, node, &mut tx);
-                }
-                report_pulses(board, node);
-                flush(board, node, &mut tx);
+            if ls.hil_ticks.is_multiple_of(REPORT_EVERY) {
+                ls.report(board, node, &mut tx, &cal, ctl, &records);
             }
             // The reply goes last: the host reads everything of this tick before it.
             node.queue_hil_reply();
             TICK_IN_PROGRESS_MS.store(NO_TICK, Ordering::Relaxed);
         }
         flush(board, node, &mut tx);
-        if let Some(seen) = last_hil_systick {
+        ls.check_timeout(board, node, &mut tx);
+    }
+}
+
+/// Hands the bytes waiting on the links to the node at `now_us`, the telemetry link's first.
+fn poll_links(board: &mut impl Board, node: &mut BoardNode, now_us: u64) {
+    let mut rx = [0u8; 64];
+    let mut n = 0;
+    while n < rx.len() {
+        match board.read() {
+            Some(b) => {
+                rx[n] = b;
+                n += 1;
+            }
+            None => break,
+        }
+    }
+    let mut m = 0;
+    let mut telemetry = [0u8; 64];
+    while m < telemetry.len() {
+        match board.read_telemetry() {
+            Some(b) => {
+                telemetry[m] = b;
+                m += 1;
+            }
+            None => break,
+        }
+    }
+    if m > 0 {
+        receive(node, LINK_TELEMETRY, &telemetry[..m], now_us);
+    }
+    if n > 0 {
+        // Bytes between two lockstep ticks belong to the next tick, as in the SITL loop
+        // (which hands datagrams to the node at the time of the tick that follows).
+        receive(node, LINK_SERIAL, &rx[..n], now_us);
+    }
+}
+
+/// Sends each `(name, value)` as NAMED_VALUE_INT, flushing after each.
+fn send_figures(
+    board: &mut impl Board,
+    node: &mut BoardNode,
+    tx: &mut [u8],
+    figures: &[(&[u8], u64)],
+) {
+    for &(name, v) in figures {
+        node.send_named_value_int(name, v);
+        flush(board, node, tx);
+    }
+}
+
+/// The lockstep loop's clock, tick count, link watchdog and node instruction counts.
+struct Lockstep {
+    now_us: u64,
+    hil_ticks: u32,
+    /// SysTick count at the last lockstep tick; `None` until HIL starts.
+    last_hil_systick: Option<u32>,
+    timed_out: bool,
+    node_sum: u64,
+    node_max: u64,
+}
+
+impl Lockstep {
+    fn new() -> Lockstep {
+        Lockstep {
+            now_us: 0,
+            hil_ticks: 0,
+            last_hil_systick: None,
+            timed_out: false,
+            node_sum: 0,
+            node_max: 0,
+        }
+    }
+
+    /// One node tick at `t` (on the truth `state`, or on the estimator), its command to the
+    /// outputs, its instruction count.
+    fn tick(
+        &mut self,
+        board: &mut impl Board,
+        node: &mut BoardNode,
+        t: u64,
+        state: Option<&VehicleState>,
+        cal: &Calibration,
+    ) {
+        self.now_us = t;
+        TICK_IN_PROGRESS_MS.store((t / 1000) as u32, Ordering::Relaxed);
+        let c0 = clock::cycles();
+        let out = node_tick(node, t, state);
+        let dc = clock::cycles() - c0;
+        let params = node.settings().outputs;
+        remember_safe(safe_pulses_us(&params));
+        board.set_pulses(
+            pulses_us(&out, node.flight().armed(), &params),
+            params.rate_hz,
+        );
+        let ins = cal.instructions(dc);
+        self.node_sum += ins;
+        self.node_max = self.node_max.max(ins);
+        self.hil_ticks += 1;
+        self.last_hil_systick = Some(clock::systicks());
+        self.timed_out = false;
+    }
+
+    /// The periodic figures (`ctl`: the controller bench's mean and max), then the pulses.
+    fn report(
+        &self,
+        board: &mut impl Board,
+        node: &mut BoardNode,
+        tx: &mut [u8],
+        cal: &Calibration,
+        ctl: (u64, u64),
+        records: &Records,
+    ) {
+        let (hw, size) = stack_high_water();
+        send_figures(
+            board,
+            node,
+            tx,
+            &[
+                (&b"CTL_INS"[..], ctl.0),
+                (b"CTL_MAX", ctl.1),
+                (b"NODE_INS", self.node_sum / self.hil_ticks as u64),
+                (b"NODE_MAX", self.node_max),
+                (b"STACK_HW", hw as u64),
+                (b"STACK_SZ", size as u64),
+                (b"IPC_Q10", cal.ins_per_cycle_q10),
+                (b"CAL_CYC", cal.cycles),
+                (b"SYSTICKS", clock::systicks() as u64),
+                (b"REC_SAVES", records.saves as u64),
+                (b"REC_ERRS", records.errors as u64),
+            ],
+        );
+        report_pulses(board, node);
+        flush(board, node, tx);
+    }
+
+    /// Once HIL has started, outputs safe (and said so) when it goes silent for
+    /// [`HIL_TIMEOUT_TICKS`].
+    fn check_timeout(&mut self, board: &mut impl Board, node: &mut BoardNode, tx: &mut [u8]) {
+        if let Some(seen) = self.last_hil_systick {
             let silent = clock::systicks().wrapping_sub(seen);
-            if !timed_out && silent > HIL_TIMEOUT_TICKS {
-                timed_out = true;
+            if !self.timed_out && silent > HIL_TIMEOUT_TICKS {
+                self.timed_out = true;
                 go_safe(board, &node.settings().outputs);
                 node.send_status_text(
                     MavSeverity::MAV_SEVERITY_CRITICAL,
                     b"HIL state lost: outputs safe",
                 );
                 report_pulses(board, node);
-                flush(board, node, &mut tx);
+                flush(board, node, tx);
             }
         }
     }

@@ -211,6 +211,15 @@ fn set_pulses_raw(pulses: [u16; 4]) {
     }
 }
 
+/// The clocks: HSI under QEMU (which does not model RCC), HSE and the PLL on silicon.
+fn rcc_config(qemu: bool) -> RccConfig {
+    if qemu {
+        RccConfig::hsi()
+    } else {
+        RccConfig::hse(HSE_HZ.Hz()).sysclk(CORE_HZ.Hz())
+    }
+}
+
 #[entry]
 fn main() -> ! {
     smh_bsp::figures::paint_stack();
@@ -218,12 +227,7 @@ fn main() -> ! {
     let dp = pac::Peripherals::take().unwrap_or_else(|| panic!());
     // QEMU's RCC is a stub reading 0; on silicon HSI is on and ready after reset.
     let qemu = dp.RCC.cr().read().bits() == 0;
-    let config = if qemu {
-        RccConfig::hsi()
-    } else {
-        RccConfig::hse(HSE_HZ.Hz()).sysclk(CORE_HZ.Hz())
-    };
-    let mut rcc = dp.RCC.freeze(config);
+    let mut rcc = dp.RCC.freeze(rcc_config(qemu));
     smh_bsp::clock::start(&mut cp.SYST, CORE_HZ);
 
     let gpioa = dp.GPIOA.split(&mut rcc);
@@ -285,19 +289,7 @@ fn main() -> ! {
     );
     let cs = gpioa.pa4.into_push_pull_output();
     board.imu = match embedded_hal_bus::spi::ExclusiveDevice::new(spi, cs, CycleDelay) {
-        Ok(dev) => {
-            let mut imu = Icm42688::new(dev, ImuConfig::default());
-            match imu.init(&mut CycleDelay) {
-                Ok(()) => ImuProbe::Ok,
-                Err(e) => ImuProbe::Fault {
-                    what: e.describe(),
-                    id: match e {
-                        smh_icm42688::Error::WrongId { found } => Some(found),
-                        _ => None,
-                    },
-                },
-            }
-        }
+        Ok(dev) => probe_imu(dev),
         Err(_) => ImuProbe::Fault {
             what: "IMU: chip select failed",
             id: None,
@@ -305,16 +297,37 @@ fn main() -> ! {
     };
 
     if !qemu {
-        match smh_firmware::flash_storage::FlashStorage::new(
-            flash::F405Flash::new(dp.FLASH),
-            flash::SECTOR_10,
-            flash::SECTOR_11,
-        ) {
-            Ok(f) => board.records = Records::Flash(f),
-            Err(e) => board.flash_error = Some(e.as_str()),
-        }
+        open_flash_records(&mut board, dp.FLASH);
     }
     smh_bsp::run(&mut board)
+}
+
+/// Brings up the ICM-42688-P on `dev`: the probe's result for the boot report.
+fn probe_imu<D: embedded_hal::spi::SpiDevice>(dev: D) -> ImuProbe {
+    let mut imu = Icm42688::new(dev, ImuConfig::default());
+    match imu.init(&mut CycleDelay) {
+        Ok(()) => ImuProbe::Ok,
+        Err(e) => ImuProbe::Fault {
+            what: e.describe(),
+            id: match e {
+                smh_icm42688::Error::WrongId { found } => Some(found),
+                _ => None,
+            },
+        },
+    }
+}
+
+/// The records in flash sectors 10 and 11 (silicon only: QEMU's flash ignores writes); a
+/// flash that cannot be opened leaves them in RAM, reported at boot.
+fn open_flash_records(board: &mut F405, regs: pac::FLASH) {
+    match smh_firmware::flash_storage::FlashStorage::new(
+        flash::F405Flash::new(regs),
+        flash::SECTOR_10,
+        flash::SECTOR_11,
+    ) {
+        Ok(f) => board.records = Records::Flash(f),
+        Err(e) => board.flash_error = Some(e.as_str()),
+    }
 }
 
 /// The panic path's board: the USARTs and TIM3 by register (the main loop has stopped).

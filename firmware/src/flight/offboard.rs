@@ -1,0 +1,184 @@
+//! Offboard: setpoint validation, the last valid setpoint (proof of life for the loss
+//! watchdog) and how a setpoint drives the shaper (combinations: see [`super`]).
+
+use super::clock::{LinkClock, Stamp};
+use super::finite::finite3;
+use super::params::FlightParams;
+use super::refusal::Refusal;
+use super::shaper::Shaper;
+use crate::mission::fence::Fence;
+#[allow(unused_imports)]
+use nalgebra::{ComplexField, RealField, Vector3};
+
+/// Largest offboard acceleration setpoint [m/s^2] (about 5 g).
+pub const MAX_SETPOINT_ACC: f32 = 50.0;
+/// Largest offboard yaw-rate setpoint [rad/s].
+pub const MAX_SETPOINT_YAW_RATE: f32 = 20.0;
+
+/// One offboard setpoint (paper frame, z up, yaw CCW from North). `None` = ignored field
+/// (type_mask bit set). Which combinations do what: see [`super`].
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct OffboardSetpoint {
+    pub pos: Option<Vector3<f32>>,
+    pub vel: Option<Vector3<f32>>,
+    pub acc: Option<Vector3<f32>>,
+    pub yaw: Option<f32>,
+    pub yaw_rate: Option<f32>,
+}
+
+/// An offboard setpoint fed to the tracker as is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Direct {
+    pos: Vector3<f32>,
+    vel: Vector3<f32>,
+    acc: Vector3<f32>,
+    /// `(yaw, yaw_rate)` if the setpoint carries a yaw.
+    yaw: Option<(f32, f32)>,
+}
+
+/// What the flight manager keeps of the offboard stream.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Offboard {
+    /// The last valid setpoint and when it arrived.
+    last: Option<(OffboardSetpoint, Stamp)>,
+    /// The setpoint fed directly (pos + vel), while in Offboard.
+    direct: Option<Direct>,
+    rejected: u32,
+}
+
+/// What a setpoint is checked against besides the bounds.
+pub(super) struct SetpointLimits<'a> {
+    pub params: &'a FlightParams,
+    pub home: Vector3<f32>,
+    pub fence: &'a Fence,
+}
+
+impl Offboard {
+    #[inline(always)]
+    pub(super) const fn blank() -> Self {
+        Offboard {
+            last: None,
+            direct: None,
+            rejected: 0,
+        }
+    }
+
+    pub(super) fn reset(&mut self) {
+        *self = Self::blank();
+    }
+
+    /// Number of setpoints rejected so far (saturating).
+    pub(super) fn rejected(&self) -> u32 {
+        self.rejected
+    }
+
+    /// The last valid setpoint.
+    pub(super) fn last_setpoint(&self) -> Option<OffboardSetpoint> {
+        self.last.map(|(sp, _)| sp)
+    }
+
+    /// A valid setpoint arrived within `COM_OF_LOSS_T` (on either clock, see [`LinkClock`]).
+    pub(super) fn fresh(&self, now_us: u64, clock: &LinkClock, p: &FlightParams) -> bool {
+        let limit = p.offboard_loss_timeout_us;
+        self.last
+            .is_some_and(|(_, at)| clock.fresh(now_us, at, limit))
+    }
+
+    /// Validates a setpoint and keeps it (proof of life) or counts it as rejected.
+    pub(super) fn receive(
+        &mut self,
+        sp: OffboardSetpoint,
+        at: Stamp,
+        lim: &SetpointLimits,
+    ) -> Result<(), Refusal> {
+        if let Err(e) = check_setpoint(&sp, lim) {
+            self.rejected = self.rejected.saturating_add(1);
+            if e == Refusal::OutsideFence {
+                // The client now wants to go outside: the setpoint it sent before must not be
+                // taken as proof of life (entering OFFBOARD needs a new valid one; in OFFBOARD
+                // the loss failsafe follows).
+                self.last = None;
+            }
+            return Err(e);
+        }
+        self.last = Some((sp, at));
+        Ok(())
+    }
+
+    /// Leaving (or re-entering) a mode: nothing is fed directly until a setpoint is applied.
+    pub(super) fn stop_direct(&mut self) {
+        self.direct = None;
+    }
+
+    /// Points the reference at a (validated) setpoint. The shaper state is the current
+    /// reference, so the change is bumpless unless the setpoint is fed directly.
+    pub(super) fn apply(&mut self, sp: &OffboardSetpoint, shaper: &mut Shaper) {
+        let z = Vector3::zeros();
+        self.direct = match (sp.pos, sp.vel) {
+            (Some(pos), Some(vel)) => Some(Direct {
+                pos,
+                vel,
+                acc: sp.acc.unwrap_or(z),
+                yaw: sp.yaw.map(|y| (y, sp.yaw_rate.unwrap_or(0.0))),
+            }),
+            _ => None,
+        };
+        let _ = match (sp.pos, sp.vel) {
+            (Some(_), Some(_)) => Ok(()),
+            (Some(p), None) => shaper.set_position_target(p),
+            (None, Some(v)) => shaper.set_velocity_target(v),
+            (None, None) => shaper.set_velocity_target(z),
+        };
+        let direct_yaw = self.direct.is_some_and(|d| d.yaw.is_some());
+        if !direct_yaw {
+            let _ = match (sp.yaw, sp.yaw_rate) {
+                (Some(y), _) => shaper.set_yaw_target(y),
+                (None, Some(r)) => shaper.set_yaw_rate_target(r),
+                (None, None) => shaper.set_yaw_rate_target(0.0),
+            };
+        }
+    }
+
+    /// One tick in Offboard: the shaper steps, a direct setpoint then overrides its state.
+    pub(super) fn step(&self, shaper: &mut Shaper) {
+        shaper.step();
+        if let Some(d) = self.direct {
+            let _ = shaper.reset_xyz(d.pos, d.vel, d.acc);
+            if let Some((y, r)) = d.yaw {
+                let _ = shaper.reset_yaw(y, r, 0.0);
+            }
+        }
+    }
+}
+
+/// Every given field finite, position within `max_distance_m` of home and inside the fence,
+/// `|vel| <= max_speed_m_s`, `|acc| <= MAX_SETPOINT_ACC`, `|yaw_rate| <=
+/// MAX_SETPOINT_YAW_RATE`, and a supported combination.
+fn check_setpoint(sp: &OffboardSetpoint, lim: &SetpointLimits) -> Result<(), Refusal> {
+    let p = lim.params;
+    let pos_ok = sp
+        .pos
+        .is_none_or(|v| finite3(&v) && (v - lim.home).norm() <= p.max_distance_m);
+    let vel_ok = sp
+        .vel
+        .is_none_or(|v| finite3(&v) && v.norm() <= p.max_speed_m_s);
+    let acc_ok = sp
+        .acc
+        .is_none_or(|v| finite3(&v) && v.norm() <= MAX_SETPOINT_ACC);
+    let yaw_ok = sp.yaw.is_none_or(|y| y.is_finite());
+    let rate_ok = sp
+        .yaw_rate
+        .is_none_or(|r| r.is_finite() && r.abs() <= MAX_SETPOINT_YAW_RATE);
+    if !(pos_ok && vel_ok && acc_ok && yaw_ok && rate_ok) {
+        return Err(Refusal::InvalidSetpoint);
+    }
+    if sp.pos.is_some_and(|v| !lim.fence.contains(&v)) {
+        return Err(Refusal::OutsideFence);
+    }
+    let any_motion = sp.pos.is_some() || sp.vel.is_some();
+    let any_yaw = sp.yaw.is_some() || sp.yaw_rate.is_some();
+    if !any_motion && (sp.acc.is_some() || !any_yaw) {
+        return Err(Refusal::UnsupportedSetpoint);
+    }
+    Ok(())
+}

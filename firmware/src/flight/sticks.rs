@@ -1,0 +1,127 @@
+//! Sticks (MANUAL_CONTROL) for POSCTL, as PX4 flies them: deflections are velocity demands in
+//! the heading frame, centred sticks hold the position; loss after `COM_RC_LOSS_T` trips
+//! `NAV_RCL_ACT`.
+
+use super::clock::{LinkClock, Stamp};
+use super::params::{FlightParams, LinkLossAction};
+use super::shaper::{Goal, Shaper};
+use crate::control::clampf;
+#[allow(unused_imports)]
+use nalgebra::{ComplexField, RealField};
+
+/// Stick deflections inside this share of full travel count as centred (PX4 `MPC_HOLD_DZ`).
+pub const STICK_DEADZONE: f32 = 0.1;
+/// PX4's expo (`MPC_XY_MAN_EXPO`, also used for climb and yaw here): `(1 - e) x + e x^3`.
+pub const STICK_EXPO: f32 = 0.6;
+
+/// MANUAL_CONTROL normalised: `pitch` forward +, `roll` right +, `yaw` clockwise + in
+/// `[-1, 1]`; `throttle` in `[0, 1]` (0.5: hold the height).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct StickInput {
+    pub pitch: f32,
+    pub roll: f32,
+    pub throttle: f32,
+    pub yaw: f32,
+}
+
+impl StickInput {
+    /// Every field finite and within its range.
+    pub fn is_valid(&self) -> bool {
+        let unit = |v: f32| (-1.0..=1.0).contains(&v);
+        unit(self.pitch)
+            && unit(self.roll)
+            && unit(self.yaw)
+            && (0.0..=1.0).contains(&self.throttle)
+    }
+}
+
+/// PX4's `expo_deadzone`: zero inside the deadzone, rescaled outside it, then the expo.
+pub fn shape(x: f32) -> f32 {
+    let x = clampf(x, -1.0, 1.0);
+    let a = x.abs();
+    if a <= STICK_DEADZONE {
+        return 0.0;
+    }
+    let d = (a - STICK_DEADZONE) / (1.0 - STICK_DEADZONE);
+    let y = (1.0 - STICK_EXPO) * d + STICK_EXPO * d * d * d;
+    if x < 0.0 {
+        -y
+    } else {
+        y
+    }
+}
+
+/// The last stick input and the loss watch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Sticks {
+    last: Option<(StickInput, Stamp)>,
+    lost: bool,
+}
+
+impl Sticks {
+    #[inline(always)]
+    pub(super) const fn blank() -> Self {
+        Sticks {
+            last: None,
+            lost: false,
+        }
+    }
+
+    pub(super) fn reset(&mut self) {
+        *self = Sticks::blank();
+    }
+
+    /// A valid input; true if it ends a loss.
+    pub(super) fn receive(&mut self, input: StickInput, at: Stamp) -> bool {
+        self.last = Some((input, at));
+        core::mem::replace(&mut self.lost, false)
+    }
+
+    /// The input, if it came within `COM_RC_LOSS_T`.
+    pub(super) fn fresh(
+        &self,
+        now_us: u64,
+        clock: &LinkClock,
+        p: &FlightParams,
+    ) -> Option<StickInput> {
+        let (input, at) = self.last?;
+        clock
+            .fresh(now_us, at, p.rc_loss_timeout_us)
+            .then_some(input)
+    }
+
+    /// A new loss: sticks were seen and none for `COM_RC_LOSS_T`. True once per loss.
+    pub(super) fn new_loss(&mut self, now_us: u64, clock: &LinkClock, p: &FlightParams) -> bool {
+        if self.last.is_none() || self.lost || p.rc_loss_action == LinkLossAction::Off {
+            return false;
+        }
+        if self.fresh(now_us, clock, p).is_some() {
+            return false;
+        }
+        self.lost = true;
+        true
+    }
+
+    /// POSCTL's shaper goals for `input` with the nose at `yaw` (paper frame): horizontal
+    /// velocity up to `MPC_XY_VEL_MAX` along and across the nose, climb and descent up to
+    /// their limits, yaw rate up to the yaw-rate limit. Centred sticks: velocity 0, so the
+    /// reference brakes and holds where it stops.
+    pub(super) fn apply(input: &StickInput, yaw: f32, shaper: &mut Shaper) {
+        let l = *shaper.limits();
+        let fwd = shape(input.pitch) * l.h_vel;
+        let right = shape(input.roll) * l.h_vel;
+        let (s, c) = crate::trig::sin_cos(yaw);
+        // Paper frame (x North, y West): forward (cos, sin), right of the nose (sin, -cos).
+        let vx = fwd * c + right * s;
+        let vy = fwd * s - right * c;
+        let climb = shape((input.throttle - 0.5) * 2.0);
+        let vz = if climb >= 0.0 {
+            climb * l.up_vel
+        } else {
+            climb * l.down_vel
+        };
+        let _ = shaper.set_goals(Goal::Velocity(vx), Goal::Velocity(vy), Goal::Velocity(vz));
+        // Clockwise (PX4 +) is negative in the paper frame.
+        let _ = shaper.set_yaw_rate_target(-shape(input.yaw) * l.yaw_rate);
+    }
+}

@@ -1,0 +1,83 @@
+//! The node's sensing methods for its host: samples in, the on-board estimator, and the
+//! controller tick flown on the estimate ([`super::sensors`] holds the sensing path itself).
+
+use super::sensors::{Estimator, Measurement, SampleCheck};
+use super::Node;
+use crate::outputs::ActuatorOutput;
+use crate::VehicleState;
+use nalgebra::{Vector2, Vector3};
+
+impl<const Q: usize> Node<Q> {
+    /// Feeds one sensor sample to the estimator; refusals (NaN, frozen, out of order) are
+    /// counted by the estimator and reported at most once a second as a STATUSTEXT.
+    pub fn push_measurement(&mut self, m: &Measurement) -> SampleCheck {
+        let mut out = self.out.outbox(self.now_us);
+        self.sensors.push(m, &mut out)
+    }
+
+    /// The on-board estimator (status, health).
+    pub fn estimator(&self) -> &Estimator {
+        &self.sensors.estimator
+    }
+
+    /// The estimator itself (a board's boot benchmark; tests).
+    pub fn estimator_mut(&mut self) -> &mut Estimator {
+        &mut self.sensors.estimator
+    }
+
+    /// From now on the vehicle flies on its estimator: arming waits for a valid estimate. Called
+    /// by a caller that knows it (SITL); a board switches on its first HIL_SENSOR.
+    pub fn fly_on_estimator(&mut self) {
+        if self.sensors.start_estimating() {
+            self.flight.require_navigation();
+        }
+    }
+
+    /// Whether the last tick flew on the estimate (rather than on a given state).
+    pub fn flies_estimated(&self) -> bool {
+        self.sensors.estimated
+    }
+
+    /// One controller tick on the estimate: the estimator predicts with the IMU samples pushed
+    /// since the last tick and fuses the fixes, its health goes to the flight manager (no valid
+    /// estimate: arming refused, landing if in the air), then [`Node::tick`] with it. `servo`
+    /// is the servo-position measurement, if the hardware has one.
+    pub fn tick_estimated(&mut self, now_us: u64, servo: Option<Vector2<f32>>) -> ActuatorOutput {
+        self.fly_on_estimator();
+        let estimator = &mut self.sensors.estimator;
+        estimator.update(now_us);
+        let nav_ok = !estimator.failsafe() && estimator.estimate().is_some();
+        self.flight.set_navigation(now_us, nav_ok);
+        let state = match self.sensors.estimator.estimate() {
+            Some(e) => VehicleState {
+                pos: e.pos,
+                vel: e.vel,
+                eta: e.eta,
+                eta_dot: e.eta_dot,
+                servo,
+            },
+            // Not aligned yet (or lost): the last state, at rest; the flight manager keeps the
+            // vehicle disarmed or lands it.
+            None => VehicleState {
+                vel: Vector3::zeros(),
+                eta_dot: Vector3::zeros(),
+                servo,
+                ..self.last.state
+            },
+        };
+        self.tick(now_us, &state)
+    }
+
+    /// Hardware in the loop with sensors: the time of the lockstep tick that the last
+    /// HIL_SENSOR completed (the IMU sample stamped on a tick boundary), once.
+    pub fn take_hil_sensor_tick(&mut self) -> Option<u64> {
+        self.sensors.hil_sensor_tick.take()
+    }
+
+    /// Hardware in the loop: the simulated time [us] and true state of the latest SMH_HIL_STATE
+    /// received since the last call (a newer one replaces an untaken one). The board calls
+    /// [`Node::tick`] with them, then [`Node::queue_hil_reply`].
+    pub fn take_hil_state(&mut self) -> Option<(u64, VehicleState)> {
+        self.sensors.hil_state.take()
+    }
+}

@@ -1,0 +1,14 @@
+//! The node's counters, kept by the sending side ([`super::outbox`]).
+
+/// Counters the node reports (SYS_STATUS, console, tests).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NodeStats {
+    pub frames_in: u32,
+    /// Frames addressed to another system or component (ignored).
+    pub frames_not_for_us: u32,
+    pub commands: u32,
+    pub setpoints_rejected: u32,
+    pub params_rejected: u32,
+    /// Frames the send queue dropped (lowest priority first).
+    pub tx_dropped: u32,
+}

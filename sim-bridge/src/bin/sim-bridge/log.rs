@@ -1,0 +1,143 @@
+//! `sim-bridge log`: the flight-log tools' command line (the tools are
+//! `sim_bridge::logtool`).
+
+use sim_bridge::logtool::{
+    dump, flight_series, parse_types, plot_flight, read_file, stats, stats_text, vehicle_sysid,
+    DumpFormat,
+};
+use std::io::{self, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct LogArgs {
+    #[command(subcommand)]
+    pub command: LogCommand,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum LogCommand {
+    /// Messages per type and their rates, frames, sequence losses and gaps per component,
+    /// damaged records.
+    Stats {
+        /// The tlog (8-byte big-endian timestamp [us] before every MAVLink 1/2 frame).
+        file: PathBuf,
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The decoded messages with timestamp, sysid, compid and fields.
+    Dump {
+        file: PathBuf,
+        /// Only these message types (comma-separated names, e.g. HEARTBEAT,ATTITUDE).
+        #[arg(long, value_delimiter = ',', value_name = "T,...")]
+        types: Option<Vec<String>>,
+        #[arg(long, value_enum, default_value = "text")]
+        format: DumpFormat,
+    },
+    /// The paper-style panels of a recorded flight into an SVG.
+    Plot {
+        file: PathBuf,
+        /// The SVG to write.
+        #[arg(long, value_name = "FILE.svg")]
+        out: PathBuf,
+        /// The vehicle to plot [default: the first vehicle HEARTBEAT's system id].
+        #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
+        sysid: Option<u8>,
+    },
+}
+
+/// A failure of a `log` command: the message and the exit code (1: the file, 2: arguments).
+#[derive(Debug)]
+pub struct LogError {
+    pub message: String,
+    pub code: u8,
+}
+
+fn file_error(message: String) -> LogError {
+    LogError { message, code: 1 }
+}
+
+/// Runs a `log` subcommand; prints errors on stderr.
+pub fn run(args: &LogArgs) -> ExitCode {
+    match run_inner(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sim-bridge log: {}", e.message);
+            ExitCode::from(e.code)
+        }
+    }
+}
+
+/// The end of stdout (`| head`) is a normal end, not an error.
+fn stdout_result<T>(r: io::Result<T>) -> Result<Option<T>, LogError> {
+    match r {
+        Ok(v) => Ok(Some(v)),
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(None),
+        Err(e) => Err(file_error(format!("stdout: {e}"))),
+    }
+}
+
+fn run_inner(args: &LogArgs) -> Result<(), LogError> {
+    match &args.command {
+        LogCommand::Stats { file, json } => {
+            let buf = read_file(file).map_err(file_error)?;
+            let st = stats(&file.display().to_string(), &buf);
+            let text = if *json {
+                serde_json::to_string(&st).map_err(|e| file_error(e.to_string()))? + "\n"
+            } else {
+                stats_text(&st)
+            };
+            stdout_result(io::stdout().lock().write_all(text.as_bytes()))?;
+            Ok(())
+        }
+        LogCommand::Dump {
+            file,
+            types,
+            format,
+        } => {
+            let ids = match types {
+                Some(t) => Some(parse_types(t).map_err(|message| LogError { message, code: 2 })?),
+                None => None,
+            };
+            let buf = read_file(file).map_err(file_error)?;
+            let mut out = io::BufWriter::with_capacity(1 << 16, io::stdout().lock());
+            if let Some(c) = stdout_result(dump(&buf, ids.as_deref(), *format, &mut out))? {
+                let d = &c.damage;
+                eprintln!(
+                    "{}: {} messages written; {} undecodable, {} unknown ids, {} damaged records ({} bytes skipped)",
+                    file.display(),
+                    c.written,
+                    c.undecodable,
+                    c.unknown_id,
+                    d.records(),
+                    d.skipped_bytes
+                );
+            }
+            Ok(())
+        }
+        LogCommand::Plot { file, out, sysid } => {
+            let buf = read_file(file).map_err(file_error)?;
+            let sysid = match sysid.or_else(|| vehicle_sysid(&buf)) {
+                Some(s) => s,
+                None => {
+                    return Err(file_error(format!(
+                        "{}: no vehicle HEARTBEAT or LOCAL_POSITION_NED: nothing to plot",
+                        file.display()
+                    )))
+                }
+            };
+            let s = flight_series(&buf, sysid);
+            if s.pos.is_empty() && s.eta.is_empty() && s.inputs.is_empty() {
+                return Err(file_error(format!(
+                    "{}: no LOCAL_POSITION_NED, ATTITUDE or SMH_ACTUATORS from system {sysid}: nothing to plot",
+                    file.display()
+                )));
+            }
+            let title = format!("{} (system {sysid})", file.display());
+            plot_flight(&s, &title, out)
+                .map_err(|e| file_error(format!("--out {}: {e}", out.display())))?;
+            Ok(())
+        }
+    }
+}

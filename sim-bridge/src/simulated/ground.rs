@@ -1,0 +1,160 @@
+//! Ground contact for the SITL plant: the vehicle rests on flat ground at height `ground_z`
+//! (paper frame, z up) instead of falling through it while disarmed or landed.
+//!
+//! The contact model is deliberately crude (a landing gear that sticks): after each plant step,
+//! if `z < ground_z` the state is replaced by one on the ground: `z = ground_z`,
+//! `vz = max(0, vz)`, horizontal velocity and all angular rates zero, roll and pitch level,
+//! yaw and servo positions kept. Nothing holds the vehicle down: with more than hover thrust
+//! it accelerates upwards and leaves the ground on the next step. The correction goes through
+//! [`Plant::state`]/[`Plant::set_state`], so it is consistent for both plants (the rigid plant
+//! stores body rates, the paper plant Euler rates; both are zero here). A non-finite state is
+//! left alone so that divergence checks still see it.
+
+use crate::simulated::plant::{Actuation, Disturbance, Plant, TrueState};
+
+/// Height tolerance of [`on_ground`] [m].
+pub const ON_GROUND_HEIGHT_TOL: f64 = 0.01;
+/// Vertical speed tolerance of [`on_ground`] [m/s].
+pub const ON_GROUND_VZ_TOL: f64 = 0.1;
+
+/// Whether the vehicle sits on the ground at z = 0: within 1 cm of it and with
+/// `|vz| < 0.1 m/s`.
+pub fn on_ground(s: &TrueState) -> bool {
+    on_ground_at(s, 0.0)
+}
+
+/// [`on_ground`] for ground at `ground_z`.
+pub fn on_ground_at(s: &TrueState, ground_z: f64) -> bool {
+    (s.pos.z - ground_z).abs() <= ON_GROUND_HEIGHT_TOL && s.vel.z.abs() < ON_GROUND_VZ_TOL
+}
+
+/// The state after contact with the ground at `ground_z`, or `None` if `s` is not below it.
+pub fn ground_contact(s: &TrueState, ground_z: f64) -> Option<TrueState> {
+    // A NaN height is not below the ground: a non-finite state is not touched.
+    if s.pos.z.partial_cmp(&ground_z) != Some(std::cmp::Ordering::Less) {
+        return None;
+    }
+    let mut g = *s;
+    g.pos.z = ground_z;
+    g.vel.x = 0.0;
+    g.vel.y = 0.0;
+    g.vel.z = s.vel.z.max(0.0);
+    g.eta.x = 0.0;
+    g.eta.y = 0.0;
+    g.eta_dot.fill(0.0);
+    Some(g)
+}
+
+/// Applies [`ground_contact`] to a plant; returns whether it touched the ground. For loops that
+/// hold a `Box<dyn Plant>` and step it themselves.
+pub fn apply_ground(plant: &mut dyn Plant, ground_z: f64) -> bool {
+    match ground_contact(&plant.state(), ground_z) {
+        Some(g) => {
+            plant.set_state(&g);
+            true
+        }
+        None => false,
+    }
+}
+
+/// A plant standing on flat ground at `ground_z` (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Grounded<P: Plant> {
+    plant: P,
+    ground_z: f64,
+    in_contact: bool,
+}
+
+impl<P: Plant> Grounded<P> {
+    /// Wraps `plant`; if it starts below the ground it is put on it.
+    pub fn new(mut plant: P, ground_z: f64) -> Self {
+        let in_contact = apply_ground(&mut plant, ground_z);
+        Grounded {
+            plant,
+            ground_z,
+            in_contact,
+        }
+    }
+
+    pub fn ground_z(&self) -> f64 {
+        self.ground_z
+    }
+
+    /// Whether the last step ended in contact (the state was corrected).
+    pub fn in_contact(&self) -> bool {
+        self.in_contact
+    }
+
+    /// [`on_ground_at`] for the current state.
+    pub fn on_ground(&self) -> bool {
+        on_ground_at(&self.plant.state(), self.ground_z)
+    }
+
+    pub fn inner(&self) -> &P {
+        &self.plant
+    }
+
+    pub fn inner_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    pub fn into_inner(self) -> P {
+        self.plant
+    }
+}
+
+impl<P: Plant> Plant for Grounded<P> {
+    fn state(&self) -> TrueState {
+        self.plant.state()
+    }
+
+    fn step(
+        &mut self,
+        input: &Actuation,
+        t: f64,
+        h: f64,
+        disturbance: &dyn Fn(f64) -> Disturbance,
+    ) {
+        self.plant.step(input, t, h, disturbance);
+        self.in_contact = apply_ground(&mut self.plant, self.ground_z);
+    }
+
+    fn measures_servo(&self) -> bool {
+        self.plant.measures_servo()
+    }
+
+    /// Sets the state as given (even below the ground; the next step corrects it).
+    fn set_state(&mut self, s: &TrueState) {
+        self.plant.set_state(s);
+    }
+}
+
+/// Lets a boxed plant (what [`crate::simulated::plant::make_plant`] returns) be wrapped:
+/// `Grounded::new(make_plant(kind, &initial), 0.0)`.
+impl<P: Plant + ?Sized> Plant for Box<P> {
+    fn state(&self) -> TrueState {
+        (**self).state()
+    }
+
+    fn step(
+        &mut self,
+        input: &Actuation,
+        t: f64,
+        h: f64,
+        disturbance: &dyn Fn(f64) -> Disturbance,
+    ) {
+        (**self).step(input, t, h, disturbance)
+    }
+
+    fn step_held(&mut self, input: &Actuation, h: f64, n: u32, d: &Disturbance) {
+        (**self).step_held(input, h, n, d)
+    }
+
+    fn measures_servo(&self) -> bool {
+        (**self).measures_servo()
+    }
+
+    fn set_state(&mut self, s: &TrueState) {
+        (**self).set_state(s)
+    }
+}

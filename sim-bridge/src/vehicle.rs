@@ -1,0 +1,243 @@
+//! The flight controller as the SITL loop sees it: linked in (SITL) or behind a serial line
+//! (HIL, `crate::hil`). Either way it is the firmware's node: MAVLink bytes in and out, one
+//! lockstep tick per 10 ms of simulated time.
+
+use crate::simulated::closed_loop::{StateSource, VehicleInput};
+use crate::simulated::sensors::Reading;
+use nalgebra::Vector3;
+use smh_firmware::estimator::Estimator;
+use smh_firmware::link::ParserStats;
+use smh_firmware::node::sensors::Measurement;
+use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, NodeStats};
+use smh_firmware::params::Settings;
+use smh_firmware::{estimator, ReferenceSample, TickOutput, VehicleState};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+pub trait Vehicle {
+    /// A datagram from a ground-station link (index into the UDP links).
+    fn receive(&mut self, link: usize, datagram: &[u8], now_us: u64);
+    /// One lockstep controller tick at `input.now_us`: the vehicle flies on the truth or on
+    /// its estimator fed with `input.readings`, as it was built to.
+    fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String>;
+    /// Moves outgoing MAVLink bytes (whole frames) into `out`; returns the bytes written
+    /// (0 = nothing pending). `out` is at least 1500 bytes.
+    fn transmit(&mut self, out: &mut [u8]) -> usize;
+    /// The frames `transmit` wrote (for link 0) made ready for another `link` (signed again
+    /// with that link's id when the vehicle signs); returns the bytes written into `out`
+    /// (as long as `frames`). By default a copy: a HIL board signs for its one link itself.
+    fn reseal(&mut self, _link: usize, frames: &[u8], out: &mut [u8]) -> usize {
+        let n = frames.len().min(out.len());
+        out[..n].copy_from_slice(&frames[..n]);
+        n
+    }
+    /// The reference and controller signals of the last tick, when the controller runs in this
+    /// process (for the logs; a HIL vehicle reports them only through its telemetry).
+    fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
+        None
+    }
+    /// The state estimate the last tick flew on, when the vehicle runs in this process and
+    /// flies on its estimator (for the logs, beside the truth).
+    fn estimate(&self) -> Option<VehicleState> {
+        None
+    }
+    /// The node's counters and its parsers' (summed over the links), when the node runs in
+    /// this process (a HIL board reports its drops only through SYS_STATUS).
+    fn counters(&self) -> Option<(NodeStats, ParserStats)> {
+        None
+    }
+}
+
+/// The firmware's node linked into the simulator.
+///
+/// Clocks: the node's flight logic runs on simulated time (`now_us`); the link clock given to
+/// its offboard watchdog is the wall clock since start, so a client streaming setpoints on the
+/// wall clock does not trip the failsafe when the simulation runs faster than real time.
+pub struct InProcess {
+    pub node: Node,
+    wall_start: Instant,
+    source: StateSource,
+    measurements: Vec<Measurement>,
+}
+
+impl InProcess {
+    /// A vehicle flying on the truth.
+    pub fn new(sysid: u8, origin: GeoOrigin, settings: Settings) -> Self {
+        Self::with_state(sysid, origin, settings, StateSource::Truth)
+    }
+
+    /// A vehicle flying on the truth or on its estimator.
+    pub fn with_state(
+        sysid: u8,
+        origin: GeoOrigin,
+        settings: Settings,
+        source: StateSource,
+    ) -> Self {
+        let mut node = Node::new(sysid, origin, settings);
+        if source == StateSource::Estimated {
+            node.fly_on_estimator();
+        }
+        InProcess {
+            node,
+            wall_start: Instant::now(),
+            source,
+            measurements: Vec::new(),
+        }
+    }
+
+    fn link_clock(&mut self) {
+        let us = self.wall_start.elapsed().as_micros() as u64;
+        self.node.set_link_clock(us);
+        // The host's real time keeps the signing clock with the clients' (pymavlink and
+        // MAVProxy sign with the Unix time).
+        self.node.set_signing_time(unix_now_us());
+    }
+}
+
+impl Vehicle for InProcess {
+    fn receive(&mut self, link: usize, datagram: &[u8], now_us: u64) {
+        self.link_clock();
+        self.node.receive_datagram(link, datagram, now_us);
+    }
+
+    fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
+        self.link_clock();
+        match self.source {
+            StateSource::Truth => Ok(self.node.tick(input.now_us, &input.truth)),
+            StateSource::Estimated => {
+                for r in &input.readings {
+                    self.measurements.clear();
+                    measurements_of(r, &mut self.measurements);
+                    for m in &self.measurements {
+                        self.node.push_measurement(m);
+                    }
+                }
+                Ok(self.node.tick_estimated(input.now_us, input.truth.servo))
+            }
+        }
+    }
+
+    fn transmit(&mut self, out: &mut [u8]) -> usize {
+        self.node.transmit(out)
+    }
+
+    fn reseal(&mut self, link: usize, frames: &[u8], out: &mut [u8]) -> usize {
+        self.node.reseal(link, frames, out)
+    }
+
+    fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
+        let f = self.node.last_flight_output()?;
+        Some((f.reference, *self.node.last_tick()?))
+    }
+
+    fn estimate(&self) -> Option<VehicleState> {
+        self.node.flies_estimated().then(|| *self.node.last_state())
+    }
+
+    fn counters(&self) -> Option<(NodeStats, ParserStats)> {
+        Some((self.node.stats(), self.node.link_stats()))
+    }
+}
+
+/// Microseconds since the Unix epoch, now (0 if the system clock is before 1970): the
+/// signing clock, and the tlogs' timestamps.
+pub fn unix_now_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// A simulated sensor reading as the vehicle's drivers deliver it to the estimator (f32,
+/// paper frame, stamped when taken): one reading may be several samples (motion capture:
+/// position and yaw; GNSS: position and velocity).
+pub fn measurements_of(r: &Reading, out: &mut Vec<Measurement>) {
+    let v = |x: &Vector3<f64>| x.map(|c| c as f32);
+    match r {
+        Reading::Imu(s) => out.push(Measurement::Imu(estimator::ImuSample {
+            t_us: s.t_us,
+            gyro: v(&s.gyro),
+            accel: v(&s.accel),
+        })),
+        Reading::Mocap {
+            t_us,
+            pos,
+            yaw,
+            pos_sigma,
+            yaw_sigma,
+        } => {
+            out.push(Measurement::Position(estimator::PositionFix {
+                t_us: *t_us,
+                pos: v(pos),
+                sigma: Vector3::repeat(*pos_sigma as f32),
+            }));
+            out.push(Measurement::Yaw(estimator::YawFix {
+                t_us: *t_us,
+                psi: *yaw as f32,
+                sigma: *yaw_sigma as f32,
+            }));
+        }
+        Reading::Gps {
+            t_us,
+            pos,
+            vel,
+            h_sigma,
+            v_sigma,
+            vel_sigma,
+        } => {
+            let (h, vs) = (*h_sigma as f32, *v_sigma as f32);
+            out.push(Measurement::Position(estimator::PositionFix {
+                t_us: *t_us,
+                pos: v(pos),
+                sigma: Vector3::new(h, h, vs),
+            }));
+            out.push(Measurement::Velocity(estimator::VelocityFix {
+                t_us: *t_us,
+                vel: v(vel),
+                sigma: Vector3::repeat(*vel_sigma as f32),
+            }));
+        }
+        Reading::Baro {
+            t_us,
+            height,
+            sigma,
+        } => out.push(Measurement::Height(estimator::HeightFix {
+            t_us: *t_us,
+            z: *height as f32,
+            sigma: *sigma as f32,
+        })),
+        Reading::Mag { t_us, field } => out.push(Measurement::Mag(estimator::MagSample {
+            t_us: *t_us,
+            field: v(field),
+        })),
+    }
+}
+
+/// The estimator's counters as JSON (reports, `--json`).
+pub fn estimator_counters(e: &Estimator) -> serde_json::Value {
+    let s = e.status();
+    let fix = |c: &estimator::FixCounters| {
+        serde_json::json!({
+            "accepted": c.accepted, "refused": c.refused, "dropped": c.dropped,
+            "fused": c.fused, "rejected": c.rejected, "resets": c.resets,
+        })
+    };
+    let v3 = |v: &Vector3<f32>| [v.x as f64, v.y as f64, v.z as f64];
+    serde_json::json!({
+        "imu": {
+            "accepted": s.imu.accepted,
+            "refused_non_finite": s.imu.refused_non_finite,
+            "refused_time_order": s.imu.refused_time_order,
+            "refused_frozen": s.imu.refused_frozen,
+            "gaps": s.imu.gaps,
+            "clipped": s.imu.clipped,
+        },
+        "position": fix(&s.pos),
+        "velocity": fix(&s.vel),
+        "yaw": fix(&s.yaw),
+        "height": fix(&s.height),
+        "mag": fix(&s.mag),
+        "numerical_resets": s.numerical_resets,
+        "alignments": s.alignments,
+        "gyro_bias_rad_s": v3(&s.gyro_bias),
+        "accel_bias_m_s2": v3(&s.accel_bias),
+    })
+}
