@@ -4,7 +4,7 @@
 # smoke (firmware/fuzz, cargo-fuzz), the Python end-to-end tests (pymavlink, MAVSDK, MAVProxy
 # against real SITL processes, then against the two board images in QEMU), and a smoke of the
 # report commands. Python runs in a virtual environment it makes itself (.venv, git-ignored)
-# from tests/python/requirements.txt.
+# from tests/python/requirements.txt (and requirements-mavproxy.txt, without its dependencies).
 #
 # Usage: tools/test-all.sh [--quick]     (from anywhere; needs cargo, rustup and python3;
 #                                         installs the thumbv7em target, cargo-nextest and
@@ -118,6 +118,7 @@ py="$venv/bin/python"
 python_env() {
     [ -x "$py" ] || python3 -m venv "$venv"
     "$py" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+    "$py" -m pip install --quiet --disable-pip-version-check --no-deps -r tests/python/requirements-mavproxy.txt
 }
 [ $quick = 1 ] || bg python-env python_env
 
