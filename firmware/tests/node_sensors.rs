@@ -9,7 +9,7 @@
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use smh_dialect::smh::*;
-use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion, Message};
 use smh_firmware::flight::FlightMode;
 use smh_firmware::frames::{self, flu_from_frd, frd_from_flu, GeoOrigin};
 use smh_firmware::model::{self, Trig};
@@ -1148,4 +1148,120 @@ fn gps_raw_int_always_highres_imu_on_request_and_px4_streams_on_request() {
         })
         .expect("VFR_HUD");
     assert!(hud.alt.is_finite() && hud.groundspeed >= 0.0);
+}
+
+#[test]
+fn altitude_scaled_imu_outputs_and_system_time_on_request() {
+    let mut s = Sim::new(Vector3::new(1.0, 2.0, -3.0), 0.3);
+    s.run_us(2_000_000);
+    let off = [141u32, 26, 36, 375, 2];
+    assert!(
+        !s.inbox.iter().any(|(_, m)| off.contains(&m.message_id())),
+        "off by default"
+    );
+    let request = |s: &mut Sim, id: f32| {
+        s.inbox.clear();
+        let (r, _) = s.command(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "REQUEST_MESSAGE {id}");
+    };
+    request(&mut s, 141.0);
+    let a = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::ALTITUDE(a) => Some(a.clone()),
+            _ => None,
+        })
+        .expect("ALTITUDE");
+    let origin_alt = GeoOrigin::default().alt_mm as f32 * 1e-3;
+    assert!((a.altitude_local - 3.0).abs() < 0.2, "{a:?}");
+    assert!(
+        (a.altitude_amsl - origin_alt - a.altitude_local).abs() < 1e-3,
+        "{a:?}"
+    );
+    assert_eq!(a.altitude_monotonic, a.altitude_amsl);
+    assert!(
+        a.altitude_terrain < -1000.0 && a.bottom_clearance < 0.0,
+        "unknown: {a:?}"
+    );
+
+    request(&mut s, 26.0);
+    let i = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::SCALED_IMU(i) => Some(i.clone()),
+            _ => None,
+        })
+        .expect("SCALED_IMU");
+    // At rest, level: FRD specific force (0, 0, -g) = -1000 mG.
+    assert!((i.zacc + 1000).abs() <= 30 && i.xacc.abs() <= 30, "{i:?}");
+
+    // Disarmed: the safe pulses (motors at their disarmed pulse, servos centred).
+    request(&mut s, 36.0);
+    let o = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::SERVO_OUTPUT_RAW(o) => Some(o.clone()),
+            _ => None,
+        })
+        .expect("SERVO_OUTPUT_RAW");
+    let safe = smh_firmware::outputs::safe_pulses_us(&Settings::default().outputs);
+    assert_eq!(
+        [o.servo1_raw, o.servo2_raw, o.servo3_raw, o.servo4_raw],
+        safe
+    );
+    request(&mut s, 375.0);
+    let st = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::ACTUATOR_OUTPUT_STATUS(o) => Some(o.clone()),
+            _ => None,
+        })
+        .expect("ACTUATOR_OUTPUT_STATUS");
+    assert_eq!(st.active, 4);
+    assert_eq!(st.actuator[..4], safe.map(|p| p as f32));
+
+    request(&mut s, 2.0);
+    let t = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::SYSTEM_TIME(t) => Some(t.clone()),
+            _ => None,
+        })
+        .expect("SYSTEM_TIME");
+    assert_eq!(t.time_unix_usec, 0);
+    assert!(
+        (t.time_boot_ms as i64 - (s.now() / 1000) as i64).abs() <= 20,
+        "{t:?}"
+    );
+
+    // A stream at 10 Hz, then stopped.
+    let (r, _) = s.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [36.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    s.inbox.clear();
+    s.run_us(1_000_000);
+    let count = |s: &Sim| s.inbox.iter().filter(|(_, m)| m.message_id() == 36).count();
+    assert!(
+        (9..=11).contains(&count(&s)),
+        "SERVO_OUTPUT_RAW in 1 s: {}",
+        count(&s)
+    );
+    let (r, _) = s.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [36.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    s.inbox.clear();
+    s.run_us(1_000_000);
+    assert_eq!(count(&s), 0, "stopped");
 }

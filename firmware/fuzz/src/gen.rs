@@ -52,9 +52,9 @@ pub const COMMANDS: [u16; 24] = [
 ];
 
 /// Message ids a REQUEST_MESSAGE / SET_MESSAGE_INTERVAL names (the streams and the replies).
-pub const MESSAGE_IDS: [f32; 18] = [
-    0.0, 1.0, 2.0, 24.0, 30.0, 31.0, 32.0, 33.0, 74.0, 85.0, 105.0, 148.0, 242.0, 245.0, 300.0,
-    360.0, 395.0, 397.0,
+pub const MESSAGE_IDS: [f32; 22] = [
+    0.0, 1.0, 2.0, 24.0, 26.0, 30.0, 31.0, 32.0, 33.0, 36.0, 74.0, 85.0, 105.0, 141.0, 148.0,
+    242.0, 245.0, 300.0, 360.0, 375.0, 395.0, 397.0,
 ];
 
 /// A command's seven parameters, biased per command.

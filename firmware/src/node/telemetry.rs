@@ -72,6 +72,16 @@ streams! {
     VfrHud => VFR_HUD_DATA, fixed 0.0;
     /// ORBIT_EXECUTION_STATUS, 5 Hz while in Orbit (PX4's rate).
     OrbitStatus => ORBIT_EXECUTION_STATUS_DATA, fixed 5.0;
+    /// ALTITUDE: off until asked for.
+    Altitude => ALTITUDE_DATA, fixed 0.0;
+    /// SCALED_IMU: off until asked for; sent while HIL_SENSOR comes.
+    ScaledImu => SCALED_IMU_DATA, fixed 0.0;
+    /// SERVO_OUTPUT_RAW: the four output pulses, off until asked for.
+    ServoOutputRaw => SERVO_OUTPUT_RAW_DATA, fixed 0.0;
+    /// ACTUATOR_OUTPUT_STATUS: the same pulses, off until asked for.
+    ActuatorOutputStatus => ACTUATOR_OUTPUT_STATUS_DATA, fixed 0.0;
+    /// SYSTEM_TIME: off until asked for (no wall clock on board: time_unix_usec 0).
+    SystemTime => SYSTEM_TIME_DATA, fixed 0.0;
 }
 
 impl Stream {

@@ -14,6 +14,9 @@ use nalgebra::Vector3;
 use smh_dialect::smh::*;
 use smh_dialect::MessageData;
 
+/// Standard gravity [m/s^2]: SCALED_IMU counts acceleration in thousandths of it.
+const STANDARD_GRAVITY: f32 = 9.806_65;
+
 /// The message builders of the streams (and of the one-shot replies that share them).
 impl<const Q: usize> Node<Q> {
     pub(super) fn send_stream(&mut self, s: Stream, prio: Priority) {
@@ -34,6 +37,17 @@ impl<const Q: usize> Node<Q> {
             Stream::AttitudeQuaternion => self.emit(prio, Some(self.attitude_quaternion())),
             Stream::VfrHud => self.emit(prio, Some(self.vfr_hud())),
             Stream::OrbitStatus => self.emit(prio, self.orbit_status()),
+            Stream::Altitude => self.emit(prio, Some(self.altitude())),
+            Stream::ScaledImu => self.emit(prio, self.scaled_imu()),
+            Stream::ServoOutputRaw => self.emit(prio, Some(self.servo_output_raw())),
+            Stream::ActuatorOutputStatus => self.emit(prio, Some(self.actuator_output_status())),
+            Stream::SystemTime => self.emit(
+                prio,
+                Some(SYSTEM_TIME_DATA {
+                    time_unix_usec: 0,
+                    time_boot_ms: self.time_boot_ms(),
+                }),
+            ),
             Stream::EstimatorStatus => {
                 let m = self
                     .sensors
@@ -160,6 +174,83 @@ impl<const Q: usize> Node<Q> {
             fields_updated: HighresImuUpdatedFlags::from_bits_truncate(flags),
             ..Default::default()
         })
+    }
+
+    /// SCALED_IMU: HIGHRES_IMU's last IMU and magnetometer sample in its integer units (mG,
+    /// mrad/s, mgauss; saturated at the i16 range), no temperature (0).
+    fn scaled_imu(&self) -> Option<SCALED_IMU_DATA> {
+        let h = self.highres_imu()?;
+        let i16_of = |v: f32| clampf(v, -32_767.0, 32_767.0) as i16;
+        let mg = |a: f32| i16_of(a / STANDARD_GRAVITY * 1000.0);
+        let milli = |v: f32| i16_of(v * 1000.0);
+        Some(SCALED_IMU_DATA {
+            time_boot_ms: (h.time_usec / 1000) as u32,
+            xacc: mg(h.xacc),
+            yacc: mg(h.yacc),
+            zacc: mg(h.zacc),
+            xgyro: milli(h.xgyro),
+            ygyro: milli(h.ygyro),
+            zgyro: milli(h.zgyro),
+            xmag: milli(h.xmag),
+            ymag: milli(h.ymag),
+            zmag: milli(h.zmag),
+            temperature: 0,
+        })
+    }
+
+    /// ALTITUDE from the state estimate: AMSL (and monotonic: no barometer offset is kept
+    /// apart), above the local origin, above home; terrain and clearance unknown (the values
+    /// the message defines for that: below -1000, negative).
+    fn altitude(&self) -> ALTITUDE_DATA {
+        let up = -frames::ned_from_paper(&self.last.state.pos).z;
+        let home_up = -frames::ned_from_paper(&self.flight.home()).z;
+        let amsl = self.origin.alt_mm as f32 * 1e-3 + up;
+        ALTITUDE_DATA {
+            time_usec: self.now_us,
+            altitude_monotonic: amsl,
+            altitude_amsl: amsl,
+            altitude_local: up,
+            altitude_relative: up - home_up,
+            altitude_terrain: -1001.0,
+            bottom_clearance: -1.0,
+        }
+    }
+
+    /// The pulses [us] the outputs are driven with ([`crate::outputs::pulses_us`]: the safe
+    /// pulses while disarmed), channels 1-4 in PWM_MAIN order.
+    fn output_pulses(&self) -> [u16; crate::outputs::CHANNELS] {
+        crate::outputs::pulses_us(
+            &self.last.output,
+            self.flight.armed(),
+            &self.settings.outputs,
+        )
+    }
+
+    fn servo_output_raw(&self) -> SERVO_OUTPUT_RAW_DATA {
+        let p = self.output_pulses();
+        SERVO_OUTPUT_RAW_DATA {
+            time_usec: self.now_us as u32,
+            servo1_raw: p[0],
+            servo2_raw: p[1],
+            servo3_raw: p[2],
+            servo4_raw: p[3],
+            port: 0,
+            ..Default::default()
+        }
+    }
+
+    /// As PX4: the output values (here the pulses [us]) of the active channels.
+    fn actuator_output_status(&self) -> ACTUATOR_OUTPUT_STATUS_DATA {
+        let p = self.output_pulses();
+        let mut actuator = [0.0; 32];
+        for (a, us) in actuator.iter_mut().zip(p) {
+            *a = us as f32;
+        }
+        ACTUATOR_OUTPUT_STATUS_DATA {
+            time_usec: self.now_us,
+            active: p.len() as u32,
+            actuator,
+        }
     }
 
     /// The orbit being flown as PX4 reports it: the radius signed (positive clockwise), the
