@@ -793,18 +793,6 @@ fn a_predicted_fence_breach_stops_inside_and_holds() {
     );
     g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7);
     g.ticks(800);
-    // A position setpoint outside is refused.
-    let before = g.node.stats().setpoints_rejected;
-    g.inbox.clear();
-    g.setpoint_ned(15.0, 0.0, -2.5, 0.0);
-    assert_eq!(g.node.stats().setpoints_rejected, before + 1);
-    let refused = texts(&g);
-    assert_eq!(
-        refused,
-        vec!["Setpoint refused: outside the geofence".to_string()]
-    );
-    // ... and it is no proof of life for OFFBOARD.
-    assert_eq!(g.set_mode(6, 0), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
     let vel = |g: &mut Gcs| {
         g.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
             SET_POSITION_TARGET_LOCAL_NED_DATA {
@@ -966,4 +954,190 @@ fn fence_items_with_circle(radius: f32) -> Vec<It> {
         ..wp(0.0, 0.0, 0.0)
     });
     v
+}
+
+/// A MISSION_ITEM (float) for `it`'s command and frame at `x`, `y` [deg], `z`.
+#[allow(deprecated)]
+fn item_float(it: &It, x: f32, y: f32, z: f32, t: MavMissionType) -> MavMessage {
+    MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
+        param1: it.p[0],
+        param2: it.p[1],
+        param3: it.p[2],
+        param4: it.p[3],
+        x,
+        y,
+        z,
+        seq: 0,
+        command: it.cmd,
+        target_system: 1,
+        target_component: 1,
+        frame: match it.frame {
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            f => f,
+        },
+        current: 1,
+        autocontinue: 1,
+        mission_type: t,
+    })
+}
+
+#[test]
+fn a_position_item_without_a_position_is_refused_on_both_paths() {
+    use MavMissionResult::*;
+    let mut g = Gcs::new();
+    assert_eq!(
+        upload(&mut g, T_MISSION, &mixed_mission()[..2]).mavtype,
+        MAV_MISSION_ACCEPTED
+    );
+    let old = g.node.missions().plans().mission.opaque_id;
+    let good = wp(5.0, 5.0, 4.0);
+    let (lat, lon) = (good.x as f32 * 1e-7, good.y as f32 * 1e-7);
+    let cases: [(&str, MavMessage, MavMissionResult); 6] = [
+        (
+            "legacy x NaN",
+            item_float(&good, NAN, lon, 4.0, T_MISSION),
+            MAV_MISSION_INVALID_PARAM5_X,
+        ),
+        (
+            "legacy y NaN",
+            item_float(&good, lat, NAN, 4.0, T_MISSION),
+            MAV_MISSION_INVALID_PARAM6_Y,
+        ),
+        (
+            "legacy z NaN",
+            item_float(&good, lat, lon, NAN, T_MISSION),
+            MAV_MISSION_INVALID_PARAM7,
+        ),
+        (
+            "int x out of range",
+            item_int(
+                0,
+                &It {
+                    x: 900_000_001,
+                    ..good
+                },
+                T_MISSION,
+            ),
+            MAV_MISSION_INVALID_PARAM5_X,
+        ),
+        (
+            "int y out of range",
+            item_int(
+                0,
+                &It {
+                    y: -1_800_000_001,
+                    ..good
+                },
+                T_MISSION,
+            ),
+            MAV_MISSION_INVALID_PARAM6_Y,
+        ),
+        (
+            "int z NaN",
+            item_int(0, &It { z: NAN, ..good }, T_MISSION),
+            MAV_MISSION_INVALID_PARAM7,
+        ),
+    ];
+    for (what, item, want) in cases {
+        g.inbox.clear();
+        g.send(&count(1, T_MISSION));
+        assert_eq!(requests(&g), vec![0], "{what}");
+        g.inbox.clear();
+        g.send(&item);
+        let a = acks(&g);
+        assert_eq!(a.len(), 1, "{what}: {:?}", g.inbox);
+        assert_eq!(a[0].mavtype, want, "{what}");
+        assert_eq!(
+            g.node.missions().plans().mission.opaque_id,
+            old,
+            "{what}: old plan kept"
+        );
+    }
+    // A rally point too (the same position check).
+    g.inbox.clear();
+    g.send(&count(1, T_RALLY));
+    g.inbox.clear();
+    let rally = It {
+        cmd: MavCmd::MAV_CMD_NAV_RALLY_POINT,
+        ..good
+    };
+    g.send(&item_float(&rally, NAN, lon, 4.0, T_RALLY));
+    assert_eq!(acks(&g)[0].mavtype, MAV_MISSION_INVALID_PARAM5_X);
+
+    // An item without a position may leave x/y NaN on the legacy path: accepted, and sent back
+    // as NaN there (0 on the integer path).
+    g.inbox.clear();
+    g.send(&count(1, T_MISSION));
+    g.inbox.clear();
+    let rtl = non_pos(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [NAN; 4]);
+    g.send(&item_float(&rtl, NAN, NAN, 0.0, T_MISSION));
+    assert_eq!(acks(&g)[0].mavtype, MAV_MISSION_ACCEPTED);
+    let int = download(&mut g, T_MISSION);
+    assert_eq!((int[0].x, int[0].y), (0, 0));
+    g.inbox.clear();
+    #[allow(deprecated)]
+    g.send(&MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+        seq: 0,
+        target_system: 1,
+        target_component: 1,
+        mission_type: T_MISSION,
+    }));
+    let legacy = g.messages(|m| match m {
+        MavMessage::MISSION_ITEM(i) => Some(i.clone()),
+        _ => None,
+    });
+    assert!(
+        legacy[0].x.is_nan() && legacy[0].y.is_nan(),
+        "{:?}",
+        legacy[0]
+    );
+}
+
+#[test]
+fn an_offboard_target_beyond_the_fence_is_taken_and_the_vehicle_holds_at_the_fence() {
+    let mut g = Gcs::new();
+    // A 20 m square inclusion polygon around home: the north edge at 10 m.
+    let corners = [(-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0)];
+    let fence: Vec<It> = corners
+        .iter()
+        .map(|&(n, e)| It {
+            cmd: MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            p: [4.0, 0.0, 0.0, 0.0],
+            ..wp(n, e, 0.0)
+        })
+        .collect();
+    assert_eq!(
+        upload(&mut g, T_FENCE, &fence).mavtype,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    g.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7);
+    g.ticks(800);
+    // As PX4: a target 60 m beyond the fence is a setpoint like any other, OFFBOARD starts.
+    let rejected = g.node.stats().setpoints_rejected;
+    g.setpoint_ned(70.0, 0.0, -2.5, 0.0);
+    assert_eq!(g.set_mode(6, 0), MavResult::MAV_RESULT_ACCEPTED);
+    g.inbox.clear();
+    let mut max_north = 0.0f32;
+    for i in 0..3000 {
+        if i % 5 == 0 {
+            g.setpoint_ned(70.0, 0.0, -2.5, 0.0);
+        }
+        g.tick();
+        max_north = max_north.max(g.state.pos.x);
+    }
+    assert_eq!(g.node.stats().setpoints_rejected, rejected);
+    println!("target 60 m beyond the fence: max north {max_north:.3} m (edge at 10 m)");
+    // The breach prediction stopped it at the fence, GF_ACTION (Hold) said why.
+    assert!(max_north <= 10.0, "stopped inside the fence: {max_north}");
+    assert!(max_north > 9.0, "within 1 m of it: {max_north}");
+    let texts = texts(&g);
+    assert!(
+        texts.iter().any(|t| t.starts_with("Geofence breach")),
+        "{texts:?}"
+    );
+    assert_eq!(g.custom_mode(), MODE_HOLD);
 }

@@ -18,7 +18,8 @@ mission_state, every MISSION_ITEM_REACHED).
   (uploaded, downloaded, compared); a mission with a waypoint outside is denied at start
   ("Denied: outside the geofence", still on the ground); then offboard at 2 m/s north
   toward the fence: HOLD, "Geofence breach predicted: holding", stopped at most 1 m outside;
-  an offboard position setpoint outside the fence is not followed; land and disarm.
+  then, as PX4, an offboard position target 60 m beyond the fence: OFFBOARD starts, the
+  vehicle holds within 1 m of the fence with the same STATUSTEXT; land and disarm.
 
 The SITLs run at $SMH_MISSION_SPEED (default 10) times real time: the mission transfer timers
 of both sides run on the wall clock, so MAVSDK's 0.5 s timeouts are unaffected; the flight
@@ -706,31 +707,47 @@ async def geofence_flow(sitl, log):
         texts = [t for ts, t in rec.texts if ts >= t_fly]
         assert "Geofence breach predicted: holding" in texts, f"status texts: {texts}"
 
-        # Back to HOLD from MAVSDK's side; offboard again holding the current position (the
-        # last accepted setpoint), then a position setpoint 10 m outside the fence: refused,
-        # so the vehicle must not move toward it.
+        # Back 5 m inside; then, as PX4, a target 60 m beyond the fence is a setpoint like
+        # any other: OFFBOARD starts with it, the vehicle flies toward it, and the breach
+        # prediction holds it at the fence with its STATUSTEXT.
         await offboard.stop()
         await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 5.0,
                     "HOLD after offboard stop", log)
-        hold = (await first(telemetry.subscribe_position_velocity_ned, lambda pv: True, 5.0,
-                            "pos")).position
-        await offboard.set_position_ned(
-            PositionNedYaw(hold.north_m, hold.east_m, hold.down_m, 0.0))
+        back = (north_edge - 5.0, 0.0, -2.5)
+        await offboard.set_position_ned(PositionNedYaw(*back, 0.0))
         await offboard.start()
-        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.OFFBOARD, 5.0,
-                    "OFFBOARD holding inside the fence", log)
+        await first(telemetry.subscribe_position_velocity_ned,
+                    lambda pv: math.dist((pv.position.north_m, pv.position.east_m,
+                                          pv.position.down_m), back) < 0.2
+                    and math.hypot(pv.velocity.north_m_s, pv.velocity.east_m_s) < 0.1, 30.0,
+                    f"offboard back to {back}", log)
+        await offboard.stop()
+        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 5.0,
+                    "HOLD after offboard stop", log)
         t_out = time.monotonic()
-        await offboard.set_position_ned(PositionNedYaw(north_edge + 10.0, 0.0, -2.5, 0.0))
-        await asyncio.sleep(1.0)  # 10 s at 10x
-        after = [(n, e, d) for t, n, e, d, _ in rec.ned if t >= t_out]
-        max_n = max(n for n, _, _ in after)
-        assert max_n - hold.north_m < 0.2 and max_n <= north_edge + 1.0, \
-            f"followed a position setpoint outside the fence: N {hold.north_m:.2f} -> " \
-            f"max {max_n:.2f} (edge {north_edge:.2f}, setpoint {north_edge + 10.0:.2f})"
+        far = north_edge + 60.0
+        await offboard.set_position_ned(PositionNedYaw(far, 0.0, -2.5, 0.0))
+        await offboard.start()  # raises OffboardError if the vehicle refuses it
+        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 30.0,
+                    f"HOLD from the geofence (target N {far:.1f})", log)
+        pv = await first(telemetry.subscribe_position_velocity_ned,
+                         lambda pv: math.hypot(pv.velocity.north_m_s, pv.velocity.east_m_s,
+                                               pv.velocity.down_m_s) < 0.05, 20.0,
+                         "stopped by the geofence", log)
         modes_out = [m.name for t, m in rec.modes if t >= t_out]
-        print(f"modes while streaming the outside setpoint: {modes_out}")
+        assert "OFFBOARD" in modes_out, f"OFFBOARD never started: {modes_out}"
+        max_n = max(n for t, n, _, _, _ in rec.ned if t >= t_out)
+        stop_n = pv.position.north_m
+        print(f"target {far - north_edge:.0f} m beyond the fence: max N {max_n:.2f}, stopped at"
+              f" N {stop_n:.2f} (edge {north_edge:.2f}), modes {modes_out}")
+        assert max_n <= north_edge + 1.0, \
+            f"went {max_n - north_edge:.2f} m past the fence (edge N {north_edge:.2f})"
+        assert abs(stop_n - north_edge) <= 1.0, \
+            f"held {north_edge - stop_n:.2f} m from the fence (limit 1 m)"
+        await wait_until(lambda: any(t == "Geofence breach predicted: holding"
+                                     for ts, t in rec.texts if ts >= t_out), 3.0)
 
-        # A setpoint inside the fence is still followed (the refusal is the fence's).
+        # A setpoint inside the fence is followed.
         inside = (north_edge - 4.0, 2.0, -3.0)
         await offboard.set_position_ned(PositionNedYaw(*inside, 0.0))
         if await telemetry.flight_mode() != FlightMode.OFFBOARD:

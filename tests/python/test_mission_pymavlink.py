@@ -1024,15 +1024,27 @@ def test_geofence_mission_denied_setpoint_refused_breach_holds(sitl_factory):
     assert at_rest_near(conn, -3, -3, -5, 0.2, 20.0) is not None, "not at the last waypoint"
     assert set_mode(conn, HOLD).result == MAV_RESULT_ACCEPTED
 
-    # Position setpoints outside the fence are refused: no proof of life for OFFBOARD.
+    # As PX4, a position target 60 m beyond the fence (south) is a setpoint like any other:
+    # OFFBOARD starts with it, and the breach prediction holds the vehicle inside the fence.
     streamer = Streamer(conn, 0.05)
-    outside = [((15.0, 0.0, -2.5), {})]
+    outside = [((-72.0, -3.0, -5.0), {})]
     streamer.run(lambda: outside[0], lambda m: False, 0.5)
+    rec = record(conn)
     conn.mav.command_long_send(1, 1, 176, 0, 1, OFFBOARD[0], OFFBOARD[1], 0, 0, 0, 0)
     ack = streamer.run(lambda: outside[0],
                        lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176, 2.0)
-    assert ack is not None and ack.result != MAV_RESULT_ACCEPTED, \
-        f"OFFBOARD accepted with setpoints outside the fence only: {ack}"
+    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, \
+        f"OFFBOARD with a target beyond the fence: {ack}"
+    hb = streamer.run(lambda: outside[0], lambda m: m.get_type() == "HEARTBEAT"
+                      and m.get_srcComponent() == 1 and mode_of(m) != OFFBOARD, 30.0)
+    assert hb is not None and mode_of(hb) == HOLD, f"no fence action toward the target: {hb}"
+    rest = wait_position(conn, lambda m: math.hypot(m.vx, m.vy, m.vz) < 0.05, 20.0)
+    assert rest is not None, "did not stop after the breach prediction"
+    far = max(math.hypot(p[1], p[2]) for p in rec.positions + [(0, rest.x, rest.y)])
+    print(f"target beyond the fence: stopped {math.hypot(rest.x, rest.y):.2f} m from home "
+          f"(max {far:.2f}, fence radius 12 m)")
+    assert 11.0 <= far < 12.0, f"went {far:.2f} m from home, fence radius 12 m"
+    assert any(t.startswith("Geofence breach predicted") for _, t in rec.texts), rec.texts
 
     # Velocity north toward the boundary: a predicted breach holds inside the fence.
     vel = [((0.0, -5.0, -2.5), dict(yaw=0.0))]

@@ -659,7 +659,6 @@ impl FlightManager {
         let limits = SetpointLimits {
             params: &self.params,
             home: self.home,
-            fence: self.failsafes.geofence.fence(),
         };
         self.offboard
             .receive(sp, self.link_clock.stamp(now_us), &limits)?;

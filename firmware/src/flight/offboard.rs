@@ -6,7 +6,6 @@ use super::finite::finite3;
 use super::params::FlightParams;
 use super::refusal::Refusal;
 use super::shaper::Shaper;
-use crate::mission::fence::Fence;
 #[allow(unused_imports)]
 use nalgebra::{ComplexField, RealField, Vector3};
 
@@ -46,11 +45,12 @@ pub(super) struct Offboard {
     rejected: u32,
 }
 
-/// What a setpoint is checked against besides the bounds.
+/// What a setpoint is checked against besides the bounds. Not the geofence: as PX4, a
+/// setpoint beyond it is taken, and the breach prediction stops the vehicle at the fence
+/// (GF_ACTION, [`super::geofence`]).
 pub(super) struct SetpointLimits<'a> {
     pub params: &'a FlightParams,
     pub home: Vector3<f32>,
-    pub fence: &'a Fence,
 }
 
 impl Offboard {
@@ -93,12 +93,6 @@ impl Offboard {
     ) -> Result<(), Refusal> {
         if let Err(e) = check_setpoint(&sp, lim) {
             self.rejected = self.rejected.saturating_add(1);
-            if e == Refusal::OutsideFence {
-                // The client now wants to go outside: the setpoint it sent before must not be
-                // taken as proof of life (entering OFFBOARD needs a new valid one; in OFFBOARD
-                // the loss failsafe follows).
-                self.last = None;
-            }
             return Err(e);
         }
         self.last = Some((sp, at));
@@ -151,8 +145,8 @@ impl Offboard {
     }
 }
 
-/// Every given field finite, position within `max_distance_m` of home and inside the fence,
-/// `|vel| <= max_speed_m_s`, `|acc| <= MAX_SETPOINT_ACC`, `|yaw_rate| <=
+/// Every given field finite, position within `max_distance_m` of home, `|vel| <=
+/// max_speed_m_s`, `|acc| <= MAX_SETPOINT_ACC`, `|yaw_rate| <=
 /// MAX_SETPOINT_YAW_RATE`, and a supported combination.
 fn check_setpoint(sp: &OffboardSetpoint, lim: &SetpointLimits) -> Result<(), Refusal> {
     let p = lim.params;
@@ -171,9 +165,6 @@ fn check_setpoint(sp: &OffboardSetpoint, lim: &SetpointLimits) -> Result<(), Ref
         .is_none_or(|r| r.is_finite() && r.abs() <= MAX_SETPOINT_YAW_RATE);
     if !(pos_ok && vel_ok && acc_ok && yaw_ok && rate_ok) {
         return Err(Refusal::InvalidSetpoint);
-    }
-    if sp.pos.is_some_and(|v| !lim.fence.contains(&v)) {
-        return Err(Refusal::OutsideFence);
     }
     let any_motion = sp.pos.is_some() || sp.vel.is_some();
     let any_yaw = sp.yaw.is_some() || sp.yaw_rate.is_some();

@@ -33,6 +33,12 @@ fn u16_at(p: &[u8], i: usize) -> u16 {
     u16::from_le_bytes([p[i], p[i + 1]])
 }
 
+/// What a legacy MISSION_ITEM's NaN x or y is stored as: outside every valid latitude and
+/// longitude, so a position item without a position is refused (MAV_MISSION_INVALID_PARAM5_X
+/// / 6_Y, as on the MISSION_ITEM_INT path), and an item that has no position keeps it as
+/// "unset" (sent back as NaN on the legacy path, 0 on the integer one).
+const NO_POSITION: i32 = i32::MIN;
+
 /// An item from a MISSION_ITEM_INT (`int`) or MISSION_ITEM payload (both 38 bytes, same
 /// layout but x/y). Legacy float x/y become MISSION_ITEM_INT's integers: degrees * 1e7 in
 /// global frames, rounded plain values otherwise.
@@ -48,7 +54,7 @@ fn item_from_payload(p: &[u8], int: bool) -> Item {
                 // Round half away from zero; `as` saturates at the i32 range.
                 (if v >= 0.0 { v + 0.5 } else { v - 0.5 }) as i32
             } else if v.is_nan() {
-                0
+                NO_POSITION
             } else {
                 // An infinity: out of every valid range, so the item check refuses it.
                 i32::MAX
@@ -398,13 +404,19 @@ fn send_item(
         } else {
             1.0
         };
-        let x = (item.x as f64 * scale) as f32;
-        let y = (item.y as f64 * scale) as f32;
-        p[16..20].copy_from_slice(&x.to_le_bytes());
-        p[20..24].copy_from_slice(&y.to_le_bytes());
+        let float = |v: i32| {
+            if v == NO_POSITION {
+                f32::NAN
+            } else {
+                (v as f64 * scale) as f32
+            }
+        };
+        p[16..20].copy_from_slice(&float(item.x).to_le_bytes());
+        p[20..24].copy_from_slice(&float(item.y).to_le_bytes());
     } else {
-        p[16..20].copy_from_slice(&item.x.to_le_bytes());
-        p[20..24].copy_from_slice(&item.y.to_le_bytes());
+        let int = |v: i32| if v == NO_POSITION { 0 } else { v };
+        p[16..20].copy_from_slice(&int(item.x).to_le_bytes());
+        p[20..24].copy_from_slice(&int(item.y).to_le_bytes());
     }
     p[24..28].copy_from_slice(&item.z.to_le_bytes());
     p[28..30].copy_from_slice(&seq.to_le_bytes());

@@ -235,19 +235,8 @@ impl SetpointInput {
             Ok((_, _, sp)) => flight.offboard_setpoint(now, sp),
             Err(_) => Err(Refusal::InvalidSetpoint),
         };
-        if let Err(e) = result {
+        if result.is_err() {
             out.stats.setpoints_rejected = out.stats.setpoints_rejected.wrapping_add(1);
-            // A stream of refused setpoints says so once a second, not at the stream's rate.
-            let quiet = self
-                .last_text_us
-                .is_some_and(|t| now.saturating_sub(t) < 1_000_000);
-            if e == Refusal::OutsideFence && !quiet {
-                self.last_text_us = Some(now);
-                out.status_text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    "Setpoint refused: outside the geofence",
-                );
-            }
         }
     }
 }
