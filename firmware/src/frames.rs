@@ -186,6 +186,24 @@ pub fn ned_quat_from_paper(eta: &Vector3<f32>) -> [f32; 4] {
     ]
 }
 
+/// The paper Euler angles `(phi, theta, psi)` of an NED/FRD attitude quaternion `(w, x, y,
+/// z)` (SET_ATTITUDE_TARGET): ZYX roll, pitch, yaw, then `(roll, -pitch, -yaw)`. The inverse
+/// of [`ned_quat_from_paper`] for pitch inside +-90 deg; `q` need not be normalised.
+pub fn paper_eta_from_ned_quat(q: &[f32; 4]) -> Vector3<f32> {
+    use nalgebra::RealField;
+    let [w, x, y, z] = *q;
+    let n2 = w * w + x * x + y * y + z * z;
+    let s = if n2 > 0.0 { 2.0 / n2 } else { 0.0 };
+    let roll = RealField::atan2(s * (w * x + y * z), 1.0 - s * (x * x + y * y));
+    let pitch = <f32 as nalgebra::ComplexField>::asin(crate::control::clampf(
+        s * (w * y - z * x),
+        -1.0,
+        1.0,
+    ));
+    let yaw = RealField::atan2(s * (w * z + x * y), 1.0 - s * (y * y + z * z));
+    Vector3::new(roll, -pitch, paper_yaw_from_ned(yaw))
+}
+
 /// The paper yaw `psi` of an NED/FRD attitude quaternion `(w, x, y, z)`.
 pub fn paper_yaw_from_ned_quat(q: &[f32; 4]) -> f32 {
     let [w, x, y, z] = *q;

@@ -27,8 +27,8 @@ pub mod params;
 pub mod storage;
 
 pub use control::{
-    Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits, SatFlags, TickOutput,
-    VehicleState, YawMode,
+    AttitudeDemand, Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits,
+    SatFlags, TickOutput, VehicleState, YawMode,
 };
 pub use model::Params;
 pub use trajectory::{ReferenceSample, Trajectory};

@@ -3,8 +3,8 @@
 use nalgebra::{Vector2, Vector3};
 use smh_firmware::control::wrap_pi;
 use smh_firmware::{
-    Controller, ControllerConfig, Decoupling, Gains, ReferenceSample, SatFlags, VehicleState,
-    YawMode,
+    AttitudeDemand, Controller, ControllerConfig, Decoupling, Gains, ReferenceSample, SatFlags,
+    VehicleState, YawMode,
 };
 
 fn hover_state() -> VehicleState {
@@ -375,4 +375,86 @@ fn a_configuration_change_is_bumpless() {
             "{what}: the check cannot tell a naive switch"
         );
     }
+}
+
+#[test]
+fn the_attitude_loop_alone_gives_what_the_cascade_gives_for_the_same_aim() {
+    // The position loop's aim (roll, pitch, thrust of the inverse kinematics, the yaw
+    // reference) given to tick_attitude on a twin controller: the same command, tick by tick
+    // (both run the same filters and decoupling; zeta is not integrated by tick_attitude, so
+    // the robust configurations are compared on the first tick only).
+    for cfg in all_configs() {
+        let mut cascade = Controller::new(cfg);
+        let mut alone = Controller::new(cfg);
+        let mut s = VehicleState::at_rest(Vector3::new(0.4, -0.3, 2.8), 0.3);
+        s.eta.x = 0.02;
+        s.eta_dot.y = -0.05;
+        let r = ReferenceSample::hold(Vector3::new(0.0, 0.0, 3.0), 0.5);
+        let ticks = if cfg.robust { 1 } else { 20 };
+        for k in 0..ticks {
+            let full = cascade.tick(&s, &r);
+            let demand = AttitudeDemand {
+                phi: full.attitude_ref.x,
+                theta: full.attitude_ref.y,
+                psi: full.attitude_ref.z,
+                psi_rate: 0.0,
+                thrust: full.command.thrust,
+            };
+            let att = alone.tick_attitude(&s, &demand);
+            let d = [
+                att.command.thrust - full.command.thrust,
+                att.command.l_x - full.command.l_x,
+                att.command.l_y - full.command.l_y,
+                att.command.m_psi - full.command.m_psi,
+            ];
+            assert!(
+                d.iter().all(|v| v.abs() < 1e-6),
+                "{cfg:?} tick {k}: {:?} vs {:?}",
+                att.command,
+                full.command
+            );
+        }
+    }
+}
+
+#[test]
+fn the_attitude_loop_alone_clamps_tilt_and_thrust_and_refuses_non_finite_demands() {
+    let cfg = ControllerConfig::paper(Gains::SCENARIO_B, YawMode::Given);
+    let lim = cfg.limits;
+    let mut c = Controller::new(cfg);
+    let s = hover_state();
+    let level = AttitudeDemand {
+        phi: 0.0,
+        theta: 0.0,
+        psi: 0.4,
+        psi_rate: 0.0,
+        thrust: 11.772,
+    };
+    let out = c.tick_attitude(&s, &level);
+    assert_eq!(out.flags, SatFlags::default());
+    assert!(out.command.l_x.abs() < 1e-7 && out.command.l_y.abs() < 1e-7);
+    assert!((out.command.thrust - 11.772).abs() < 1e-6);
+
+    let steep = AttitudeDemand {
+        phi: 1.2,
+        theta: -1.2,
+        thrust: 1e3,
+        ..level
+    };
+    let out = c.tick_attitude(&s, &steep);
+    assert!(out.flags.has(SatFlags::TILT) && out.flags.has(SatFlags::THRUST));
+    assert_eq!(out.attitude_ref.x, lim.tilt_max);
+    assert_eq!(out.attitude_ref.y, -lim.tilt_max);
+    assert_eq!(out.command.thrust, lim.thrust_max);
+
+    let before = c.clone();
+    let out = c.tick_attitude(
+        &s,
+        &AttitudeDemand {
+            phi: f32::NAN,
+            ..level
+        },
+    );
+    assert!(out.input_fault());
+    assert_eq!(c.zeta(), before.zeta());
 }

@@ -66,3 +66,32 @@ fn attitude_rates_are_frd_body_rates_and_round_trip() {
     let a = ned_attitude_from_paper(&Vector3::zeros(), &Vector3::new(0.0, 0.0, 0.5));
     assert_eq!(a.yawspeed, -0.5);
 }
+
+#[test]
+fn an_ned_quaternion_gives_back_the_paper_angles_it_was_made_of() {
+    for &(phi, theta, psi) in &[
+        (0.0f32, 0.0f32, 0.0f32),
+        (0.17, 0.0, 0.0),
+        (0.0, -0.3, 0.0),
+        (0.2, 0.1, 2.5),
+        (-0.4, 0.35, -3.0),
+        (0.05, -0.05, 3.1),
+    ] {
+        let eta = Vector3::new(phi, theta, psi);
+        let q = ned_quat_from_paper(&eta);
+        let back = paper_eta_from_ned_quat(&q);
+        assert!((back.x - phi).abs() < 1e-5, "{eta:?} -> {back:?}");
+        assert!((back.y - theta).abs() < 1e-5, "{eta:?} -> {back:?}");
+        assert!(
+            smh_firmware::control::wrap_pi(back.z - psi).abs() < 1e-5,
+            "{eta:?} -> {back:?}"
+        );
+        // A non-unit quaternion of the same rotation reads the same.
+        let scaled = q.map(|c| 1.08 * c);
+        let b2 = paper_eta_from_ned_quat(&scaled);
+        assert!((b2 - back).norm() < 1e-5, "{b2:?} vs {back:?}");
+    }
+    // NED roll 10 deg right is the paper's phi = 10 deg; NED pitch up is theta < 0.
+    let e = paper_eta_from_ned_quat(&ned_quat_from_paper(&Vector3::new(0.0, -0.2, 0.0)));
+    assert!((e.y + 0.2).abs() < 1e-6);
+}

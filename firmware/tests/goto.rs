@@ -52,29 +52,6 @@ fn command_int(
     acks[0].result
 }
 
-/// Armed and hovering at the takeoff altitude (2.5 m) over home.
-fn airborne() -> Gcs {
-    let mut g = Gcs::new();
-    assert_eq!(
-        g.command(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-        ),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    assert_eq!(
-        g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    g.ticks(1000);
-    assert!(
-        (g.state.pos.z - 2.5).abs() < 0.05,
-        "took off: {:?}",
-        g.state.pos
-    );
-    g
-}
-
 /// The latitude/longitude [1e-7 deg] of a point `north`, `east` metres from the origin.
 fn latlon(north: f32, east: f32) -> (i32, i32) {
     GeoOrigin::default().global_from_ned(north, east)
@@ -86,7 +63,7 @@ fn local_ned(g: &Gcs) -> Vector3<f32> {
 
 #[test]
 fn reposition_flies_to_the_point_at_the_asked_speed_and_holds_there() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let (lat, lon) = latlon(20.0, -10.0);
     let r = command_int(
         &mut g,
@@ -117,7 +94,7 @@ fn reposition_flies_to_the_point_at_the_asked_speed_and_holds_there() {
 
 #[test]
 fn mavsdk_goto_location_amsl_with_yaw_in_radians() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let (lat, lon) = latlon(-8.0, 5.0);
     // MAVSDK: GLOBAL_INT, p1 NaN, p2 = 1 (change mode), p4 yaw in radians, z AMSL.
     let amsl = GeoOrigin::default().alt_mm as f32 / 1000.0 + 4.0;
@@ -147,7 +124,7 @@ type Case = (MavFrame, [f32; 4], i32, i32, f32, &'static str);
 
 #[test]
 fn reposition_bad_input_is_denied_with_a_reason_and_nothing_moves() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let here = g.state.pos;
     let (lat, lon) = latlon(5.0, 5.0);
     let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
@@ -262,7 +239,7 @@ fn reposition_on_the_ground_and_disarmed_is_refused() {
 
 #[test]
 fn reposition_outside_the_fence_is_refused() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     // GF_MAX_HOR_DIST 15 m.
     g.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
         param_value: 15.0,
@@ -297,7 +274,7 @@ fn reposition_outside_the_fence_is_refused() {
 
 #[test]
 fn change_altitude_and_change_speed() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     // DO_CHANGE_SPEED ground speed 1 m/s, then a reposition in Hold keeps flying at ... its
     // own speed (NaN: the default): the cap lasts until the next mode change only.
     let r = g.command(
@@ -352,21 +329,21 @@ fn change_altitude_and_change_speed() {
 
 #[test]
 fn kill_and_flight_termination_stop_the_motors_in_the_air_at_once() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let r = g.command(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     assert!(!g.tick_output().motors_on, "kill: motors still on");
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let r = g.command(
         MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
         [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     assert!(!g.tick_output().motors_on, "termination: motors still on");
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let r = g.command(
         MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
         [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
@@ -399,7 +376,7 @@ const ORBIT_MODE: u32 = (3 << 16) | (1 << 24);
 
 #[test]
 fn orbit_flies_the_circle_clockwise_at_its_speed_smoothly_facing_the_centre() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     assert_eq!(
         orbit(&mut g, [10.0, 2.0, 0.0, 0.0], [10.0, 0.0, 5.0]),
         MavResult::MAV_RESULT_ACCEPTED
@@ -484,7 +461,7 @@ fn orbit_flies_the_circle_clockwise_at_its_speed_smoothly_facing_the_centre() {
 
 #[test]
 fn orbit_counter_clockwise_for_one_turn_then_holds() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     assert_eq!(
         orbit(&mut g, [-5.0, 1.0, 3.0, 1.0], [0.0, 5.0, 3.0]),
         MavResult::MAV_RESULT_ACCEPTED
@@ -509,7 +486,7 @@ fn orbit_counter_clockwise_for_one_turn_then_holds() {
 
 #[test]
 fn orbit_too_tight_or_bad_is_denied_with_a_reason_and_nothing_moves() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let here = g.state.pos;
     let cases: [(f32, f32, f32, f32, &str); 6] = [
         (1.0, 1.9, 0.0, 0.0, "too tight"),
@@ -563,7 +540,7 @@ fn setpoint_in(g: &mut Gcs, frame: MavFrame, v: [f32; 3], velocity: bool) {
 
 #[test]
 fn offset_and_body_frame_setpoints_move_relative_to_the_vehicle_and_its_nose() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     // Turn the nose east (a reposition in place with a yaw of 90 deg).
     let r = command_int(
         &mut g,
@@ -654,7 +631,7 @@ const POSCTL_MODE: u32 = 3 << 16;
 
 #[test]
 fn posctl_sticks_centred_hold_pitch_flies_forward_throttle_climbs_yaw_turns() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     sticks(&mut g, 0, 0, 500, 0);
     assert_eq!(g.set_mode(3, 0), MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(g.custom_mode(), POSCTL_MODE);
@@ -710,7 +687,7 @@ fn posctl_sticks_centred_hold_pitch_flies_forward_throttle_climbs_yaw_turns() {
 
 #[test]
 fn stick_loss_in_posctl_trips_nav_rcl_act_and_bad_sticks_are_refused() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     sticks(&mut g, 0, 0, 500, 0);
     assert_eq!(g.set_mode(3, 0), MavResult::MAV_RESULT_ACCEPTED);
     let before = g.node.stats().setpoints_rejected;
@@ -759,7 +736,7 @@ fn follow_target(g: &mut Gcs, ned: Vector3<f32>, vel_ned: Vector3<f32>) {
 
 #[test]
 fn follow_me_keeps_station_behind_a_target_moving_at_1_m_s() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     // AUTO.FOLLOW_TARGET (4, 8), then a target walking north at 1 m/s from 10 m north-east.
     assert_eq!(g.set_mode(4, 8), MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(g.custom_mode(), (4 << 16) | (8 << 24));
@@ -836,7 +813,7 @@ fn follow_me_needs_the_air_and_its_parameters_exist() {
 
 #[test]
 fn global_int_setpoints_fly_to_latitude_longitude_at_amsl_or_relative_altitude() {
-    let mut g = airborne();
+    let mut g = Gcs::airborne();
     let send = |g: &mut Gcs, frame: MavFrame, north: f32, east: f32, alt: f32| {
         let (lat_int, lon_int) = latlon(north, east);
         g.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(

@@ -10,6 +10,9 @@ sitl`, checked by what the vehicle does, not only by the ACK:
 - test_gps_info_imu_rate_and_quaternion: `telemetry.gps_info()` yields (GPS_RAW_INT always,
   fix type NO_GPS on motion capture), `set_rate_imu(200)` then `imu()` reads -g down at rest,
   `set_rate_attitude_quaternion` then a unit quaternion.
+- test_attitude_offboard_holds_the_roll: `offboard.set_attitude()` then `offboard.start()`
+  (SET_ATTITUDE_TARGET into the attitude loop alone): a 10 deg roll is held within 1 deg,
+  pitch within 1 deg of level; `offboard.stop()` brakes to rest in HOLD.
 - test_velocity_body_moves_along_the_nose: facing east, `offboard.set_velocity_body(1, 0, 0)`
   moves the vehicle east.
 - test_posctl_with_sticks: MAVSDK-Python's manual_control flow (`set_manual_control_input`,
@@ -47,7 +50,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 from mavsdk.plugins.follow_me import Config as FollowConfig, TargetLocation  # noqa: E402
 from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon  # noqa: E402
-from mavsdk.plugins.offboard import PositionNedYaw, VelocityBodyYawspeed  # noqa: E402
+from mavsdk.plugins.offboard import Attitude, PositionNedYaw, VelocityBodyYawspeed  # noqa: E402
 
 FENCE_HALF_M = 30.0
 
@@ -57,6 +60,20 @@ async def settle(telemetry, log, what, timeout=30.0):
     return await first(telemetry.subscribe_position_velocity_ned,
                        lambda pv: math.hypot(pv.velocity.north_m_s, pv.velocity.east_m_s,
                                              pv.velocity.down_m_s) < 0.05, timeout, what, log)
+
+
+async def take_off(action, telemetry, log):
+    """Health (global position and home), a Recorder, arm, take off, HOLD at the takeoff
+    altitude; returns the Recorder."""
+    await first(telemetry.subscribe_health,
+                lambda h_: h_.is_global_position_ok and h_.is_home_position_ok, 20.0,
+                "health: global position and home", log)
+    rec = Recorder(telemetry)
+    await action.arm()
+    await action.takeoff()
+    await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 30.0,
+                "HOLD after takeoff", log)
+    return rec
 
 
 async def goto_flow(sitl, log):
@@ -71,14 +88,7 @@ async def goto_flow(sitl, log):
         circle = Circle(Point(*latlon(0.0, 0.0)), 20.0, FenceType.INCLUSION)
         await geofence.upload_geofence(GeofenceData([polygon], [circle]))
 
-        await first(telemetry.subscribe_health,
-                    lambda h_: h_.is_global_position_ok and h_.is_home_position_ok, 20.0,
-                    "health: global position and home", log)
-        rec = Recorder(telemetry)
-        await action.arm()
-        await action.takeoff()
-        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 30.0,
-                    "HOLD after takeoff", log)
+        rec = await take_off(action, telemetry, log)
         await settle(telemetry, log, "hover after takeoff")
 
         # 1. goto_location: 15 m north, 8 m west, 6 m above home, heading 90 deg (east).
@@ -188,14 +198,7 @@ async def orbit_flow(sitl, log):
     rec = None
     try:
         action, telemetry = ActionAsync(system), TelemetryAsync(system)
-        await first(telemetry.subscribe_health,
-                    lambda h_: h_.is_global_position_ok and h_.is_home_position_ok, 20.0,
-                    "health: global position and home", log)
-        rec = Recorder(telemetry)
-        await action.arm()
-        await action.takeoff()
-        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 30.0,
-                    "HOLD after takeoff", log)
+        rec = await take_off(action, telemetry, log)
         await settle(telemetry, log, "hover after takeoff")
         # 10 m clockwise at 2 m/s round a centre 12 m north, 5 m above home, facing the centre.
         lat, lon = latlon(12.0, 0.0)
@@ -240,14 +243,7 @@ async def body_velocity_flow(sitl, log):
     try:
         action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), \
             TelemetryAsync(system)
-        await first(telemetry.subscribe_health,
-                    lambda h_: h_.is_global_position_ok and h_.is_home_position_ok, 20.0,
-                    "health: global position and home", log)
-        rec = Recorder(telemetry)
-        await action.arm()
-        await action.takeoff()
-        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 30.0,
-                    "HOLD after takeoff", log)
+        rec = await take_off(action, telemetry, log)
         # Nose east, then 1 m/s forward in the body frame (MAV_FRAME_BODY_NED).
         await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 90.0))
         await offboard.start()
@@ -275,20 +271,64 @@ def test_velocity_body_moves_along_the_nose(sitl_factory, mavsdk_log):
     asyncio.run(asyncio.wait_for(body_velocity_flow(sitl, mavsdk_log), 120.0))
 
 
+async def attitude_flow(sitl, log):
+    sdk, system = await connect(sitl.api_mavsdk_url)
+    rec, watch = None, None
+    try:
+        action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), \
+            TelemetryAsync(system)
+        rec = await take_off(action, telemetry, log)
+        await settle(telemetry, log, "at rest after takeoff")
+        # MAVSDK-Python's offboard attitude flow: a setpoint before start, then the demand.
+        await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
+        await offboard.start()
+        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.OFFBOARD, 5.0,
+                    "OFFBOARD on attitude setpoints", log)
+        samples = []
+
+        async def record_attitude():
+            async for a in telemetry.subscribe_attitude_euler():
+                samples.append((time.monotonic(), a.roll_deg, a.pitch_deg))
+
+        watch = asyncio.ensure_future(record_attitude())
+        # 10 deg right roll; the thrust keeps the vertical force of hover (0.5 hovers).
+        thrust = 0.5 / math.cos(math.radians(10.0))
+        t0 = time.monotonic()
+        await offboard.set_attitude(Attitude(10.0, 0.0, 0.0, thrust))
+        await asyncio.sleep(2.0 / SPEED)
+        held = [(r, p) for t, r, p in samples if t >= t0 + 1.0 / SPEED]
+        assert len(held) >= 5, f"{len(held)} ATTITUDE samples in the last second"
+        roll_err = max(abs(r - 10.0) for r, _ in held)
+        pitch_err = max(abs(p) for _, p in held)
+        print(f"set_attitude(roll 10 deg): over the second second roll within {roll_err:.3f} deg"
+              f" of 10, pitch within {pitch_err:.3f} deg of 0 ({len(held)} samples)")
+        assert roll_err <= 1.0, f"roll off by {roll_err:.2f} deg"
+        assert pitch_err <= 1.0, f"pitch off by {pitch_err:.2f} deg"
+        # Back to Hold: the vehicle brakes from where it is and comes to rest.
+        await offboard.stop()
+        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 5.0,
+                    "HOLD after offboard stop", log)
+        await settle(telemetry, log, "at rest in HOLD after the attitude flight")
+    finally:
+        if watch is not None:
+            watch.cancel()
+        if rec is not None:
+            await rec.close()
+        del sdk
+
+
+def test_attitude_offboard_holds_the_roll(sitl_factory, mavsdk_log):
+    sitl = sitl_factory(speed=SPEED)
+    asyncio.run(asyncio.wait_for(attitude_flow(sitl, mavsdk_log), 120.0))
+
+
 async def sticks_flow(sitl, log):
     sdk, system = await connect(sitl.api_mavsdk_url)
     rec = None
     try:
         action, manual, telemetry = ActionAsync(system), ManualControlAsync(system), \
             TelemetryAsync(system)
-        await first(telemetry.subscribe_health,
-                    lambda h_: h_.is_global_position_ok and h_.is_home_position_ok, 20.0,
-                    "health: global position and home", log)
-        rec = Recorder(telemetry)
-        await action.arm()
-        await action.takeoff()
-        await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 30.0,
-                    "HOLD after takeoff", log)
+        rec = await take_off(action, telemetry, log)
         await settle(telemetry, log, "hover after takeoff")
 
         async def hold_sticks(x, y, z, r, seconds):

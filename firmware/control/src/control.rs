@@ -243,6 +243,26 @@ impl SatFlags {
     }
 }
 
+/// An attitude demand for the attitude loop alone (offboard attitude, PX4's
+/// SET_ATTITUDE_TARGET): Euler angles [rad] in the paper frame, the yaw rate fed forward
+/// [rad/s] and the collective thrust `T1` [N]. The position loop is not run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttitudeDemand {
+    pub phi: f32,
+    pub theta: f32,
+    pub psi: f32,
+    pub psi_rate: f32,
+    pub thrust: f32,
+}
+
+impl AttitudeDemand {
+    pub fn is_finite(&self) -> bool {
+        [self.phi, self.theta, self.psi, self.psi_rate, self.thrust]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+}
+
 /// Result of one tick: the command plus the internal signals telemetry publishes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TickOutput {
@@ -446,6 +466,65 @@ impl Controller {
         }
     }
 
+    /// One tick of the attitude loop alone on `demand` (steps 4-6 of spec 5.9 with the aim
+    /// given instead of computed): roll and pitch clamped to `tilt_max`, the thrust to its
+    /// limits (flags TILT / THRUST), the robust state `zeta` used as it stands but not
+    /// integrated (no position error exists to integrate). Never panics; a non-finite input
+    /// or result gives the safe command with `INPUT_FAULT`, the state untouched.
+    pub fn tick_attitude(&mut self, state: &VehicleState, demand: &AttitudeDemand) -> TickOutput {
+        if !state.is_finite() || !demand.is_finite() || !self.config_is_finite() {
+            return self.safe_output();
+        }
+        let mut next = self.clone();
+        let out = next.tick_attitude_inner(state, demand);
+        let finite = out.command.is_finite()
+            && out.error.iter().all(|v| v.is_finite())
+            && out.attitude_ref.iter().all(|v| v.is_finite());
+        if finite {
+            *self = next;
+            out
+        } else {
+            self.safe_output()
+        }
+    }
+
+    fn tick_attitude_inner(&mut self, state: &VehicleState, d: &AttitudeDemand) -> TickOutput {
+        let cfg = self.config;
+        let lim = &cfg.limits;
+        let mut flags = SatFlags::default();
+        let thrust = clampf(d.thrust, lim.thrust_min, lim.thrust_max);
+        flags.set(SatFlags::THRUST, thrust != d.thrust);
+        let tilt = |a: f32, flags: &mut SatFlags| {
+            let c = clampf(a, -lim.tilt_max, lim.tilt_max);
+            if c != a {
+                flags.set(SatFlags::TILT, true);
+            }
+            c
+        };
+        let aim = ThrustAim {
+            thrust,
+            phi_ref: tilt(d.phi, &mut flags),
+            theta_ref: tilt(d.theta, &mut flags),
+        };
+        let psi = match self.psi_ref_prev {
+            Some(p) => p + wrap_pi(d.psi - p),
+            None => d.psi,
+        };
+        self.psi_ref_prev = Some(psi);
+        let (command, e_att, e_att_dot) =
+            self.attitude_loop(state, &aim, (psi, d.psi_rate, 0.0), &mut flags);
+        let error = stack6(&Vector3::zeros(), &e_att);
+        let error_rate = stack6(&Vector3::zeros(), &e_att_dot);
+        self.last_error = Some((error, error_rate));
+        TickOutput {
+            command,
+            flags,
+            zeta: self.zeta,
+            error,
+            attitude_ref: Vector3::new(aim.phi_ref, aim.theta_ref, psi),
+        }
+    }
+
     fn config_is_finite(&self) -> bool {
         let c = &self.config;
         let l = &c.limits;
@@ -493,24 +572,13 @@ impl Controller {
         };
         let aim = self.inverse_kinematics(&u_t, state, psi_ik, &mut flags);
 
-        // 4. Attitude reference filters (strictly causal).
-        let (eta_r, eta_r_dot, eta_r_ddot) =
-            self.attitude_reference(&aim, (psi_ref, psi_ref_rate, psi_ref_acc));
-
-        // 5. Attitude PD+ plus the robust term.
-        let mut e_att = state.eta - eta_r;
-        e_att.z = wrap_pi(e_att.z);
-        let e_att_dot = state.eta_dot - eta_r_dot;
-        let mut upsilon_bar = Vector3::zeros();
-        for i in 0..3 {
-            let c = i + 3;
-            upsilon_bar[i] =
-                eta_r_ddot[i] + feedback(&cfg, c, e_att[i], e_att_dot[i], self.zeta[c]);
-        }
-
-        // 6. Decoupling and saturation.
-        let command = self.decouple(&upsilon_bar, state, aim.thrust, &mut flags);
-        self.l_applied = Vector2::new(command.l_x, command.l_y);
+        // 4-6. Attitude reference filters, attitude PD+ with the robust term, decoupling.
+        let (command, e_att, e_att_dot) = self.attitude_loop(
+            state,
+            &aim,
+            (psi_ref, psi_ref_rate, psi_ref_acc),
+            &mut flags,
+        );
 
         // 7. Robust integrator with conditional anti-windup.
         let error = stack6(&e_pos, &e_att);
@@ -542,6 +610,33 @@ impl Controller {
             error,
             attitude_ref: Vector3::new(aim.phi_ref, aim.theta_ref, psi_ref),
         }
+    }
+
+    /// Steps 4-6 of spec 5.9, shared by the cascade and the attitude loop alone: the filtered
+    /// attitude reference, the attitude PD+ with the robust term (the `zeta` of before this
+    /// tick), the decoupling and the stroke / yaw-torque limits. Returns the command and the
+    /// attitude error and its rate.
+    fn attitude_loop(
+        &mut self,
+        state: &VehicleState,
+        aim: &ThrustAim,
+        yaw: (f32, f32, f32),
+        flags: &mut SatFlags,
+    ) -> (Command, Vector3<f32>, Vector3<f32>) {
+        let cfg = self.config;
+        let (eta_r, eta_r_dot, eta_r_ddot) = self.attitude_reference(aim, yaw);
+        let mut e_att = state.eta - eta_r;
+        e_att.z = wrap_pi(e_att.z);
+        let e_att_dot = state.eta_dot - eta_r_dot;
+        let mut upsilon_bar = Vector3::zeros();
+        for i in 0..3 {
+            let c = i + 3;
+            upsilon_bar[i] =
+                eta_r_ddot[i] + feedback(&cfg, c, e_att[i], e_att_dot[i], self.zeta[c]);
+        }
+        let command = self.decouple(&upsilon_bar, state, aim.thrust, flags);
+        self.l_applied = Vector2::new(command.l_x, command.l_y);
+        (command, e_att, e_att_dot)
     }
 
     /// The filtered attitude reference `eta_r` and its first two derivatives: roll and

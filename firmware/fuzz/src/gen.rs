@@ -425,6 +425,7 @@ pub fn shaped(input: &mut Input, spec: &MsgSpec, now_us: u64) -> Payload {
         | id::MISSION_SET_CURRENT => shape_mission(input, spec.id, p),
         id::COMMAND_LONG | id::COMMAND_INT => shape_command(input, spec.id),
         id::SET_POSITION_TARGET_LOCAL_NED => shape_setpoint(input, p),
+        id::SET_ATTITUDE_TARGET => shape_attitude(input, p),
         _ => shape_sample(input, spec.id, now_us, p),
     }
 }
@@ -591,6 +592,30 @@ fn shape_setpoint(input: &mut Input, mut p: Payload) -> Payload {
             1
         },
     );
+    p
+}
+
+/// SET_ATTITUDE_TARGET: MAVSDK's masks (7 attitude, 128 rates only) or any, a quaternion
+/// near unit (or any floats), a thrust around 0..1.
+fn shape_attitude(input: &mut Input, mut p: Payload) -> Payload {
+    let mask = match input.u8() % 4 {
+        0 | 1 => 7,
+        2 => 128,
+        _ => input.u8(),
+    };
+    if input.bool() {
+        let half = |input: &mut Input| input.f32_in(-0.3, 0.3);
+        let (x, y, z) = (half(input), half(input), half(input));
+        let w = (1.0 - (x * x + y * y + z * z)).max(0.0).sqrt();
+        for (k, v) in [w, x, y, z].into_iter().enumerate() {
+            p.f32(off::SAT_Q + 4 * k, v);
+        }
+    }
+    if input.bool() {
+        p.f32(off::SAT_THRUST, input.f32_in(-0.2, 1.2));
+    }
+    p.u8(off::SAT_MASK, mask);
+    p.target(off::SAT_TARGET, target(input));
     p
 }
 

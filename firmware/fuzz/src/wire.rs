@@ -74,6 +74,12 @@ pub mod off {
     pub const SPT_MASK: usize = 48;
     pub const SPT_TARGET: usize = 50;
     pub const SPT_FRAME: usize = 52;
+    /// SET_ATTITUDE_TARGET: time_boot_ms, q[4], body rates (3), thrust, target_system,
+    /// target_component, type_mask u8.
+    pub const SAT_Q: usize = 4;
+    pub const SAT_THRUST: usize = 32;
+    pub const SAT_TARGET: usize = 36;
+    pub const SAT_MASK: usize = 38;
     /// COMMAND_ACK (sent by the node): command u16, result u8.
     pub const ACK_COMMAND: usize = 0;
     /// Time stamps (u64 at 0) of HIL_SENSOR, HIL_GPS, ATT_POS_MOCAP, ODOMETRY, SMH_HIL_STATE.
@@ -125,6 +131,7 @@ pub mod id {
     pub const COMMAND_LONG: u32 = COMMAND_LONG_DATA::ID;
     pub const COMMAND_ACK: u32 = COMMAND_ACK_DATA::ID;
     pub const SET_POSITION_TARGET_LOCAL_NED: u32 = SET_POSITION_TARGET_LOCAL_NED_DATA::ID;
+    pub const SET_ATTITUDE_TARGET: u32 = SET_ATTITUDE_TARGET_DATA::ID;
     pub const HIL_SENSOR: u32 = HIL_SENSOR_DATA::ID;
     pub const TIMESYNC: u32 = TIMESYNC_DATA::ID;
     pub const HIL_GPS: u32 = HIL_GPS_DATA::ID;
@@ -534,6 +541,21 @@ mod tests {
         assert_eq!(m[off::SPT_MASK..off::SPT_MASK + 2], [2, 1]);
         assert_eq!(m[off::SPT_TARGET..off::SPT_TARGET + 2], [A, B]);
         assert_eq!(m[off::SPT_FRAME], 1);
+        let m = ser(&SET_ATTITUDE_TARGET_DATA {
+            q: [0.5, 0.0, 0.0, 0.0],
+            thrust: 0.25,
+            target_system: A,
+            target_component: B,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(7),
+            ..Default::default()
+        });
+        assert_eq!(m[off::SAT_Q..off::SAT_Q + 4], 0.5f32.to_le_bytes());
+        assert_eq!(
+            m[off::SAT_THRUST..off::SAT_THRUST + 4],
+            0.25f32.to_le_bytes()
+        );
+        assert_eq!(m[off::SAT_TARGET..off::SAT_TARGET + 2], [A, B]);
+        assert_eq!(m[off::SAT_MASK], 7);
         let m = ser(&COMMAND_ACK_DATA {
             command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
             ..Default::default()

@@ -19,7 +19,7 @@ use super::params::FlightParams;
 use super::rtl::Rtl;
 use super::shaper::{Goal, Shaper};
 use super::sticks::{StickInput, Sticks};
-use crate::control::{wrap_pi, VehicleState};
+use crate::control::{wrap_pi, AttitudeDemand, VehicleState};
 use crate::mission::fence::Fence;
 use crate::trajectory::ReferenceSample;
 use heapless::Vec;
@@ -46,6 +46,9 @@ mod goto;
 pub struct FlightOutput {
     /// The reference for the controller (always finite).
     pub reference: ReferenceSample,
+    /// An attitude demand for the attitude loop alone (offboard attitude), in place of the
+    /// reference; the reference then follows the vehicle, so leaving the mode is bumpless.
+    pub attitude: Option<AttitudeDemand>,
     /// False when disarmed: the node then outputs the idle command, not the controller's.
     pub motors_on: bool,
     pub mode: FlightMode,
@@ -668,6 +671,20 @@ impl FlightManager {
         Ok(())
     }
 
+    /// An offboard attitude setpoint (SET_ATTITUDE_TARGET): finite, thrust within
+    /// `0..=thrust_max` [N], yaw rate bounded. An accepted one is proof of life like a
+    /// position setpoint and, in Offboard, drives the attitude loop alone until a position or
+    /// velocity setpoint comes.
+    pub fn offboard_attitude(
+        &mut self,
+        now_us: u64,
+        demand: AttitudeDemand,
+        thrust_max: f32,
+    ) -> Result<(), Refusal> {
+        self.offboard
+            .receive_attitude(demand, self.link_clock.stamp(now_us), thrust_max)
+    }
+
     // ----- missions -------------------------------------------------------------------------
 
     /// The mission's execution state (current item, MISSION_CURRENT state, reached items).
@@ -762,6 +779,9 @@ impl FlightManager {
         } else {
             progress = self.advance(now_us, mission);
             self.take_reference();
+            if self.attitude_in_force().is_some() && finite {
+                self.follow_state(state);
+            }
             if finite {
                 self.detect_ground(now_us, state);
             }
@@ -775,6 +795,7 @@ impl FlightManager {
         }
         FlightOutput {
             reference: self.reference,
+            attitude: self.attitude_in_force(),
             motors_on: self.armed(),
             mode: self.mode,
             landed: self.landed_state(),
@@ -783,6 +804,24 @@ impl FlightManager {
             trajectory_progress: progress,
             events: self.events.take_tick(),
         }
+    }
+
+    /// The offboard attitude demand, while it drives the vehicle (armed, in Offboard, the
+    /// newest setpoint an attitude one).
+    fn attitude_in_force(&self) -> Option<AttitudeDemand> {
+        (self.mode == FlightMode::Offboard && self.armed())
+            .then(|| self.offboard.attitude_demand())
+            .flatten()
+    }
+
+    /// Flying on an attitude demand: the reference is the measured position and velocity, so
+    /// the geofence prediction sees the real motion and a switch to Hold brakes from it.
+    fn follow_state(&mut self, state: &VehicleState) {
+        self.reference = ReferenceSample {
+            vel: state.vel,
+            ..ReferenceSample::hold(state.pos, wrap_pi(state.eta.z))
+        };
+        let _ = self.shaper.reset(&self.reference);
     }
 
     /// Disarmed: the reference holds at the measured position (so arming is bumpless).

@@ -6,6 +6,7 @@ use super::finite::finite3;
 use super::params::FlightParams;
 use super::refusal::Refusal;
 use super::shaper::Shaper;
+use crate::control::AttitudeDemand;
 #[allow(unused_imports)]
 use nalgebra::{ComplexField, RealField, Vector3};
 
@@ -38,8 +39,13 @@ struct Direct {
 /// What the flight manager keeps of the offboard stream.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) struct Offboard {
-    /// The last valid setpoint and when it arrived.
+    /// The last valid position/velocity setpoint and when it arrived.
     last: Option<(OffboardSetpoint, Stamp)>,
+    /// The last valid attitude setpoint and when it arrived.
+    attitude: Option<(AttitudeDemand, Stamp)>,
+    /// Whether the newest valid setpoint is the attitude one (it then drives the attitude
+    /// loop alone, and its freshness is the proof of life).
+    attitude_newest: bool,
     /// The setpoint fed directly (pos + vel), while in Offboard.
     direct: Option<Direct>,
     rejected: u32,
@@ -58,6 +64,8 @@ impl Offboard {
     pub(super) const fn blank() -> Self {
         Offboard {
             last: None,
+            attitude: None,
+            attitude_newest: false,
             direct: None,
             rejected: 0,
         }
@@ -72,16 +80,51 @@ impl Offboard {
         self.rejected
     }
 
-    /// The last valid setpoint.
+    /// The last valid position/velocity setpoint, unless an attitude setpoint came after it.
     pub(super) fn last_setpoint(&self) -> Option<OffboardSetpoint> {
-        self.last.map(|(sp, _)| sp)
+        self.last
+            .filter(|_| !self.attitude_newest)
+            .map(|(sp, _)| sp)
     }
 
-    /// A valid setpoint arrived within `COM_OF_LOSS_T` (on either clock, see [`LinkClock`]).
+    /// The attitude demand in force, when the newest setpoint is an attitude one.
+    pub(super) fn attitude_demand(&self) -> Option<AttitudeDemand> {
+        self.attitude
+            .filter(|_| self.attitude_newest)
+            .map(|(d, _)| d)
+    }
+
+    /// The newest valid setpoint (of either kind) arrived within `COM_OF_LOSS_T` (on either
+    /// clock, see [`LinkClock`]).
     pub(super) fn fresh(&self, now_us: u64, clock: &LinkClock, p: &FlightParams) -> bool {
         let limit = p.offboard_loss_timeout_us;
-        self.last
-            .is_some_and(|(_, at)| clock.fresh(now_us, at, limit))
+        let at = if self.attitude_newest {
+            self.attitude.map(|(_, at)| at)
+        } else {
+            self.last.map(|(_, at)| at)
+        };
+        at.is_some_and(|at| clock.fresh(now_us, at, limit))
+    }
+
+    /// Validates an attitude setpoint (finite, thrust within `0..=thrust_max`, yaw rate within
+    /// [`MAX_SETPOINT_YAW_RATE`]) and keeps it, or counts it as rejected.
+    pub(super) fn receive_attitude(
+        &mut self,
+        d: AttitudeDemand,
+        at: Stamp,
+        thrust_max: f32,
+    ) -> Result<(), Refusal> {
+        let ok = d.is_finite()
+            && (0.0..=thrust_max).contains(&d.thrust)
+            && d.psi_rate.abs() <= MAX_SETPOINT_YAW_RATE;
+        if !ok {
+            self.rejected = self.rejected.saturating_add(1);
+            return Err(Refusal::InvalidSetpoint);
+        }
+        self.attitude = Some((d, at));
+        self.attitude_newest = true;
+        self.direct = None;
+        Ok(())
     }
 
     /// Validates a setpoint and keeps it (proof of life) or counts it as rejected.
@@ -96,6 +139,7 @@ impl Offboard {
             return Err(e);
         }
         self.last = Some((sp, at));
+        self.attitude_newest = false;
         Ok(())
     }
 

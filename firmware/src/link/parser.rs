@@ -61,7 +61,7 @@ use smh_dialect::smh::{
     MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_INT_DATA,
     MISSION_REQUEST_LIST_DATA, MISSION_SET_CURRENT_DATA, ODOMETRY_DATA, PARAM_REQUEST_LIST_DATA,
     PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PING_DATA, RADIO_STATUS_DATA,
-    REQUEST_DATA_STREAM_DATA, SETUP_SIGNING_DATA, SET_MODE_DATA,
+    REQUEST_DATA_STREAM_DATA, SETUP_SIGNING_DATA, SET_ATTITUDE_TARGET_DATA, SET_MODE_DATA,
     SET_POSITION_TARGET_GLOBAL_INT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, SMH_ACTUATORS_DATA,
     SMH_HIL_STATE_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA, VISION_POSITION_ESTIMATE_DATA,
 };
@@ -100,7 +100,7 @@ macro_rules! spec {
 /// The message ids the node accepts on input, with CRC_EXTRA and length taken from the
 /// dialect. This is the only place that decides which ids are accepted; every other id is
 /// dropped (and counted) by the parser.
-pub const MESSAGES: [MsgSpec; 35] = [
+pub const MESSAGES: [MsgSpec; 36] = [
     spec!(HEARTBEAT_DATA),
     spec!(SYSTEM_TIME_DATA),
     spec!(PING_DATA),
@@ -136,6 +136,7 @@ pub const MESSAGES: [MsgSpec; 35] = [
     spec!(SETUP_SIGNING_DATA),
     spec!(FOLLOW_TARGET_DATA),
     spec!(SET_POSITION_TARGET_GLOBAL_INT_DATA),
+    spec!(SET_ATTITUDE_TARGET_DATA),
 ];
 
 /// Looks a message id up in [`MESSAGES`].

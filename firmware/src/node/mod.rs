@@ -317,6 +317,11 @@ impl<const Q: usize> Node<Q> {
                 self.setpoints
                     .handle(f, &mut out, &mut self.flight, &frame_of)
             }
+            Some(Route::AttitudeSetpoint) => {
+                let thrust_max = self.settings.controller.limits.thrust_max;
+                self.setpoints
+                    .handle_attitude(f, &mut out, &mut self.flight, thrust_max)
+            }
             Some(Route::SetMode) => self.handle_set_mode(f),
             Some(Route::Ping) => route::reply_ping(f, &mut out),
             Some(Route::Timesync) => route::reply_timesync(f, &mut out),
@@ -356,7 +361,10 @@ impl<const Q: usize> Node<Q> {
         for e in out.events.iter() {
             self.report_event(e);
         }
-        let tick = self.controller.tick(state, &out.reference);
+        let tick = match &out.attitude {
+            Some(d) => self.controller.tick_attitude(state, d),
+            None => self.controller.tick(state, &out.reference),
+        };
         let output = if out.motors_on {
             ActuatorOutput {
                 command: tick.command,

@@ -23,8 +23,10 @@ pub(super) enum Route {
     Sensors,
     /// COMMAND_LONG / COMMAND_INT ([`super::commands`]).
     Commands,
-    /// SET_POSITION_TARGET_LOCAL_NED ([`super::setpoint`]).
+    /// SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT ([`super::setpoint`]).
     Setpoint,
+    /// SET_ATTITUDE_TARGET, offboard attitude ([`super::setpoint`]).
+    AttitudeSetpoint,
     /// MANUAL_CONTROL, the sticks of POSCTL ([`super::setpoint`]).
     Sticks,
     /// FOLLOW_TARGET, the follow-me target ([`super::goto`]).
@@ -64,6 +66,7 @@ pub(super) fn route(msg_id: u32) -> Option<Route> {
         SET_POSITION_TARGET_LOCAL_NED_DATA::ID | SET_POSITION_TARGET_GLOBAL_INT_DATA::ID => {
             Route::Setpoint
         }
+        SET_ATTITUDE_TARGET_DATA::ID => Route::AttitudeSetpoint,
         MANUAL_CONTROL_DATA::ID => Route::Sticks,
         FOLLOW_TARGET_DATA::ID => Route::FollowTarget,
         SET_MODE_DATA::ID => Route::SetMode,

@@ -18,9 +18,11 @@ use crate::flight::{FlightManager, OffboardSetpoint, Refusal, StickInput};
 use crate::frames;
 use crate::frames::GeoOrigin;
 use crate::link::Frame;
-use crate::VehicleState;
+use crate::{AttitudeDemand, VehicleState};
 use nalgebra::Vector3;
-use smh_dialect::smh::{MavSeverity, MANUAL_CONTROL_DATA};
+use smh_dialect::smh::{
+    AttitudeTargetTypemask, MavSeverity, MANUAL_CONTROL_DATA, SET_ATTITUDE_TARGET_DATA,
+};
 
 /// type_mask bits (1 = ignore the field).
 const IGNORE_POS: u16 = 0b111;
@@ -203,17 +205,55 @@ impl SetpointInput {
         let now = out.now_us;
         let accepted = stick_input(&m).is_some_and(|i| flight.manual_control(now, i).is_ok());
         if !accepted {
-            out.stats.setpoints_rejected = out.stats.setpoints_rejected.wrapping_add(1);
-            let quiet = self
-                .last_text_us
-                .is_some_and(|t| now.saturating_sub(t) < 1_000_000);
-            if !quiet {
-                self.last_text_us = Some(now);
-                out.status_text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    "Manual control refused: axis out of range",
-                );
-            }
+            self.refused(out, "Manual control refused: ", "axis out of range");
+        }
+    }
+
+    /// A refused stick input or attitude setpoint: counted with the setpoints, and reported
+    /// as `what` + `why` at most once a second (a stream of them would flood the link).
+    fn refused(&mut self, out: &mut Outbox, what: &str, why: &str) {
+        out.stats.setpoints_rejected = out.stats.setpoints_rejected.wrapping_add(1);
+        let now = out.now_us;
+        let quiet = self
+            .last_text_us
+            .is_some_and(|t| now.saturating_sub(t) < 1_000_000);
+        if !quiet {
+            self.last_text_us = Some(now);
+            let mut text: heapless::String<50> = heapless::String::new();
+            let _ = text.push_str(what);
+            let _ = text.push_str(why);
+            out.status_text(MavSeverity::MAV_SEVERITY_WARNING, &text);
+        }
+    }
+
+    /// SET_ATTITUDE_TARGET to us: the quaternion (NED/FRD) and the collective thrust
+    /// normalised to 0..1 of `thrust_max` [N] (so 0.5 hovers, as PX4's default
+    /// MPC_THR_HOVER), the body yaw rate fed forward unless ignored. Supported type_masks:
+    /// attitude and thrust given (roll and pitch rates are not used); body rates only
+    /// (ATTITUDE_IGNORE), THROTTLE_IGNORE and THRUST_BODY_SET are refused. A refused one is
+    /// counted with the setpoints and reported once a second.
+    pub(super) fn handle_attitude(
+        &mut self,
+        f: &Frame,
+        out: &mut Outbox,
+        flight: &mut FlightManager,
+        thrust_max: f32,
+    ) {
+        let Some(m) = f.decode::<SET_ATTITUDE_TARGET_DATA>() else {
+            return;
+        };
+        if !out.for_us(m.target_system, m.target_component) {
+            return;
+        }
+        let now = out.now_us;
+        let result = match attitude_demand(&m, thrust_max) {
+            Ok(d) => flight
+                .offboard_attitude(now, d, thrust_max)
+                .map_err(|_| "out of range"),
+            Err(why) => Err(why),
+        };
+        if let Err(why) = result {
+            self.refused(out, "Attitude setpoint refused: ", why);
         }
     }
 
@@ -239,4 +279,43 @@ impl SetpointInput {
             out.stats.setpoints_rejected = out.stats.setpoints_rejected.wrapping_add(1);
         }
     }
+}
+
+/// The attitude demand of a SET_ATTITUDE_TARGET (see [`SetpointInput::handle_attitude`]), or
+/// why it is refused.
+fn attitude_demand(
+    m: &SET_ATTITUDE_TARGET_DATA,
+    thrust_max: f32,
+) -> Result<AttitudeDemand, &'static str> {
+    use AttitudeTargetTypemask as T;
+    let mask = m.type_mask;
+    if mask.contains(T::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+        return Err("body rates only");
+    }
+    if mask.intersects(
+        T::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE | T::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET,
+    ) {
+        return Err("no collective thrust");
+    }
+    let q = m.q;
+    let norm2: f32 = q.iter().map(|c| c * c).sum();
+    if !norm2.is_finite() || !(0.81..=1.21).contains(&norm2) {
+        return Err("quaternion not unit");
+    }
+    if !m.thrust.is_finite() || !(0.0..=1.0).contains(&m.thrust) {
+        return Err("thrust not in 0..1");
+    }
+    let psi_rate = if mask.contains(T::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE) {
+        0.0
+    } else {
+        frames::paper_yaw_rate_from_ned(m.body_yaw_rate)
+    };
+    let eta = frames::paper_eta_from_ned_quat(&q);
+    Ok(AttitudeDemand {
+        phi: eta.x,
+        theta: eta.y,
+        psi: eta.z,
+        psi_rate,
+        thrust: m.thrust * thrust_max,
+    })
 }

@@ -104,6 +104,30 @@ impl Gcs {
         out
     }
 
+    /// A ground station whose vehicle is armed and hovering at the takeoff altitude (2.5 m)
+    /// over home.
+    pub fn airborne() -> Self {
+        let mut g = Gcs::new();
+        assert_eq!(
+            g.command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        g.ticks(1000);
+        assert!(
+            (g.state.pos.z - 2.5).abs() < 0.05,
+            "took off: {:?}",
+            g.state.pos
+        );
+        g
+    }
+
     pub fn ticks(&mut self, n: usize) {
         for _ in 0..n {
             self.tick();

@@ -1,0 +1,135 @@
+//! Offboard attitude (SET_ATTITUDE_TARGET) over MAVLink: what the node accepts and refuses,
+//! what reaches the attitude loop, and the offboard rules it shares with position setpoints.
+//! The physical effect (an attitude held on the simulated vehicle) is checked against the
+//! SITL with MAVSDK (tests/python/test_px4_actions.py).
+
+mod common;
+
+use common::{texts, Gcs};
+use smh_dialect::smh::*;
+use smh_firmware::flight::FlightMode;
+
+/// PX4's AUTO.LOITER custom mode (main 4, sub 3): what Hold reports.
+const HOLD_MODE: u32 = (4 << 16) | (3 << 24);
+/// The default thrust limit of the controller [N]: twice the hover thrust of the paper's
+/// 1.2 kg vehicle.
+const THRUST_MAX: f32 = 2.0 * 1.2 * 9.81;
+
+/// The NED/FRD quaternion (w, x, y, z) of roll, pitch, yaw [rad] (ZYX).
+fn quat(roll: f32, pitch: f32, yaw: f32) -> [f32; 4] {
+    let (sr, cr) = (0.5 * roll).sin_cos();
+    let (sp, cp) = (0.5 * pitch).sin_cos();
+    let (sy, cy) = (0.5 * yaw).sin_cos();
+    [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+}
+
+/// MAVSDK's `offboard.set_attitude`: type_mask 7 (body rates ignored), q and thrust.
+fn attitude(q: [f32; 4], thrust: f32, type_mask: u8) -> MavMessage {
+    MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms: 0,
+        q,
+        body_roll_rate: 0.0,
+        body_pitch_rate: 0.0,
+        body_yaw_rate: 0.0,
+        thrust,
+        target_system: 1,
+        target_component: 1,
+        type_mask: AttitudeTargetTypemask::from_bits_truncate(type_mask),
+        thrust_body: [0.0; 3],
+    })
+}
+
+#[test]
+fn an_attitude_stream_starts_offboard_and_drives_the_attitude_loop_alone() {
+    let mut g = Gcs::airborne();
+    // Roll 10 deg right, pitch 5 deg nose up, yaw 30 deg (NED), thrust 0.5.
+    let (roll, pitch, yaw) = (10f32.to_radians(), 5f32.to_radians(), 30f32.to_radians());
+    let sp = attitude(quat(roll, pitch, yaw), 0.5, 7);
+    g.send(&sp);
+    assert_eq!(g.set_mode(6, 0), MavResult::MAV_RESULT_ACCEPTED);
+    for i in 0..100 {
+        if i % 5 == 0 {
+            g.send(&sp);
+        }
+        g.tick();
+    }
+    let f = g.node.last_flight_output().expect("a tick");
+    assert_eq!(f.mode, FlightMode::Offboard);
+    let d = f.attitude.expect("the attitude loop flies the demand");
+    // Paper frame: phi = roll, theta = -pitch, psi = -yaw.
+    assert!((d.phi - roll).abs() < 1e-5, "{d:?}");
+    assert!((d.theta + pitch).abs() < 1e-5, "{d:?}");
+    assert!((d.psi + yaw).abs() < 1e-5, "{d:?}");
+    assert!((d.thrust - 0.5 * THRUST_MAX).abs() < 1e-3, "{d:?}");
+    // The reference follows the vehicle (bumpless when the mode changes).
+    assert_eq!(f.reference.pos, g.state.pos);
+    let t = g.node.last_tick().expect("a controller tick");
+    assert!(
+        (t.attitude_ref.x - roll).abs() < 1e-5,
+        "{:?}",
+        t.attitude_ref
+    );
+    assert!(
+        (t.command.thrust - 0.5 * THRUST_MAX).abs() < 1e-3,
+        "{:?}",
+        t.command
+    );
+
+    // A position setpoint takes over again.
+    g.setpoint_ned(1.0, 0.0, -2.5, 0.0);
+    g.tick();
+    assert!(g.node.last_flight_output().unwrap().attitude.is_none());
+
+    // The stream stopping is an offboard loss like any other (COM_OF_LOSS_T 1 s, then Hold).
+    g.send(&sp);
+    g.tick();
+    assert!(g.node.last_flight_output().unwrap().attitude.is_some());
+    g.ticks(150);
+    assert_eq!(g.custom_mode(), HOLD_MODE);
+    assert!(g.node.last_flight_output().unwrap().attitude.is_none());
+}
+
+#[test]
+fn bad_attitude_setpoints_are_refused_counted_and_reported_and_nothing_moves() {
+    let mut g = Gcs::airborne();
+    let start = g.state.pos;
+    let q = quat(0.1, 0.0, 0.0);
+    let bad: [(&str, MavMessage); 7] = [
+        (
+            "NaN quaternion",
+            attitude([f32::NAN, 0.0, 0.0, 0.0], 0.5, 7),
+        ),
+        ("zero quaternion", attitude([0.0; 4], 0.5, 7)),
+        ("thrust NaN", attitude(q, f32::NAN, 7)),
+        ("thrust above 1", attitude(q, 1.5, 7)),
+        ("thrust below 0", attitude(q, -0.1, 7)),
+        ("body rates only", attitude(q, 0.5, 128)),
+        ("throttle ignored", attitude(q, 0.5, 7 | 64)),
+    ];
+    for (what, m) in bad {
+        let before = g.node.stats().setpoints_rejected;
+        g.inbox.clear();
+        // Past the once-a-second limit of the report.
+        g.ticks(101);
+        g.send(&m);
+        assert_eq!(g.node.stats().setpoints_rejected, before + 1, "{what}");
+        let t = texts(&g);
+        assert!(
+            t.iter().any(|s| s.starts_with("Attitude setpoint refused")),
+            "{what}: {t:?}"
+        );
+        // No proof of life: OFFBOARD cannot start on it.
+        assert_eq!(
+            g.set_mode(6, 0),
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            "{what}"
+        );
+    }
+    assert_eq!(g.custom_mode(), HOLD_MODE);
+    assert_eq!(g.state.pos, start, "nothing moved");
+}
