@@ -44,6 +44,23 @@ fn attitude(q: [f32; 4], thrust: f32, type_mask: u8) -> MavMessage {
     })
 }
 
+/// MAVSDK's `offboard.set_attitude_rate`: type_mask 128 (attitude ignored), FRD body rates
+/// [rad/s] and thrust.
+fn rates(frd: [f32; 3], thrust: f32) -> MavMessage {
+    MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms: 0,
+        q: [1.0, 0.0, 0.0, 0.0],
+        body_roll_rate: frd[0],
+        body_pitch_rate: frd[1],
+        body_yaw_rate: frd[2],
+        thrust,
+        target_system: 1,
+        target_component: 1,
+        type_mask: AttitudeTargetTypemask::from_bits_truncate(128),
+        thrust_body: [0.0; 3],
+    })
+}
+
 #[test]
 fn an_attitude_stream_starts_offboard_and_drives_the_attitude_loop_alone() {
     let mut g = Gcs::airborne();
@@ -99,7 +116,7 @@ fn bad_attitude_setpoints_are_refused_counted_and_reported_and_nothing_moves() {
     let mut g = Gcs::airborne();
     let start = g.state.pos;
     let q = quat(0.1, 0.0, 0.0);
-    let bad: [(&str, MavMessage); 7] = [
+    let bad: [(&str, MavMessage); 8] = [
         (
             "NaN quaternion",
             attitude([f32::NAN, 0.0, 0.0, 0.0], 0.5, 7),
@@ -108,7 +125,8 @@ fn bad_attitude_setpoints_are_refused_counted_and_reported_and_nothing_moves() {
         ("thrust NaN", attitude(q, f32::NAN, 7)),
         ("thrust above 1", attitude(q, 1.5, 7)),
         ("thrust below 0", attitude(q, -0.1, 7)),
-        ("body rates only", attitude(q, 0.5, 128)),
+        ("a body rate NaN", rates([f32::NAN, 0.0, 0.0], 0.5)),
+        ("a body rate of 30 rad/s", rates([0.0, 0.0, 30.0], 0.5)),
         ("throttle ignored", attitude(q, 0.5, 7 | 64)),
     ];
     for (what, m) in bad {
@@ -132,4 +150,57 @@ fn bad_attitude_setpoints_are_refused_counted_and_reported_and_nothing_moves() {
     }
     assert_eq!(g.custom_mode(), HOLD_MODE);
     assert_eq!(g.state.pos, start, "nothing moved");
+}
+
+#[test]
+fn body_rates_integrate_the_demand_from_the_attitude_the_vehicle_has() {
+    let mut g = Gcs::airborne();
+    let tilt_max = smh_firmware::params::Settings::default()
+        .controller
+        .limits
+        .tilt_max;
+    let stream = |g: &mut Gcs, sp: &MavMessage, ticks: usize| {
+        for i in 0..ticks {
+            if i % 5 == 0 {
+                g.send(sp);
+            }
+            g.tick();
+        }
+        g.node
+            .last_flight_output()
+            .unwrap()
+            .attitude
+            .expect("rates drive")
+    };
+    // Roll right at 0.2 rad/s for 1 s, from the level vehicle: phi = 0.2 rad.
+    let roll = rates([0.2, 0.0, 0.0], 0.5);
+    g.send(&roll);
+    assert_eq!(g.set_mode(6, 0), MavResult::MAV_RESULT_ACCEPTED);
+    let start_psi = g.state.eta.z;
+    let d = stream(&mut g, &roll, 100);
+    assert!((d.phi - 0.2).abs() < 0.01, "{d:?}");
+    assert!(
+        d.theta.abs() < 1e-4 && (d.psi - start_psi).abs() < 1e-4,
+        "{d:?}"
+    );
+    assert!((d.thrust - 0.5 * THRUST_MAX).abs() < 1e-3);
+    // The roll stops at the tilt limit.
+    let d = stream(&mut g, &roll, 400);
+    assert_eq!(d.phi, tilt_max, "{d:?}");
+    // An angle setpoint ends the integration; rates then start from the vehicle's attitude.
+    g.send(&attitude(quat(0.0, 0.0, 0.0), 0.5, 7));
+    g.tick();
+    assert_eq!(
+        g.node.last_flight_output().unwrap().attitude.unwrap().phi,
+        0.0
+    );
+    // Yaw right (clockwise seen from above) at 0.5 rad/s for 1 s: the paper yaw
+    // (counter-clockwise) turns by -0.5 rad, its rate fed forward.
+    let yaw = rates([0.0, 0.0, 0.5], 0.5);
+    let level_psi = g.state.eta.z;
+    let d = stream(&mut g, &yaw, 100);
+    assert!(d.phi.abs() < 1e-4, "from the level vehicle: {d:?}");
+    let turned = smh_firmware::control::wrap_pi(d.psi - level_psi);
+    assert!((turned + 0.5).abs() < 0.02, "turned {turned}: {d:?}");
+    assert!((d.psi_rate + 0.5).abs() < 1e-4, "{d:?}");
 }

@@ -12,7 +12,8 @@ sitl`, checked by what the vehicle does, not only by the ACK:
   `set_rate_attitude_quaternion` then a unit quaternion.
 - test_attitude_offboard_holds_the_roll: `offboard.set_attitude()` then `offboard.start()`
   (SET_ATTITUDE_TARGET into the attitude loop alone): a 10 deg roll is held within 1 deg,
-  pitch within 1 deg of level; `offboard.stop()` brakes to rest in HOLD.
+  pitch within 1 deg of level; `set_attitude_rate` at -10 deg/s for 1 s brings the roll back
+  to level (within 2 deg); `offboard.stop()` brakes to rest in HOLD.
 - test_velocity_body_moves_along_the_nose: facing east, `offboard.set_velocity_body(1, 0, 0)`
   moves the vehicle east.
 - test_posctl_with_sticks: MAVSDK-Python's manual_control flow (`set_manual_control_input`,
@@ -50,7 +51,8 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 from mavsdk.plugins.follow_me import Config as FollowConfig, TargetLocation  # noqa: E402
 from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon  # noqa: E402
-from mavsdk.plugins.offboard import Attitude, PositionNedYaw, VelocityBodyYawspeed  # noqa: E402
+from mavsdk.plugins.offboard import (Attitude, AttitudeRate, PositionNedYaw,  # noqa: E402
+                                     VelocityBodyYawspeed)
 
 FENCE_HALF_M = 30.0
 
@@ -304,6 +306,19 @@ async def attitude_flow(sitl, log):
               f" of 10, pitch within {pitch_err:.3f} deg of 0 ({len(held)} samples)")
         assert roll_err <= 1.0, f"roll off by {roll_err:.2f} deg"
         assert pitch_err <= 1.0, f"pitch off by {pitch_err:.2f} deg"
+        # Body rates (set_attitude_rate, type_mask 128): -10 deg/s of roll for 1 s from the
+        # 10 deg the vehicle has brings it back to level, then zero rates hold it there.
+        await offboard.set_attitude_rate(AttitudeRate(-10.0, 0.0, 0.0, thrust))
+        await asyncio.sleep(1.0 / SPEED)
+        await offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.5))
+        t1 = time.monotonic()
+        await asyncio.sleep(1.5 / SPEED)
+        level = [r for t, r, _ in samples if t >= t1 + 0.5 / SPEED]
+        assert len(level) >= 5, f"{len(level)} ATTITUDE samples"
+        worst = max(abs(r) for r in level)
+        print(f"set_attitude_rate(roll -10 deg/s for 1 s, then 0): roll within {worst:.3f} deg"
+              f" of level ({len(level)} samples)")
+        assert worst <= 2.0, f"roll {worst:.2f} deg after the rates brought it back"
         # Back to Hold: the vehicle brakes from where it is and comes to rest.
         await offboard.stop()
         await first(telemetry.subscribe_flight_mode, lambda m: m == FlightMode.HOLD, 5.0,

@@ -88,8 +88,8 @@ pub mod sticks;
 pub use follow::FollowTarget;
 pub use mission::{MissionAction, MissionInput, MissionRefusal, MissionRun, MissionState};
 pub use modes::{
-    BuiltIn, BuiltInKind, DisarmReason, FlightEvent, FlightManager, FlightMode, FlightOutput,
-    LandedState, OffboardSetpoint, Refusal,
+    AttitudeSetpoint, BuiltIn, BuiltInKind, DisarmReason, FlightEvent, FlightManager, FlightMode,
+    FlightOutput, LandedState, OffboardSetpoint, Refusal,
 };
 pub use orbit::{OrbitRequest, OrbitYaw};
 pub use params::{

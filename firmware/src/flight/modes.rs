@@ -35,7 +35,9 @@ pub use super::builtin::{
 pub use super::events::{DisarmReason, FlightEvent};
 pub use super::geofence::FENCE_MARGIN_M;
 pub use super::mode::{FlightMode, LandedState};
-pub use super::offboard::{OffboardSetpoint, MAX_SETPOINT_ACC, MAX_SETPOINT_YAW_RATE};
+pub use super::offboard::{
+    AttitudeSetpoint, OffboardSetpoint, MAX_SETPOINT_ACC, MAX_SETPOINT_YAW_RATE,
+};
 pub use super::refusal::Refusal;
 pub use goto::MIN_GOTO_SPEED;
 
@@ -671,18 +673,18 @@ impl FlightManager {
         Ok(())
     }
 
-    /// An offboard attitude setpoint (SET_ATTITUDE_TARGET): finite, thrust within
-    /// `0..=thrust_max` [N], yaw rate bounded. An accepted one is proof of life like a
+    /// An offboard attitude setpoint (SET_ATTITUDE_TARGET: angles, or body rates): finite,
+    /// thrust within `0..=thrust_max` [N], rates bounded. An accepted one is proof of life like a
     /// position setpoint and, in Offboard, drives the attitude loop alone until a position or
     /// velocity setpoint comes.
     pub fn offboard_attitude(
         &mut self,
         now_us: u64,
-        demand: AttitudeDemand,
+        sp: AttitudeSetpoint,
         thrust_max: f32,
     ) -> Result<(), Refusal> {
         self.offboard
-            .receive_attitude(demand, self.link_clock.stamp(now_us), thrust_max)
+            .receive_attitude(sp, self.link_clock.stamp(now_us), thrust_max)
     }
 
     // ----- missions -------------------------------------------------------------------------
@@ -779,6 +781,11 @@ impl FlightManager {
         } else {
             progress = self.advance(now_us, mission);
             self.take_reference();
+            if self.mode == FlightMode::Offboard && finite {
+                self.offboard.integrate_rates(now_us, &state.eta);
+            } else {
+                self.offboard.forget_rates();
+            }
             if self.attitude_in_force().is_some() && finite {
                 self.follow_state(state);
             }

@@ -26,6 +26,21 @@ pub struct OffboardSetpoint {
     pub yaw_rate: Option<f32>,
 }
 
+/// An offboard attitude setpoint (SET_ATTITUDE_TARGET), paper frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AttitudeSetpoint {
+    /// Angles and thrust, flown as they are.
+    Angles(AttitudeDemand),
+    /// FLU body rates [rad/s] and the thrust [N]: the demanded angles integrate the rates
+    /// tick by tick from the attitude the vehicle has when they start, roll and pitch held
+    /// within `tilt_max` [rad].
+    Rates {
+        omega: Vector3<f32>,
+        thrust: f32,
+        tilt_max: f32,
+    },
+}
+
 /// An offboard setpoint fed to the tracker as is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Direct {
@@ -42,7 +57,9 @@ pub(super) struct Offboard {
     /// The last valid position/velocity setpoint and when it arrived.
     last: Option<(OffboardSetpoint, Stamp)>,
     /// The last valid attitude setpoint and when it arrived.
-    attitude: Option<(AttitudeDemand, Stamp)>,
+    attitude: Option<(AttitudeSetpoint, Stamp)>,
+    /// Body rates: the angles integrated so far and the flight time [us] they are for.
+    integrated: Option<(AttitudeDemand, u64)>,
     /// Whether the newest valid setpoint is the attitude one (it then drives the attitude
     /// loop alone, and its freshness is the proof of life).
     attitude_newest: bool,
@@ -65,6 +82,7 @@ impl Offboard {
         Offboard {
             last: None,
             attitude: None,
+            integrated: None,
             attitude_newest: false,
             direct: None,
             rejected: 0,
@@ -87,11 +105,57 @@ impl Offboard {
             .map(|(sp, _)| sp)
     }
 
-    /// The attitude demand in force, when the newest setpoint is an attitude one.
+    /// The attitude demand in force, when the newest setpoint is an attitude one (for body
+    /// rates: the angles integrated so far, see [`Offboard::integrate_rates`]).
     pub(super) fn attitude_demand(&self) -> Option<AttitudeDemand> {
-        self.attitude
-            .filter(|_| self.attitude_newest)
-            .map(|(d, _)| d)
+        match self.attitude.filter(|_| self.attitude_newest)?.0 {
+            AttitudeSetpoint::Angles(d) => Some(d),
+            AttitudeSetpoint::Rates { .. } => self.integrated.map(|(d, _)| d),
+        }
+    }
+
+    /// Out of Offboard: a body-rate stream starts again from the vehicle's attitude.
+    pub(super) fn forget_rates(&mut self) {
+        self.integrated = None;
+    }
+
+    /// Body rates in force: the demanded angles advance by `E(eta) omega` over the time since
+    /// the last tick (at most 50 ms), starting from the vehicle's attitude `eta`; roll and pitch
+    /// stop at the tilt limit, the yaw wraps. The yaw's Euler rate is fed forward.
+    pub(super) fn integrate_rates(&mut self, now_us: u64, eta: &Vector3<f32>) {
+        let Some((
+            AttitudeSetpoint::Rates {
+                omega,
+                thrust,
+                tilt_max,
+            },
+            _,
+        )) = self.attitude.filter(|_| self.attitude_newest)
+        else {
+            self.integrated = None;
+            return;
+        };
+        let (mut d, since) = self.integrated.unwrap_or((
+            AttitudeDemand {
+                phi: eta.x,
+                theta: eta.y,
+                psi: eta.z,
+                psi_rate: 0.0,
+                thrust,
+            },
+            now_us,
+        ));
+        let dt = now_us.saturating_sub(since).min(50_000) as f32 * 1e-6;
+        let rates = crate::model::euler_e(&crate::model::Trig::new(&Vector3::new(
+            d.phi, d.theta, d.psi,
+        ))) * omega;
+        let clamp = |a: f32| crate::control::clampf(a, -tilt_max, tilt_max);
+        d.phi = clamp(d.phi + dt * rates.x);
+        d.theta = clamp(d.theta + dt * rates.y);
+        d.psi = crate::control::wrap_pi(d.psi + dt * rates.z);
+        d.psi_rate = rates.z;
+        d.thrust = thrust;
+        self.integrated = Some((d, now_us));
     }
 
     /// The newest valid setpoint (of either kind) arrived within `COM_OF_LOSS_T` (on either
@@ -106,22 +170,40 @@ impl Offboard {
         at.is_some_and(|at| clock.fresh(now_us, at, limit))
     }
 
-    /// Validates an attitude setpoint (finite, thrust within `0..=thrust_max`, yaw rate within
-    /// [`MAX_SETPOINT_YAW_RATE`]) and keeps it, or counts it as rejected.
+    /// Validates an attitude setpoint (finite, thrust within `0..=thrust_max`, every rate
+    /// within [`MAX_SETPOINT_YAW_RATE`], a tilt limit in `(0, pi/2)`) and keeps it, or counts
+    /// it as rejected. Angles end a body-rate integration; rates continue one.
     pub(super) fn receive_attitude(
         &mut self,
-        d: AttitudeDemand,
+        sp: AttitudeSetpoint,
         at: Stamp,
         thrust_max: f32,
     ) -> Result<(), Refusal> {
-        let ok = d.is_finite()
-            && (0.0..=thrust_max).contains(&d.thrust)
-            && d.psi_rate.abs() <= MAX_SETPOINT_YAW_RATE;
+        let rate_ok = |r: f32| r.is_finite() && r.abs() <= MAX_SETPOINT_YAW_RATE;
+        let thrust_ok = |t: f32| t.is_finite() && (0.0..=thrust_max).contains(&t);
+        let ok = match sp {
+            AttitudeSetpoint::Angles(d) => {
+                d.is_finite() && thrust_ok(d.thrust) && rate_ok(d.psi_rate)
+            }
+            AttitudeSetpoint::Rates {
+                omega,
+                thrust,
+                tilt_max,
+            } => {
+                omega.iter().all(|r| rate_ok(*r))
+                    && thrust_ok(thrust)
+                    && tilt_max > 0.0
+                    && tilt_max < core::f32::consts::FRAC_PI_2
+            }
+        };
         if !ok {
             self.rejected = self.rejected.saturating_add(1);
             return Err(Refusal::InvalidSetpoint);
         }
-        self.attitude = Some((d, at));
+        if matches!(sp, AttitudeSetpoint::Angles(_)) || !self.attitude_newest {
+            self.integrated = None;
+        }
+        self.attitude = Some((sp, at));
         self.attitude_newest = true;
         self.direct = None;
         Ok(())

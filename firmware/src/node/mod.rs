@@ -318,9 +318,10 @@ impl<const Q: usize> Node<Q> {
                     .handle(f, &mut out, &mut self.flight, &frame_of)
             }
             Some(Route::AttitudeSetpoint) => {
-                let thrust_max = self.settings.controller.limits.thrust_max;
+                let lim = &self.settings.controller.limits;
+                let limits = (lim.thrust_max, lim.tilt_max);
                 self.setpoints
-                    .handle_attitude(f, &mut out, &mut self.flight, thrust_max)
+                    .handle_attitude(f, &mut out, &mut self.flight, limits)
             }
             Some(Route::SetMode) => self.handle_set_mode(f),
             Some(Route::Ping) => route::reply_ping(f, &mut out),

@@ -14,7 +14,7 @@
 use super::outbox::Outbox;
 use super::payload::{f32_at, i32_at};
 
-use crate::flight::{FlightManager, OffboardSetpoint, Refusal, StickInput};
+use crate::flight::{AttitudeSetpoint, FlightManager, OffboardSetpoint, Refusal, StickInput};
 use crate::frames;
 use crate::frames::GeoOrigin;
 use crate::link::Frame;
@@ -228,16 +228,16 @@ impl SetpointInput {
 
     /// SET_ATTITUDE_TARGET to us: the quaternion (NED/FRD) and the collective thrust
     /// normalised to 0..1 of `thrust_max` [N] (so 0.5 hovers, as PX4's default
-    /// MPC_THR_HOVER), the body yaw rate fed forward unless ignored. Supported type_masks:
-    /// attitude and thrust given (roll and pitch rates are not used); body rates only
-    /// (ATTITUDE_IGNORE), THROTTLE_IGNORE and THRUST_BODY_SET are refused. A refused one is
-    /// counted with the setpoints and reported once a second.
+    /// MPC_THR_HOVER), the body yaw rate fed forward unless ignored; or, with
+    /// ATTITUDE_IGNORE, the FRD body rates (an ignored one is 0) that the flight manager
+    /// integrates. THROTTLE_IGNORE and THRUST_BODY_SET are refused. A refused one is counted
+    /// with the setpoints and reported once a second.
     pub(super) fn handle_attitude(
         &mut self,
         f: &Frame,
         out: &mut Outbox,
         flight: &mut FlightManager,
-        thrust_max: f32,
+        (thrust_max, tilt_max): (f32, f32),
     ) {
         let Some(m) = f.decode::<SET_ATTITUDE_TARGET_DATA>() else {
             return;
@@ -246,7 +246,7 @@ impl SetpointInput {
             return;
         }
         let now = out.now_us;
-        let result = match attitude_demand(&m, thrust_max) {
+        let result = match attitude_setpoint(&m, thrust_max, tilt_max) {
             Ok(d) => flight
                 .offboard_attitude(now, d, thrust_max)
                 .map_err(|_| "out of range"),
@@ -281,41 +281,58 @@ impl SetpointInput {
     }
 }
 
-/// The attitude demand of a SET_ATTITUDE_TARGET (see [`SetpointInput::handle_attitude`]), or
-/// why it is refused.
-fn attitude_demand(
+/// The attitude setpoint of a SET_ATTITUDE_TARGET (see [`SetpointInput::handle_attitude`]),
+/// or why it is refused.
+fn attitude_setpoint(
     m: &SET_ATTITUDE_TARGET_DATA,
     thrust_max: f32,
-) -> Result<AttitudeDemand, &'static str> {
+    tilt_max: f32,
+) -> Result<AttitudeSetpoint, &'static str> {
     use AttitudeTargetTypemask as T;
     let mask = m.type_mask;
-    if mask.contains(T::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
-        return Err("body rates only");
-    }
     if mask.intersects(
         T::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE | T::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET,
     ) {
         return Err("no collective thrust");
+    }
+    if !m.thrust.is_finite() || !(0.0..=1.0).contains(&m.thrust) {
+        return Err("thrust not in 0..1");
+    }
+    let thrust = m.thrust * thrust_max;
+    // An ignored rate is zero.
+    let rate = |bit: T, v: f32| if mask.contains(bit) { 0.0 } else { v };
+    let frd = Vector3::new(
+        rate(
+            T::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+            m.body_roll_rate,
+        ),
+        rate(
+            T::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+            m.body_pitch_rate,
+        ),
+        rate(
+            T::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+            m.body_yaw_rate,
+        ),
+    );
+    if mask.contains(T::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+        return Ok(AttitudeSetpoint::Rates {
+            omega: frames::flu_from_frd(&frd),
+            thrust,
+            tilt_max,
+        });
     }
     let q = m.q;
     let norm2: f32 = q.iter().map(|c| c * c).sum();
     if !norm2.is_finite() || !(0.81..=1.21).contains(&norm2) {
         return Err("quaternion not unit");
     }
-    if !m.thrust.is_finite() || !(0.0..=1.0).contains(&m.thrust) {
-        return Err("thrust not in 0..1");
-    }
-    let psi_rate = if mask.contains(T::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE) {
-        0.0
-    } else {
-        frames::paper_yaw_rate_from_ned(m.body_yaw_rate)
-    };
     let eta = frames::paper_eta_from_ned_quat(&q);
-    Ok(AttitudeDemand {
+    Ok(AttitudeSetpoint::Angles(AttitudeDemand {
         phi: eta.x,
         theta: eta.y,
         psi: eta.z,
-        psi_rate,
-        thrust: m.thrust * thrust_max,
-    })
+        psi_rate: frames::paper_yaw_rate_from_ned(frd.z),
+        thrust,
+    }))
 }
