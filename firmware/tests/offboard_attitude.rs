@@ -204,3 +204,79 @@ fn body_rates_integrate_the_demand_from_the_attitude_the_vehicle_has() {
     assert!((turned + 0.5).abs() < 0.02, "turned {turned}: {d:?}");
     assert!((d.psi_rate + 0.5).abs() < 1e-4, "{d:?}");
 }
+
+/// MANUAL_CONTROL as a ground station sends it: x forward, y right, r clockwise in
+/// -1000..1000, z throttle 0..1000.
+fn sticks(x: i16, y: i16, z: i16, r: i16) -> MavMessage {
+    MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x,
+        y,
+        z,
+        r,
+        target: 1,
+        ..Default::default()
+    })
+}
+
+/// PX4's STABILIZED custom mode (main 7).
+const STABILIZED_MODE: u32 = 7 << 16;
+
+#[test]
+fn stabilized_flies_the_sticks_as_angles_yaw_rate_and_thrust() {
+    let mut g = Gcs::airborne();
+    let lim = smh_firmware::params::Settings::default().controller.limits;
+    // Without stick input: refused, as PX4 refuses a manual mode without RC.
+    g.inbox.clear();
+    assert_eq!(g.set_mode(7, 0), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert!(texts(&g)
+        .iter()
+        .any(|t| t == "Denied: no manual control input"));
+    // Half forward, full left, mid throttle, no yaw.
+    let s = sticks(500, -1000, 500, 0);
+    g.send(&s);
+    assert_eq!(g.set_mode(7, 0), MavResult::MAV_RESULT_ACCEPTED);
+    let start_psi = g.state.eta.z;
+    let fly = |g: &mut Gcs, m: &MavMessage, ticks: usize| {
+        for i in 0..ticks {
+            if i % 5 == 0 {
+                g.send(m);
+            }
+            g.tick();
+        }
+        g.node
+            .last_flight_output()
+            .unwrap()
+            .attitude
+            .expect("the sticks drive")
+    };
+    let d = fly(&mut g, &s, 50);
+    assert_eq!(
+        g.node.last_flight_output().unwrap().mode,
+        FlightMode::Stabilized
+    );
+    // Paper frame: left is phi < 0; forward (nose down) is theta > 0.
+    assert!((d.phi + lim.tilt_max).abs() < 1e-6, "{d:?}");
+    assert!((d.theta - 0.5 * lim.tilt_max).abs() < 1e-6, "{d:?}");
+    assert!((d.thrust - 0.5 * lim.thrust_max).abs() < 1e-3, "{d:?}");
+    assert!(
+        (d.psi - start_psi).abs() < 1e-6 && d.psi_rate == 0.0,
+        "{d:?}"
+    );
+    // Full yaw right for 1 s: the heading turns clockwise at the yaw-rate limit (1 rad/s).
+    g.inbox.clear();
+    let d = fly(&mut g, &sticks(0, 0, 500, 1000), 100);
+    let turned = smh_firmware::control::wrap_pi(d.psi - start_psi);
+    assert!((turned + 1.0).abs() < 0.03, "turned {turned}: {d:?}");
+    assert!((d.psi_rate + 1.0).abs() < 1e-6, "{d:?}");
+    // The heartbeats of that second say STABILIZED.
+    let hb = g.last_heartbeat().expect("a heartbeat in 1 s");
+    assert_eq!(hb.custom_mode, STABILIZED_MODE);
+    // MANUAL (main 1) is flown as STABILIZED, as PX4 flies a multicopter.
+    g.send(&s);
+    assert_eq!(g.set_mode(1, 0), MavResult::MAV_RESULT_ACCEPTED);
+    // The sticks stop in the air: COM_RC_LOSS_T (0.5 s), then NAV_RCL_ACT (2: return).
+    g.ticks(60);
+    let f = g.node.last_flight_output().unwrap();
+    assert_eq!(f.mode, FlightMode::Rtl, "{:?}", texts(&g));
+    assert!(f.attitude.is_none());
+}

@@ -33,6 +33,10 @@
 //!   (MANUAL_CONTROL, [`sticks`]) received within `COM_RC_LOSS_T`: velocity demands along and
 //!   across the nose, climb, yaw rate; centred sticks hold. Sticks seen and then lost for
 //!   `COM_RC_LOSS_T` in the air trip `NAV_RCL_ACT`. Without sticks it is exactly Hold.
+//! - **Stabilized** (PX4's STABILIZED, and MANUAL): entered only with sticks received within
+//!   `COM_RC_LOSS_T`; the sticks are roll/pitch angles, a yaw rate and the thrust
+//!   ([`FlightOutput::attitude`], flown by the attitude loop alone); the reference follows the
+//!   measured state meanwhile. Stick loss in the air trips `NAV_RCL_ACT` as in Posctl.
 //! - **Orbit** ([`orbit`]): a shaped approach to the circle, then round it (DO_ORBIT).
 //! - **Takeoff** (armed): climb holding xy to home z + `MIS_TAKEOFF_ALT`; when there (5 cm,
 //!   5 cm/s) `TakeoffComplete` and Hold.
@@ -50,6 +54,9 @@
 //!   - vel (+ acc, ignored): shaper velocity mode; the position reference integrates it.
 //!   - yaw and/or yaw rate only: xyz brakes and holds, yaw shaped.
 //!   - acc only, or nothing: rejected (`UnsupportedSetpoint`).
+//!   - an attitude setpoint (SET_ATTITUDE_TARGET, [`AttitudeSetpoint`]): angles and thrust, or
+//!     body rates integrated into angles, for the attitude loop alone
+//!     ([`FlightOutput::attitude`]); the newest setpoint of either kind drives.
 //!   - yaw (shaped cases): angle target the shortest way; yaw rate only: rate target; neither:
 //!     yaw brakes and holds.
 //!   - No valid setpoint for `COM_OF_LOSS_T` → `OffboardLost`, the `COM_OBL_RC_ACT` action
@@ -96,4 +103,4 @@ pub use params::{
     FenceAction, FlightParams, FollowAltitude, FollowParams, LinkLossAction, OffboardLossAction,
 };
 pub use shaper::{Goal, Shaper, ShaperLimits};
-pub use sticks::StickInput;
+pub use sticks::{StickInput, StickLimits};

@@ -33,6 +33,10 @@ pub enum FlightMode {
     Orbit,
     /// AUTO.FOLLOW_TARGET: keep station by a moving target (FOLLOW_TARGET).
     FollowMe,
+    /// STABILIZED (also what PX4's MANUAL is on a multicopter): the sticks are roll and pitch
+    /// angles, a yaw rate and the collective thrust, flown by the attitude loop alone.
+    /// Entered only while stick input comes.
+    Stabilized,
 }
 
 /// Like MAVLink's `MAV_LANDED_STATE` in EXTENDED_SYS_STATE.

@@ -18,7 +18,7 @@ use super::orbit::Orbit;
 use super::params::FlightParams;
 use super::rtl::Rtl;
 use super::shaper::{Goal, Shaper};
-use super::sticks::{StickInput, Sticks};
+use super::sticks::{StickInput, StickLimits, Sticks};
 use crate::control::{wrap_pi, AttitudeDemand, VehicleState};
 use crate::mission::fence::Fence;
 use crate::trajectory::ReferenceSample;
@@ -82,7 +82,7 @@ pub struct FlightManager {
     flying: Option<Flying>,
     /// The orbit being flown (in Orbit mode).
     orbit: Option<Orbit>,
-    /// The stick input POSCTL flies on, and its loss watch.
+    /// The stick input POSCTL and STABILIZED fly on, and its loss watch.
     sticks: Sticks,
     /// The follow-me target and station.
     follow: Follow,
@@ -381,13 +381,21 @@ impl FlightManager {
         Ok(())
     }
 
-    /// A stick input (MANUAL_CONTROL, normalised); refused unless [`StickInput::is_valid`].
-    /// Flown in POSCTL; elsewhere it only keeps the loss watch fed.
-    pub fn manual_control(&mut self, now_us: u64, input: StickInput) -> Result<(), Refusal> {
+    /// A stick input (MANUAL_CONTROL, normalised) and the controller limits STABILIZED scales
+    /// it to; refused unless [`StickInput::is_valid`]. Flown in POSCTL and STABILIZED;
+    /// elsewhere it only keeps the loss watch fed.
+    pub fn manual_control(
+        &mut self,
+        now_us: u64,
+        input: StickInput,
+        limits: StickLimits,
+    ) -> Result<(), Refusal> {
         if !input.is_valid() {
             return Err(Refusal::InvalidSetpoint);
         }
-        let _ = self.sticks.receive(input, self.link_clock.stamp(now_us));
+        let _ = self
+            .sticks
+            .receive(input, limits, self.link_clock.stamp(now_us));
         Ok(())
     }
 
@@ -482,7 +490,7 @@ impl FlightManager {
             | FlightMode::FollowMe => self.enter(FlightMode::Hold),
             // Armed in AUTO.MISSION: the mission starts (with a takeoff), as in PX4.
             FlightMode::Mission => self.mission.start(true),
-            FlightMode::Hold | FlightMode::Posctl => {}
+            FlightMode::Hold | FlightMode::Posctl | FlightMode::Stabilized => {}
         }
         Ok(())
     }
@@ -532,6 +540,18 @@ impl FlightManager {
         }
         match mode {
             FlightMode::Hold | FlightMode::Posctl => {
+                self.enter(mode);
+                self.failsafes.active = false;
+                Ok(())
+            }
+            FlightMode::Stabilized => {
+                if self
+                    .sticks
+                    .fresh(now_us, &self.link_clock, &self.params)
+                    .is_none()
+                {
+                    return Err(Refusal::NoStickInput);
+                }
                 self.enter(mode);
                 self.failsafes.active = false;
                 Ok(())
@@ -786,6 +806,13 @@ impl FlightManager {
             } else {
                 self.offboard.forget_rates();
             }
+            if self.mode == FlightMode::Stabilized && finite {
+                let yaw_rate_max = self.shaper.limits().yaw_rate;
+                self.sticks
+                    .step_stabilized(now_us, state.eta.z, yaw_rate_max);
+            } else {
+                self.sticks.leave_stabilized();
+            }
             if self.attitude_in_force().is_some() && finite {
                 self.follow_state(state);
             }
@@ -816,9 +843,14 @@ impl FlightManager {
     /// The offboard attitude demand, while it drives the vehicle (armed, in Offboard, the
     /// newest setpoint an attitude one).
     fn attitude_in_force(&self) -> Option<AttitudeDemand> {
-        (self.mode == FlightMode::Offboard && self.armed())
-            .then(|| self.offboard.attitude_demand())
-            .flatten()
+        if !self.armed() {
+            return None;
+        }
+        match self.mode {
+            FlightMode::Offboard => self.offboard.attitude_demand(),
+            FlightMode::Stabilized => self.sticks.stabilized_demand(),
+            _ => None,
+        }
     }
 
     /// Flying on an attitude demand: the reference is the measured position and velocity, so
@@ -866,7 +898,8 @@ impl FlightManager {
                 }
                 self.shaper.step();
             }
-            FlightMode::Hold | FlightMode::Land => {
+            // STABILIZED: the reference follows the vehicle (`follow_state`).
+            FlightMode::Hold | FlightMode::Land | FlightMode::Stabilized => {
                 self.shaper.step();
             }
             FlightMode::Takeoff => {
@@ -1004,8 +1037,10 @@ impl FlightManager {
         {
             self.trip(now_us, trip);
         }
-        // Stick loss matters where the sticks fly the vehicle: POSCTL in the air.
-        let sticks_fly = self.mode == FlightMode::Posctl && !self.land.on_ground();
+        // Stick loss matters where the sticks fly the vehicle: POSCTL and STABILIZED in the
+        // air.
+        let sticks_fly = matches!(self.mode, FlightMode::Posctl | FlightMode::Stabilized)
+            && !self.land.on_ground();
         if sticks_fly && self.sticks.new_loss(now_us, &self.link_clock, &self.params) {
             let trip = Trip {
                 event: FlightEvent::ManualControlLost,

@@ -17,6 +17,8 @@ pub enum Refusal {
     Failsafe,
     /// Offboard needs a valid setpoint received within `COM_OF_LOSS_T`.
     NoOffboardSignal,
+    /// STABILIZED asked for without stick input (MANUAL_CONTROL) within `COM_RC_LOSS_T`.
+    NoStickInput,
     /// A setpoint with a NaN/Inf or beyond `max_distance_m` / `max_speed_m_s` / the
     /// acceleration and yaw-rate bounds.
     InvalidSetpoint,
@@ -60,6 +62,7 @@ impl Refusal {
                 | Refusal::Moving
                 | Refusal::Failsafe
                 | Refusal::NoOffboardSignal
+                | Refusal::NoStickInput
                 | Refusal::NonFiniteState
                 | Refusal::NoNavigation
         )
@@ -75,6 +78,7 @@ impl Refusal {
             Refusal::Moving => "Denied: vehicle moving",
             Refusal::Failsafe => "Denied: failsafe active",
             Refusal::NoOffboardSignal => "Denied: no offboard setpoint",
+            Refusal::NoStickInput => "Denied: no manual control input",
             Refusal::InvalidSetpoint => "Setpoint rejected: invalid",
             Refusal::UnsupportedSetpoint => "Setpoint rejected: unsupported",
             Refusal::InvalidTrajectory => "Denied: invalid trajectory",

@@ -1,11 +1,12 @@
-//! Sticks (MANUAL_CONTROL) for POSCTL, as PX4 flies them: deflections are velocity demands in
-//! the heading frame, centred sticks hold the position; loss after `COM_RC_LOSS_T` trips
+//! Sticks (MANUAL_CONTROL) as PX4 flies them: in POSCTL deflections are velocity demands in
+//! the heading frame and centred sticks hold the position; in STABILIZED they are roll and
+//! pitch angles, a yaw rate and the collective thrust; loss after `COM_RC_LOSS_T` trips
 //! `NAV_RCL_ACT`.
 
 use super::clock::{LinkClock, Stamp};
 use super::params::{FlightParams, LinkLossAction};
 use super::shaper::{Goal, Shaper};
-use crate::control::clampf;
+use crate::control::{clampf, AttitudeDemand};
 #[allow(unused_imports)]
 use nalgebra::{ComplexField, RealField};
 
@@ -51,10 +52,24 @@ pub fn shape(x: f32) -> f32 {
     }
 }
 
+/// The controller limits STABILIZED scales the sticks to: full roll/pitch deflection is
+/// `tilt_max` [rad], full throttle `thrust_max` [N] (so mid-throttle hovers with the default
+/// limits, whose maximum is twice the weight).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StickLimits {
+    pub tilt_max: f32,
+    pub thrust_max: f32,
+}
+
 /// The last stick input and the loss watch.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) struct Sticks {
     last: Option<(StickInput, Stamp)>,
+    limits: StickLimits,
+    /// STABILIZED: the heading the yaw stick turns [rad, paper] and the time it is for.
+    heading: Option<(f32, u64)>,
+    /// STABILIZED: this tick's attitude demand.
+    demand: Option<AttitudeDemand>,
     lost: bool,
 }
 
@@ -63,6 +78,12 @@ impl Sticks {
     pub(super) const fn blank() -> Self {
         Sticks {
             last: None,
+            limits: StickLimits {
+                tilt_max: 0.0,
+                thrust_max: 0.0,
+            },
+            heading: None,
+            demand: None,
             lost: false,
         }
     }
@@ -71,10 +92,50 @@ impl Sticks {
         *self = Sticks::blank();
     }
 
-    /// A valid input; true if it ends a loss.
-    pub(super) fn receive(&mut self, input: StickInput, at: Stamp) -> bool {
+    /// A valid input with the limits to scale it to; true if it ends a loss.
+    pub(super) fn receive(&mut self, input: StickInput, limits: StickLimits, at: Stamp) -> bool {
         self.last = Some((input, at));
+        self.limits = limits;
         core::mem::replace(&mut self.lost, false)
+    }
+
+    /// A tick of STABILIZED: the attitude demand from the last input (none before one
+    /// came): roll and pitch proportional to the sticks up to the tilt limit (forward = nose
+    /// down, right = right wing down), thrust proportional to the throttle, the heading
+    /// turned by the yaw stick at up to `yaw_rate_max` [rad/s] from the vehicle's heading
+    /// `psi` when the mode started.
+    pub(super) fn step_stabilized(&mut self, now_us: u64, psi: f32, yaw_rate_max: f32) {
+        self.demand = self.stabilized(now_us, psi, yaw_rate_max);
+    }
+
+    /// The demand of this tick of STABILIZED.
+    pub(super) fn stabilized_demand(&self) -> Option<AttitudeDemand> {
+        self.demand
+    }
+
+    fn stabilized(&mut self, now_us: u64, psi: f32, yaw_rate_max: f32) -> Option<AttitudeDemand> {
+        let (input, _) = self.last?;
+        let l = self.limits;
+        // Clockwise (PX4 +) is negative in the paper frame.
+        let rate = -shape(input.yaw) * yaw_rate_max;
+        let (heading, since) = self.heading.unwrap_or((psi, now_us));
+        let dt = now_us.saturating_sub(since).min(50_000) as f32 * 1e-6;
+        let heading = crate::control::wrap_pi(heading + dt * rate);
+        self.heading = Some((heading, now_us));
+        Some(AttitudeDemand {
+            phi: input.roll * l.tilt_max,
+            // Paper theta = -NED pitch: a forward stick (nose down) is theta > 0.
+            theta: input.pitch * l.tilt_max,
+            psi: heading,
+            psi_rate: rate,
+            thrust: input.throttle * l.thrust_max,
+        })
+    }
+
+    /// Out of STABILIZED: no demand; the next entry starts from the vehicle's heading again.
+    pub(super) fn leave_stabilized(&mut self) {
+        self.heading = None;
+        self.demand = None;
     }
 
     /// The input, if it came within `COM_RC_LOSS_T`.

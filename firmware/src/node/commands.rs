@@ -155,7 +155,9 @@ impl<const Q: usize> Node<Q> {
             // PX4 answers DENIED to refused arming, disarming and mode changes; only what a
             // retry in a moment may fix is TEMPORARILY_REJECTED. MAVSDK maps both to "denied".
             match e {
-                Refusal::NoOffboardSignal | Refusal::Moving => CmdResult::TemporarilyRejected,
+                Refusal::NoOffboardSignal | Refusal::NoStickInput | Refusal::Moving => {
+                    CmdResult::TemporarilyRejected
+                }
                 _ => CmdResult::Denied,
             }
         })
@@ -319,7 +321,7 @@ impl<const Q: usize> Node<Q> {
         if !is_whole(main) || !is_whole(sub) {
             return Err(CmdResult::Denied);
         }
-        // MANUAL/ALTCTL/ACRO/STABILIZED and the rest need sticks this vehicle has not.
+        // ALTCTL, ACRO and the other modes not in the table are not flown here.
         let mode = super::modes::mode_from_px4(main as u32, sub as u32).ok_or(CmdResult::Denied)?;
         if mode == FlightMode::Mission {
             return self.start_mission();

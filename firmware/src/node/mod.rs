@@ -35,7 +35,7 @@ mod storage;
 mod telemetry_msgs;
 
 use crate::control::{Command, Controller, SatFlags, TickOutput, VehicleState};
-use crate::flight::{FlightEvent, FlightManager, FlightOutput};
+use crate::flight::{FlightEvent, FlightManager, FlightOutput, StickLimits};
 use crate::link::{Encoder, Frame, OutQueue, Parser, ParserStats, Priority};
 use crate::mission::fence::Fence;
 use crate::mission::protocol::MissionService;
@@ -303,7 +303,15 @@ impl<const Q: usize> Node<Q> {
             }
             Some(Route::Commands) => self.handle_command_frame(f),
             Some(Route::FollowTarget) => self.handle_follow_target(f),
-            Some(Route::Sticks) => self.setpoints.handle_sticks(f, &mut out, &mut self.flight),
+            Some(Route::Sticks) => {
+                let lim = &self.settings.controller.limits;
+                let limits = StickLimits {
+                    tilt_max: lim.tilt_max,
+                    thrust_max: lim.thrust_max,
+                };
+                self.setpoints
+                    .handle_sticks(f, &mut out, &mut self.flight, limits)
+            }
             Some(Route::Setpoint) => {
                 let frame_of = if f.msg_id == SET_POSITION_TARGET_GLOBAL_INT_DATA::ID {
                     setpoint::SetpointFrame::Global {

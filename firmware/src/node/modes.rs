@@ -16,7 +16,7 @@ pub struct Px4Mode {
 /// The one PX4 mode table: HEARTBEAT encoding, DO_SET_MODE / SET_MODE decoding and names.
 /// A built-in trajectory flies as AUTO.MISSION too (the mode clients show for "flying a
 /// plan"); a mode request 4/4 means the mission.
-pub const PX4_MODES: [Px4Mode; 10] = [
+pub const PX4_MODES: [Px4Mode; 12] = [
     Px4Mode {
         mode: FlightMode::Posctl,
         main: 3,
@@ -28,6 +28,19 @@ pub const PX4_MODES: [Px4Mode; 10] = [
         main: 4,
         sub: 3,
         name: "HOLD",
+    },
+    Px4Mode {
+        mode: FlightMode::Stabilized,
+        main: 7,
+        sub: 0,
+        name: "STABILIZED",
+    },
+    // PX4 flies a multicopter's MANUAL as STABILIZED; the heartbeat then says STABILIZED.
+    Px4Mode {
+        mode: FlightMode::Stabilized,
+        main: 1,
+        sub: 0,
+        name: "MANUAL",
     },
     Px4Mode {
         mode: FlightMode::Takeoff,
@@ -129,6 +142,7 @@ fn mode_text(m: FlightMode) -> &'static str {
         FlightMode::Mission => "Mode: MISSION",
         FlightMode::Orbit => "Mode: ORBIT",
         FlightMode::FollowMe => "Mode: FOLLOW TARGET",
+        FlightMode::Stabilized => "Mode: STABILIZED",
     }
 }
 

@@ -14,7 +14,9 @@
 use super::outbox::Outbox;
 use super::payload::{f32_at, i32_at};
 
-use crate::flight::{AttitudeSetpoint, FlightManager, OffboardSetpoint, Refusal, StickInput};
+use crate::flight::{
+    AttitudeSetpoint, FlightManager, OffboardSetpoint, Refusal, StickInput, StickLimits,
+};
 use crate::frames;
 use crate::frames::GeoOrigin;
 use crate::link::Frame;
@@ -187,13 +189,15 @@ impl SetpointInput {
         SetpointInput { last_text_us: None }
     }
 
-    /// MANUAL_CONTROL to us: the stick input for POSCTL; an axis out of range is refused,
-    /// counted with the setpoints, and reported once a second.
+    /// MANUAL_CONTROL to us: the stick input for POSCTL and STABILIZED (scaled there to
+    /// `limits`); an axis out of range is refused, counted with the setpoints, and reported
+    /// once a second.
     pub(super) fn handle_sticks(
         &mut self,
         f: &Frame,
         out: &mut Outbox,
         flight: &mut FlightManager,
+        limits: StickLimits,
     ) {
         let Some(m) = f.decode::<MANUAL_CONTROL_DATA>() else {
             return;
@@ -203,7 +207,8 @@ impl SetpointInput {
             return;
         }
         let now = out.now_us;
-        let accepted = stick_input(&m).is_some_and(|i| flight.manual_control(now, i).is_ok());
+        let accepted =
+            stick_input(&m).is_some_and(|i| flight.manual_control(now, i, limits).is_ok());
         if !accepted {
             self.refused(out, "Manual control refused: ", "axis out of range");
         }

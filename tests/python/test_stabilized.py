@@ -1,0 +1,87 @@
+"""STABILIZED with sticks, as a pymavlink ground station flies it against a real `sim-bridge
+sitl` (real time): MANUAL_CONTROL at 20 Hz, DO_SET_MODE 7 (PX4's STABILIZED), and the vehicle's
+own ATTITUDE shows the sticks as angles.
+
+- test_stabilized_sticks_are_angles: half right roll stick at mid throttle holds 15 deg of roll
+  (half the 30 deg tilt limit) within 1 deg, pitch level within 1 deg; centred sticks bring it
+  back level; without sticks the mode is refused (TEMPORARILY_REJECTED).
+"""
+
+import math
+import time
+
+from conftest import (HOLD, MAV_RESULT_ACCEPTED, arm, set_mode, takeoff, wait_heartbeat,
+                      wait_mode)
+
+STABILIZED = (7, 0)
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+
+
+def pump(conn, sticks, until, timeout):
+    """Sends sticks[0] = (x, y, z, r) as MANUAL_CONTROL every 50 ms while reading; returns
+    the first message for which `until` is true, or None after `timeout` s."""
+    end = time.monotonic() + timeout
+    next_send = 0.0
+    while time.monotonic() < end:
+        now = time.monotonic()
+        if now >= next_send:
+            x, y, z, r = sticks[0]
+            conn.mav.manual_control_send(1, x, y, z, r, 0)
+            next_send = now + 0.05
+        m = conn.recv_match(blocking=True, timeout=0.02)
+        if m is not None and until(m):
+            return m
+    return None
+
+
+def attitudes(conn, sticks, seconds):
+    """(t, roll, pitch) [deg] of every ATTITUDE over `seconds` while the sticks stream."""
+    got = []
+
+    def keep(m):
+        if m.get_type() == "ATTITUDE" and m.get_srcComponent() == 1:
+            got.append((time.monotonic(), math.degrees(m.roll), math.degrees(m.pitch)))
+        return False
+
+    pump(conn, sticks, keep, seconds)
+    return got
+
+
+def test_stabilized_sticks_are_angles(sitl):
+    conn = sitl.connect()
+    assert wait_heartbeat(conn, 10.0) is not None, "no HEARTBEAT from the vehicle"
+    arm(conn)
+    takeoff(conn, 2.5)
+
+    ack = set_mode(conn, STABILIZED)
+    assert ack is not None and ack.result == MAV_RESULT_TEMPORARILY_REJECTED, \
+        f"STABILIZED without stick input: {ack}"
+
+    sticks = [(0, 500, 500, 0)]  # half right roll, mid throttle
+    pump(conn, sticks, lambda m: False, 0.3)
+    conn.mav.command_long_send(1, 1, 176, 0, 1, STABILIZED[0], STABILIZED[1], 0, 0, 0, 0)
+    ack = pump(conn, sticks, lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176, 2.0)
+    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, f"STABILIZED: {ack}"
+
+    t0 = time.monotonic()
+    seen = attitudes(conn, sticks, 1.5)
+    held = [(r, p) for t, r, p in seen if t >= t0 + 0.8]
+    assert len(held) >= 5, f"{len(held)} ATTITUDE samples"
+    roll_err = max(abs(r - 15.0) for r, _ in held)
+    pitch_err = max(abs(p) for _, p in held)
+    print(f"STABILIZED, half right roll stick: roll within {roll_err:.3f} deg of 15, pitch "
+          f"within {pitch_err:.3f} deg of level ({len(held)} samples)")
+    assert roll_err <= 1.0, f"roll off by {roll_err:.2f} deg"
+    assert pitch_err <= 1.0, f"pitch off by {pitch_err:.2f} deg"
+
+    sticks[0] = (0, 0, 500, 0)
+    t1 = time.monotonic()
+    seen = attitudes(conn, sticks, 1.2)
+    level = [r for t, r, _ in seen if t >= t1 + 0.7]
+    worst = max(abs(r) for r in level)
+    print(f"STABILIZED, centred sticks: roll within {worst:.3f} deg of level")
+    assert worst <= 1.0, f"roll {worst:.2f} deg with centred sticks"
+
+    # Back to HOLD: it brakes from the drift and holds.
+    conn.mav.command_long_send(1, 1, 176, 0, 1, HOLD[0], HOLD[1], 0, 0, 0, 0)
+    assert wait_mode(conn, HOLD, 3.0) is not None, "HOLD not shown after STABILIZED"
