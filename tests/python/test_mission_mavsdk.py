@@ -744,8 +744,9 @@ async def geofence_flow(sitl, log):
             f"went {max_n - north_edge:.2f} m past the fence (edge N {north_edge:.2f})"
         assert abs(stop_n - north_edge) <= 1.0, \
             f"held {north_edge - stop_n:.2f} m from the fence (limit 1 m)"
-        await wait_until(lambda: any(t == "Geofence breach predicted: holding"
-                                     for ts, t in rec.texts if ts >= t_out), 3.0)
+        assert await wait_until(lambda: any(t == "Geofence breach predicted: holding"
+                                            for ts, t in rec.texts if ts >= t_out), 3.0), \
+            f"no breach STATUSTEXT for the target beyond the fence: {rec.text_list()}"
 
         # A setpoint inside the fence is followed.
         inside = (north_edge - 4.0, 2.0, -3.0)
