@@ -445,12 +445,23 @@ impl Controller {
     /// One controller tick (spec 5.9). Never panics; non-finite input or a non-finite result
     /// gives the safe command with `INPUT_FAULT` set and leaves the controller state untouched.
     pub fn tick(&mut self, state: &VehicleState, reference: &ReferenceSample) -> TickOutput {
-        if !state.is_finite() || !reference.is_finite() || !self.config_is_finite() {
+        let inputs_finite = state.is_finite() && reference.is_finite();
+        self.guarded(inputs_finite, |c| c.tick_inner(state, reference))
+    }
+
+    /// Runs `step` on a copy of the controller when the inputs and the configuration are
+    /// finite, and keeps the copy only when every output is finite: a fault half-way leaves
+    /// the state as it was and gives the safe command with `INPUT_FAULT`.
+    fn guarded(
+        &mut self,
+        inputs_finite: bool,
+        step: impl FnOnce(&mut Controller) -> TickOutput,
+    ) -> TickOutput {
+        if !inputs_finite || !self.config_is_finite() {
             return self.safe_output();
         }
-        // Work on a copy so that a fault half-way leaves the state as it was.
         let mut next = self.clone();
-        let out = next.tick_inner(state, reference);
+        let out = step(&mut next);
         let finite = out.command.is_finite()
             && out
                 .zeta
@@ -472,20 +483,8 @@ impl Controller {
     /// integrated (no position error exists to integrate). Never panics; a non-finite input
     /// or result gives the safe command with `INPUT_FAULT`, the state untouched.
     pub fn tick_attitude(&mut self, state: &VehicleState, demand: &AttitudeDemand) -> TickOutput {
-        if !state.is_finite() || !demand.is_finite() || !self.config_is_finite() {
-            return self.safe_output();
-        }
-        let mut next = self.clone();
-        let out = next.tick_attitude_inner(state, demand);
-        let finite = out.command.is_finite()
-            && out.error.iter().all(|v| v.is_finite())
-            && out.attitude_ref.iter().all(|v| v.is_finite());
-        if finite {
-            *self = next;
-            out
-        } else {
-            self.safe_output()
-        }
+        let inputs_finite = state.is_finite() && demand.is_finite();
+        self.guarded(inputs_finite, |c| c.tick_attitude_inner(state, demand))
     }
 
     fn tick_attitude_inner(&mut self, state: &VehicleState, d: &AttitudeDemand) -> TickOutput {
