@@ -52,3 +52,10 @@ impl LinkClock {
         on_flight_clock || on_link_clock
     }
 }
+
+/// The step [s] of a per-tick integrator (offboard body rates, STABILIZED's heading) from the
+/// tick it last ran at to `now_us`, at most 50 ms: after a gap (a mode entered again, a late
+/// tick) the demand does not jump by what a long interval would integrate.
+pub(super) fn integration_step_s(since_us: u64, now_us: u64) -> f32 {
+    now_us.saturating_sub(since_us).min(50_000) as f32 * 1e-6
+}

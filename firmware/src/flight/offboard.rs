@@ -145,7 +145,7 @@ impl Offboard {
             },
             now_us,
         ));
-        let dt = now_us.saturating_sub(since).min(50_000) as f32 * 1e-6;
+        let dt = super::clock::integration_step_s(since, now_us);
         let rates = crate::model::euler_e(&crate::model::Trig::new(&Vector3::new(
             d.phi, d.theta, d.psi,
         ))) * omega;

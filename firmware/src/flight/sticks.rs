@@ -119,7 +119,7 @@ impl Sticks {
         // Clockwise (PX4 +) is negative in the paper frame.
         let rate = -shape(input.yaw) * yaw_rate_max;
         let (heading, since) = self.heading.unwrap_or((psi, now_us));
-        let dt = now_us.saturating_sub(since).min(50_000) as f32 * 1e-6;
+        let dt = super::clock::integration_step_s(since, now_us);
         let heading = crate::control::wrap_pi(heading + dt * rate);
         self.heading = Some((heading, now_us));
         Some(AttitudeDemand {
