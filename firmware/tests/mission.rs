@@ -129,6 +129,22 @@ fn upload(g: &mut Gcs, t: MavMissionType, items: &[It]) -> MISSION_ACK_DATA {
     panic!("upload did not end");
 }
 
+/// The legacy MISSION_ITEMs the vehicle answers a MISSION_REQUEST for `seq` with.
+#[allow(deprecated)]
+fn request_legacy(g: &mut Gcs, seq: u16) -> Vec<MISSION_ITEM_DATA> {
+    g.inbox.clear();
+    g.send(&MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+        seq,
+        target_system: 1,
+        target_component: 1,
+        mission_type: T_MISSION,
+    }));
+    g.messages(|m| match m {
+        MavMessage::MISSION_ITEM(i) => Some(i.clone()),
+        _ => None,
+    })
+}
+
 /// Downloads a plan with MISSION_REQUEST_LIST / MISSION_REQUEST_INT.
 fn download(g: &mut Gcs, t: MavMissionType) -> Vec<MISSION_ITEM_INT_DATA> {
     g.inbox.clear();
@@ -285,17 +301,7 @@ fn legacy_item_upload_and_legacy_request_download() {
     // f32 degrees carry about 7 digits: 1e-7 deg is below that, so compare to 2e-6 deg.
     assert!((stored.x - 473_978_500).abs() < 20, "{}", stored.x);
     assert!((stored.y - 85_456_000).abs() < 20, "{}", stored.y);
-    g.inbox.clear();
-    g.send(&MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
-        seq: 0,
-        target_system: 1,
-        target_component: 1,
-        mission_type: T_MISSION,
-    }));
-    let legacy = g.messages(|m| match m {
-        MavMessage::MISSION_ITEM(i) => Some(i.clone()),
-        _ => None,
-    });
+    let legacy = request_legacy(&mut g, 0);
     assert_eq!(legacy.len(), 1);
     assert!((legacy[0].x - 47.397_85).abs() < 1e-5);
 }
@@ -760,10 +766,8 @@ fn rtl_goes_to_the_nearest_rally_point() {
     );
 }
 
-#[test]
-fn a_predicted_fence_breach_stops_inside_and_holds() {
-    let mut g = Gcs::new();
-    // A 20 m square inclusion polygon around home.
+/// Uploads a 20 m square inclusion polygon around home (edges at +-10 m north and east).
+fn upload_square_fence(g: &mut Gcs) {
     let corners = [(-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0)];
     let fence: Vec<It> = corners
         .iter()
@@ -774,9 +778,16 @@ fn a_predicted_fence_breach_stops_inside_and_holds() {
         })
         .collect();
     assert_eq!(
-        upload(&mut g, T_FENCE, &fence).mavtype,
+        upload(g, T_FENCE, &fence).mavtype,
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
+}
+
+#[test]
+fn a_predicted_fence_breach_stops_inside_and_holds() {
+    let mut g = Gcs::new();
+    // A 20 m square inclusion polygon around home.
+    upload_square_fence(&mut g);
     // A mission leaving the fence cannot start.
     upload(&mut g, T_MISSION, &[wp(0.0, 0.0, 3.0), wp(30.0, 0.0, 3.0)]);
     assert_eq!(
@@ -1074,18 +1085,7 @@ fn a_position_item_without_a_position_is_refused_on_both_paths() {
     assert_eq!(acks(&g)[0].mavtype, MAV_MISSION_ACCEPTED);
     let int = download(&mut g, T_MISSION);
     assert_eq!((int[0].x, int[0].y), (0, 0));
-    g.inbox.clear();
-    #[allow(deprecated)]
-    g.send(&MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
-        seq: 0,
-        target_system: 1,
-        target_component: 1,
-        mission_type: T_MISSION,
-    }));
-    let legacy = g.messages(|m| match m {
-        MavMessage::MISSION_ITEM(i) => Some(i.clone()),
-        _ => None,
-    });
+    let legacy = request_legacy(&mut g, 0);
     assert!(
         legacy[0].x.is_nan() && legacy[0].y.is_nan(),
         "{:?}",
@@ -1097,19 +1097,7 @@ fn a_position_item_without_a_position_is_refused_on_both_paths() {
 fn an_offboard_target_beyond_the_fence_is_taken_and_the_vehicle_holds_at_the_fence() {
     let mut g = Gcs::new();
     // A 20 m square inclusion polygon around home: the north edge at 10 m.
-    let corners = [(-10.0, -10.0), (10.0, -10.0), (10.0, 10.0), (-10.0, 10.0)];
-    let fence: Vec<It> = corners
-        .iter()
-        .map(|&(n, e)| It {
-            cmd: MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-            p: [4.0, 0.0, 0.0, 0.0],
-            ..wp(n, e, 0.0)
-        })
-        .collect();
-    assert_eq!(
-        upload(&mut g, T_FENCE, &fence).mavtype,
-        MavMissionResult::MAV_MISSION_ACCEPTED
-    );
+    upload_square_fence(&mut g);
     g.command(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],

@@ -8,6 +8,7 @@ mod common;
 use common::{texts, Gcs};
 use smh_dialect::smh::*;
 use smh_firmware::flight::FlightMode;
+use smh_firmware::AttitudeDemand;
 
 /// PX4's AUTO.LOITER custom mode (main 4, sub 3): what Hold reports.
 const HOLD_MODE: u32 = (4 << 16) | (3 << 24);
@@ -59,6 +60,18 @@ fn rates(frd: [f32; 3], thrust: f32) -> MavMessage {
         type_mask: AttitudeTargetTypemask::from_bits_truncate(128),
         thrust_body: [0.0; 3],
     })
+}
+
+/// Ticks `ticks` times sending `m` every 50 ms; the attitude demand of the last tick.
+fn stream(g: &mut Gcs, m: &MavMessage, ticks: usize) -> AttitudeDemand {
+    for i in 0..ticks {
+        if i % 5 == 0 {
+            g.send(m);
+        }
+        g.tick();
+    }
+    let out = g.node.last_flight_output().expect("a tick");
+    out.attitude.expect("an attitude demand drives")
 }
 
 #[test]
@@ -159,19 +172,6 @@ fn body_rates_integrate_the_demand_from_the_attitude_the_vehicle_has() {
         .controller
         .limits
         .tilt_max;
-    let stream = |g: &mut Gcs, sp: &MavMessage, ticks: usize| {
-        for i in 0..ticks {
-            if i % 5 == 0 {
-                g.send(sp);
-            }
-            g.tick();
-        }
-        g.node
-            .last_flight_output()
-            .unwrap()
-            .attitude
-            .expect("rates drive")
-    };
     // Roll right at 0.2 rad/s for 1 s, from the level vehicle: phi = 0.2 rad.
     let roll = rates([0.2, 0.0, 0.0], 0.5);
     g.send(&roll);
@@ -236,20 +236,7 @@ fn stabilized_flies_the_sticks_as_angles_yaw_rate_and_thrust() {
     g.send(&s);
     assert_eq!(g.set_mode(7, 0), MavResult::MAV_RESULT_ACCEPTED);
     let start_psi = g.state.eta.z;
-    let fly = |g: &mut Gcs, m: &MavMessage, ticks: usize| {
-        for i in 0..ticks {
-            if i % 5 == 0 {
-                g.send(m);
-            }
-            g.tick();
-        }
-        g.node
-            .last_flight_output()
-            .unwrap()
-            .attitude
-            .expect("the sticks drive")
-    };
-    let d = fly(&mut g, &s, 50);
+    let d = stream(&mut g, &s, 50);
     assert_eq!(
         g.node.last_flight_output().unwrap().mode,
         FlightMode::Stabilized
@@ -264,7 +251,7 @@ fn stabilized_flies_the_sticks_as_angles_yaw_rate_and_thrust() {
     );
     // Full yaw right for 1 s: the heading turns clockwise at the yaw-rate limit (1 rad/s).
     g.inbox.clear();
-    let d = fly(&mut g, &sticks(0, 0, 500, 1000), 100);
+    let d = stream(&mut g, &sticks(0, 0, 500, 1000), 100);
     let turned = smh_firmware::control::wrap_pi(d.psi - start_psi);
     assert!((turned + 1.0).abs() < 0.03, "turned {turned}: {d:?}");
     assert!((d.psi_rate + 1.0).abs() < 1e-6, "{d:?}");
