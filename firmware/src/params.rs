@@ -54,6 +54,8 @@ pub struct Settings {
     pub telemetry: TelemetryRates,
     /// The actuator outputs: channel map, pulse ranges, PWM rate, mixer ([`crate::outputs`]).
     pub outputs: OutputParams,
+    /// `SYS_FAILURE_EN`: MAV_CMD_INJECT_FAILURE is accepted (PX4 default 0: refused).
+    pub failure_injection: bool,
 }
 
 impl Default for Settings {
@@ -65,6 +67,7 @@ impl Default for Settings {
             flight: FlightParams::default(),
             telemetry: TelemetryRates::default(),
             outputs: OutputParams::default(),
+            failure_injection: false,
         }
     }
 }
@@ -442,6 +445,14 @@ pub const PARAMS: &[ParamDef] = &[
     },
     real!("SMH_MIX_KQ", 1e-3, 1.0, outputs.kq),
     real!("SMH_MIX_TMAX", 0.5, 200.0, outputs.t_max),
+    ParamDef {
+        name: "SYS_FAILURE_EN",
+        kind: ParamKind::Int,
+        min: 0.0,
+        max: 1.0,
+        get: |s| s.failure_injection as i32 as f32,
+        set: |s, v| s.failure_injection = v == 1.0,
+    },
 ];
 
 /// A finite value without a fractional part (no_std has no `f32::fract`).

@@ -1265,3 +1265,132 @@ fn altitude_scaled_imu_outputs_and_system_time_on_request() {
     s.run_us(1_000_000);
     assert_eq!(count(&s), 0, "stopped");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Failure injection on the sensing path
+// ---------------------------------------------------------------------------------------------
+
+const FAILURE_UNIT_GYRO: f32 = 0.0;
+const FAILURE_UNIT_ACCEL: f32 = 1.0;
+const FAILURE_UNIT_VIO: f32 = 6.0;
+const FAILURE_OFF: f32 = 1.0;
+const FAILURE_STUCK: f32 = 2.0;
+
+impl Sim {
+    fn inject(&mut self, unit: f32, kind: f32, instance: f32) -> (MavResult, Vec<String>) {
+        self.command(
+            MavCmd::MAV_CMD_INJECT_FAILURE,
+            [unit, kind, instance, 0.0, 0.0, 0.0, 0.0],
+        )
+    }
+
+    fn enable_failure_injection(&mut self) {
+        let mut name = [0u8; 16];
+        name[..14].copy_from_slice(b"SYS_FAILURE_EN");
+        self.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: f32::from_bits(1),
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_INT32,
+        }));
+        assert!(self.node.settings().failure_injection);
+    }
+}
+
+#[test]
+fn failure_injection_is_denied_until_sys_failure_en_is_set() {
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
+    sim.align(2_000_000);
+    let (r, t) = sim.inject(FAILURE_UNIT_VIO, FAILURE_OFF, 0.0);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert!(t.iter().any(|s| s.contains("SYS_FAILURE_EN")), "{t:?}");
+    sim.enable_failure_injection();
+    // Types and units the vehicle does not build: UNSUPPORTED; an instance it lacks: DENIED.
+    for (unit, kind) in [
+        (FAILURE_UNIT_VIO, 3.0),
+        (100.0, FAILURE_OFF),
+        (5.0, FAILURE_OFF),
+    ] {
+        assert_eq!(
+            sim.inject(unit, kind, 0.0).0,
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            "unit {unit} type {kind}"
+        );
+    }
+    assert_eq!(
+        sim.inject(FAILURE_UNIT_VIO, FAILURE_OFF, 2.0).0,
+        MavResult::MAV_RESULT_DENIED
+    );
+    assert_eq!(
+        sim.inject(FAILURE_UNIT_VIO, FAILURE_OFF, 0.5).0,
+        MavResult::MAV_RESULT_DENIED
+    );
+    let (r, t) = sim.inject(FAILURE_UNIT_VIO, FAILURE_OFF, 0.0);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(t.iter().any(|s| s == "Failure injected"), "{t:?}");
+}
+
+#[test]
+fn vio_off_in_the_air_lands_on_the_position_loss_failsafe_and_ok_restores_the_fixes() {
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
+    sim.align(2_000_000);
+    sim.run_us(500_000);
+    sim.enable_failure_injection();
+    assert_eq!(sim.arm().0, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = sim.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    sim.climb_from_us = Some(sim.now());
+    sim.run_us(2_000_000);
+    let fused = sim.node.estimator().status().pos.accepted;
+
+    // The mocap still sends: the failure, not the sender, stops the fixes.
+    assert_eq!(
+        sim.inject(FAILURE_UNIT_VIO, FAILURE_OFF, 0.0).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    sim.inbox.clear();
+    sim.run_us(5_500_000);
+    assert_eq!(sim.node.estimator().status().pos.accepted, fused);
+    assert!(!sim.node.flight().navigation_ok());
+    assert_eq!(sim.node.flight().mode(), FlightMode::Land);
+    assert!(texts(&sim.inbox)
+        .iter()
+        .any(|s| s == "Failsafe: no valid position estimate, landing"));
+
+    assert_eq!(
+        sim.inject(FAILURE_UNIT_VIO, 0.0, 0.0).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    sim.run_us(200_000);
+    assert!(sim.node.estimator().status().pos.accepted > fused);
+}
+
+#[test]
+fn a_stuck_imu_repeats_its_last_sample_and_the_frozen_imu_check_refuses_it() {
+    let mut sim = Sim::new(Vector3::new(0.0, 0.0, 0.0), 0.0);
+    sim.align(2_000_000);
+    sim.enable_failure_injection();
+    // The gyro alone stuck: the accelerometer half still moves, so the samples are used (the
+    // estimator's frozen check looks at all six axes: a resting gyro repeats its LSBs).
+    let before = sim.node.estimator().status().imu;
+    assert_eq!(
+        sim.inject(FAILURE_UNIT_GYRO, FAILURE_STUCK, 0.0).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    sim.run_us(100_000);
+    let gyro_only = sim.node.estimator().status().imu;
+    assert_eq!(gyro_only.accepted, before.accepted + 50, "{gyro_only:?}");
+    assert_eq!(gyro_only.refused_frozen, 0);
+    // Accelerometer stuck too: every sample bit-identical, refused from the 8th on, and the
+    // estimator's IMU-loss failsafe follows.
+    assert_eq!(
+        sim.inject(FAILURE_UNIT_ACCEL, FAILURE_STUCK, 0.0).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    sim.run_us(200_000);
+    let both = sim.node.estimator().status().imu;
+    assert_eq!(both.accepted, gyro_only.accepted + 7, "{both:?}");
+    assert_eq!(both.refused_frozen, 100 - 7, "{both:?}");
+    assert!(sim.node.estimator().failsafe());
+}

@@ -7,6 +7,7 @@ use crate::simulated::sensors::Reading;
 use nalgebra::Vector3;
 use smh_firmware::estimator::Estimator;
 use smh_firmware::link::ParserStats;
+use smh_firmware::node::failure::Sensor;
 use smh_firmware::node::sensors::Measurement;
 use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, NodeStats};
 use smh_firmware::params::Settings;
@@ -108,7 +109,7 @@ impl Vehicle for InProcess {
                     self.measurements.clear();
                     measurements_of(r, &mut self.measurements);
                     for m in &self.measurements {
-                        self.node.push_measurement(m);
+                        self.node.push_measurement(sensor_of(r), m);
                     }
                 }
                 Ok(self.node.tick_estimated(input.now_us, input.truth.servo))
@@ -144,6 +145,17 @@ pub fn unix_now_us() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// The sensor a simulated reading comes from (what an injected failure acts on).
+pub fn sensor_of(r: &Reading) -> Sensor {
+    match r {
+        Reading::Imu(_) => Sensor::Imu,
+        Reading::Mocap { .. } => Sensor::Vio,
+        Reading::Gps { .. } => Sensor::Gps,
+        Reading::Baro { .. } => Sensor::Baro,
+        Reading::Mag { .. } => Sensor::Mag,
+    }
 }
 
 /// A simulated sensor reading as the vehicle's drivers deliver it to the estimator (f32,

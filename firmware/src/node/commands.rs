@@ -3,6 +3,7 @@
 //! accepted command is accepted again).
 
 use super::constants::FORCE_MAGIC;
+use super::failure::{Failures, InjectError, Injection};
 use super::payload::{f32_at, i32_at};
 use super::telemetry::{Override, Stream};
 use super::Node;
@@ -49,6 +50,7 @@ pub mod cmd {
     pub const DO_CHANGE_ALTITUDE: u16 = 186;
     pub const DO_REPOSITION: u16 = 192;
     pub const DO_ORBIT: u16 = 34;
+    pub const INJECT_FAILURE: u16 = super::super::failure::INJECT_FAILURE;
 }
 
 /// Message ids of REQUEST_MESSAGE answers beyond the streams.
@@ -207,8 +209,52 @@ impl<const Q: usize> Node<Q> {
             cmd::DO_CHANGE_ALTITUDE => self.change_altitude(p),
             cmd::DO_CHANGE_SPEED => self.change_speed(p),
             cmd::DO_FLIGHTTERMINATION => self.flight_termination(p),
+            cmd::INJECT_FAILURE => self.inject_failure_command(p),
             _ => Err(CmdResult::Unsupported),
         }
+    }
+
+    /// INJECT_FAILURE: p1 = FAILURE_UNIT, p2 = FAILURE_TYPE, p3 = instance (0 all). DENIED while
+    /// `SYS_FAILURE_EN` is 0 (PX4); UNSUPPORTED for what [`super::failure`] does not build, and
+    /// for a sensor failure while the vehicle flies on a given state rather than its sensors.
+    fn inject_failure_command(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        if !self.settings.failure_injection {
+            self.status_text(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Failure injection disabled (SYS_FAILURE_EN)",
+            );
+            return Err(CmdResult::Denied);
+        }
+        let inj = Injection::parse(p[0], p[1], p[2]).map_err(|e| match e {
+            InjectError::Unsupported => CmdResult::Unsupported,
+            InjectError::BadInstance => CmdResult::Denied,
+        })?;
+        if inj.unit.is_sensor() && !self.sensors.flies_estimated() {
+            self.status_text(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Sensor failure: vehicle flies on a given state",
+            );
+            return Err(CmdResult::Unsupported);
+        }
+        self.inject_failure(&inj);
+        Ok(())
+    }
+
+    /// Injects a failure, whatever `SYS_FAILURE_EN` says (the simulator's `--fault`, tests),
+    /// with a STATUSTEXT naming it as PX4's "Failure injected" does.
+    pub fn inject_failure(&mut self, inj: &Injection) {
+        self.failures.apply(inj);
+        let text = if inj.kind.is_some() {
+            "Failure injected"
+        } else {
+            "Failure injection ended"
+        };
+        self.status_text(MavSeverity::MAV_SEVERITY_WARNING, text);
+    }
+
+    /// The injected failures.
+    pub fn failures(&self) -> &Failures {
+        &self.failures
     }
 
     /// COMPONENT_ARM_DISARM: p1 = 1 arm, 0 disarm; p2 = [`FORCE_MAGIC`] forces it.

@@ -1,6 +1,7 @@
 //! The node's sensing methods for its host: samples in, the on-board estimator, and the
 //! controller tick flown on the estimate ([`super::sensors`] holds the sensing path itself).
 
+use super::failure::Sensor;
 use super::sensors::{Estimator, Measurement, SampleCheck};
 use super::Node;
 use crate::outputs::ActuatorOutput;
@@ -8,11 +9,12 @@ use crate::VehicleState;
 use nalgebra::{Vector2, Vector3};
 
 impl<const Q: usize> Node<Q> {
-    /// Feeds one sensor sample to the estimator; refusals (NaN, frozen, out of order) are
-    /// counted by the estimator and reported at most once a second as a STATUSTEXT.
-    pub fn push_measurement(&mut self, m: &Measurement) -> SampleCheck {
+    /// Feeds one sample of `sensor` to the estimator, as an injected failure of the sensor
+    /// leaves it (`None`: the failed sensor delivered nothing); refusals (NaN, frozen, out of
+    /// order) are counted by the estimator and reported at most once a second as a STATUSTEXT.
+    pub fn push_measurement(&mut self, sensor: Sensor, m: &Measurement) -> Option<SampleCheck> {
         let mut out = self.out.outbox(self.now_us);
-        self.sensors.push(m, &mut out)
+        self.sensors.push(sensor, m, &mut self.failures, &mut out)
     }
 
     /// The on-board estimator (status, health).

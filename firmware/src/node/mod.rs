@@ -14,6 +14,7 @@
 // The dispatcher below uses these: each holds a protocol's state or a shared leaf item, and
 // none of them uses this file (no `super::Node`).
 mod constants;
+pub mod failure;
 mod modes;
 mod outbox;
 mod params;
@@ -84,6 +85,8 @@ pub struct Node<const Q: usize = 32> {
     sensors: sensors::SensorInput,
     /// MAVLink 2 signing: key, clock, stream table ([`signing`]).
     signing: signing::SigningLink,
+    /// Injected failures ([`failure`]).
+    failures: failure::Failures,
 }
 
 /// The state the last tick flew on and its results.
@@ -170,6 +173,7 @@ impl<const Q: usize> Node<Q> {
             setpoints: setpoint::SetpointInput::new(),
             sensors: sensors::SensorInput::new(),
             signing: const { signing::SigningLink::new() },
+            failures: failure::Failures::new(),
         }
     }
 
@@ -283,6 +287,10 @@ impl<const Q: usize> Node<Q> {
         if !self.signing.admit(f, &mut out) {
             return;
         }
+        if self.failures.blocks(f.msg_id, f.command_id()) {
+            out.stats.blocked_by_failure = out.stats.blocked_by_failure.wrapping_add(1);
+            return;
+        }
         let route = route::route(f.msg_id);
         if route == Some(Route::Signing) {
             self.signing.handle_setup(f, &mut out, self.flight.armed());
@@ -297,7 +305,10 @@ impl<const Q: usize> Node<Q> {
             }
             Some(Route::Missions) => self.handle_mission_frame(f),
             Some(Route::Sensors) => {
-                if self.sensors.handle(f, &mut out, &self.origin) {
+                if self
+                    .sensors
+                    .handle(f, &mut out, &self.origin, &mut self.failures)
+                {
                     self.flight.require_navigation();
                 }
             }
@@ -376,7 +387,7 @@ impl<const Q: usize> Node<Q> {
         };
         let output = if out.motors_on {
             ActuatorOutput {
-                command: tick.command,
+                command: self.failures.actuate(&tick.command, &self.settings.outputs),
                 motors_on: true,
                 flags: tick.flags,
             }

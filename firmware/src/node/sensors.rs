@@ -15,6 +15,7 @@
 //! timesync.
 
 use super::constants::TICK_US;
+use super::failure::{Failures, Sensor};
 use super::outbox::Outbox;
 use crate::frames::{self, GeoOrigin};
 use crate::link::Frame;
@@ -149,9 +150,17 @@ impl SensorInput {
         self.estimator.estimate().is_none()
     }
 
-    /// Feeds one sample; refusals (NaN, frozen, out of order) are counted by the estimator
-    /// and reported at most once a second as a STATUSTEXT.
-    pub(super) fn push(&mut self, m: &Measurement, out: &mut Outbox) -> SampleCheck {
+    /// Feeds one sample from `sensor`, as its injected failure leaves it; refusals (NaN,
+    /// frozen, out of order) are counted by the estimator and reported at most once a second
+    /// as a STATUSTEXT. `None`: the failed sensor delivered nothing.
+    pub(super) fn push(
+        &mut self,
+        sensor: Sensor,
+        m: &Measurement,
+        failures: &mut Failures,
+        out: &mut Outbox,
+    ) -> Option<SampleCheck> {
+        let m = &failures.sample(sensor, m)?;
         let check = push_to(&mut self.estimator, m);
         if check.accepted() {
             self.last.record(m);
@@ -167,41 +176,47 @@ impl SensorInput {
                 out.status_text(MavSeverity::MAV_SEVERITY_WARNING, check.text());
             }
         }
-        check
+        Some(check)
     }
 
     /// A sensor, external-vision or SMH_HIL_STATE frame; true when the flight manager must
     /// now wait for a valid estimate (the first HIL_SENSOR switched to the estimate).
-    pub(super) fn handle(&mut self, f: &Frame, out: &mut Outbox, origin: &GeoOrigin) -> bool {
+    pub(super) fn handle(
+        &mut self,
+        f: &Frame,
+        out: &mut Outbox,
+        origin: &GeoOrigin,
+        failures: &mut Failures,
+    ) -> bool {
         let now = out.now_us;
         match f.msg_id {
             HIL_SENSOR_DATA::ID => {
                 if let Some(m) = f.decode::<HIL_SENSOR_DATA>() {
-                    return self.hil_sensor(&m, out, origin);
+                    return self.hil_sensor(&m, out, origin, failures);
                 }
             }
             ATT_POS_MOCAP_DATA::ID => {
                 if let Some(m) = f.decode::<ATT_POS_MOCAP_DATA>() {
                     let t = fix_time(m.time_usec);
                     let yaw = frames::paper_yaw_from_ned_quat(&m.q);
-                    self.vision_fix(out, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
+                    self.vision_fix(out, failures, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             HIL_GPS_DATA::ID => {
                 if let Some(m) = f.decode::<HIL_GPS_DATA>() {
-                    self.hil_gps(&m, out, origin);
+                    self.hil_gps(&m, out, origin, failures);
                 }
             }
             VISION_POSITION_ESTIMATE_DATA::ID => {
                 if let Some(m) = f.decode::<VISION_POSITION_ESTIMATE_DATA>() {
                     let t = now.saturating_sub(EV_DELAY_US);
                     let yaw = frames::paper_yaw_from_ned(m.yaw);
-                    self.vision_fix(out, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
+                    self.vision_fix(out, failures, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             ODOMETRY_DATA::ID => {
                 if let Some(m) = f.decode::<ODOMETRY_DATA>() {
-                    self.odometry(&m, out);
+                    self.odometry(&m, out, failures);
                 }
             }
             SMH_HIL_STATE_DATA::ID => {
@@ -216,7 +231,7 @@ impl SensorInput {
 
     /// ODOMETRY in local NED (PX4 also accepts LOCAL_FRD, the same axes for a vision system
     /// aligned with North); anything else is ignored.
-    fn odometry(&mut self, m: &ODOMETRY_DATA, out: &mut Outbox) {
+    fn odometry(&mut self, m: &ODOMETRY_DATA, out: &mut Outbox, failures: &mut Failures) {
         if matches!(
             m.frame_id,
             MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
@@ -226,7 +241,7 @@ impl SensorInput {
                 m.q.iter()
                     .all(|c| c.is_finite())
                     .then(|| frames::paper_yaw_from_ned_quat(&m.q));
-            self.vision_fix(out, t, [m.x, m.y, m.z], &m.pose_covariance, yaw);
+            self.vision_fix(out, failures, t, [m.x, m.y, m.z], &m.pose_covariance, yaw);
         }
     }
 
@@ -235,6 +250,7 @@ impl SensorInput {
     fn vision_fix(
         &mut self,
         out: &mut Outbox,
+        failures: &mut Failures,
         t_us: u64,
         ned: [f32; 3],
         cov: &[f32; 21],
@@ -242,27 +258,37 @@ impl SensorInput {
     ) {
         let pos = frames::paper_from_ned(&Vector3::from(ned));
         self.push(
+            Sensor::Vio,
             &Measurement::Position(PositionFix {
                 t_us,
                 pos,
                 sigma: Vector3::repeat(sigma_from_var(cov[0], EV_POS_SIGMA)),
             }),
+            failures,
             out,
         );
         if let Some(psi) = yaw {
             self.push(
+                Sensor::Vio,
                 &Measurement::Yaw(YawFix {
                     t_us,
                     psi,
                     sigma: sigma_from_var(cov[20], EV_YAW_SIGMA),
                 }),
+                failures,
                 out,
             );
         }
     }
 
     /// HIL_SENSOR; true when its IMU sample switched the vehicle to the estimate without one.
-    fn hil_sensor(&mut self, m: &HIL_SENSOR_DATA, out: &mut Outbox, origin: &GeoOrigin) -> bool {
+    fn hil_sensor(
+        &mut self,
+        m: &HIL_SENSOR_DATA,
+        out: &mut Outbox,
+        origin: &GeoOrigin,
+        failures: &mut Failures,
+    ) -> bool {
         let t = m.time_usec;
         let frd = |x: f32, y: f32, z: f32| frames::flu_from_frd(&Vector3::new(x, y, z));
         let updated = m.fields_updated.bits();
@@ -272,31 +298,37 @@ impl SensorInput {
         if imu {
             needs_navigation = self.start_estimating();
             self.push(
+                Sensor::Imu,
                 &Measurement::Imu(ImuSample {
                     t_us: t,
                     gyro: frd(m.xgyro, m.ygyro, m.zgyro),
                     accel: frd(m.xacc, m.yacc, m.zacc),
                 }),
+                failures,
                 out,
             );
         }
         // Bits 6-8: magnetometer; bit 11: pressure altitude (HIL_SENSOR_UPDATED_FLAGS).
         if updated & (0x7 << 6) != 0 {
             self.push(
+                Sensor::Mag,
                 &Measurement::Mag(MagSample {
                     t_us: t,
                     field: frd(m.xmag, m.ymag, m.zmag),
                 }),
+                failures,
                 out,
             );
         }
         if updated & (1 << 11) != 0 {
             self.push(
+                Sensor::Baro,
                 &Measurement::Height(HeightFix {
                     t_us: t,
                     z: m.pressure_alt - origin.alt_mm as f32 * 1e-3,
                     sigma: BARO_SIGMA,
                 }),
+                failures,
                 out,
             );
         }
@@ -306,7 +338,13 @@ impl SensorInput {
         needs_navigation
     }
 
-    fn hil_gps(&mut self, m: &HIL_GPS_DATA, out: &mut Outbox, origin: &GeoOrigin) {
+    fn hil_gps(
+        &mut self,
+        m: &HIL_GPS_DATA,
+        out: &mut Outbox,
+        origin: &GeoOrigin,
+        failures: &mut Failures,
+    ) {
         if m.fix_type < 3 {
             return;
         }
@@ -320,11 +358,13 @@ impl SensorInput {
         let h = (m.eph as f32 * 0.01).max(0.01);
         let v = (m.epv as f32 * 0.01).max(0.01);
         self.push(
+            Sensor::Gps,
             &Measurement::Position(PositionFix {
                 t_us: t,
                 pos,
                 sigma: Vector3::new(h, h, v),
             }),
+            failures,
             out,
         );
         let vel = frames::paper_from_ned(&Vector3::new(
@@ -333,11 +373,13 @@ impl SensorInput {
             m.vd as f32 * 0.01,
         ));
         self.push(
+            Sensor::Gps,
             &Measurement::Velocity(VelocityFix {
                 t_us: t,
                 vel,
                 sigma: Vector3::repeat(GPS_VEL_SIGMA),
             }),
+            failures,
             out,
         );
     }

@@ -11,4 +11,7 @@ pub struct NodeStats {
     pub params_rejected: u32,
     /// Frames the send queue dropped (lowest priority first).
     pub tx_dropped: u32,
+    /// Received frames ignored because an injected failure (RC or MAVLink signal off) hides
+    /// them.
+    pub blocked_by_failure: u32,
 }

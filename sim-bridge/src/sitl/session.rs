@@ -140,6 +140,8 @@ pub struct NodeCounters {
     pub params_rejected: u32,
     /// Frames the send queue dropped.
     pub tx_dropped: u32,
+    /// Frames an injected RC or MAVLink signal failure hid.
+    pub blocked_by_failure: u32,
     pub parser_frames_ok: u32,
     pub parser_crc_errors: u32,
     pub parser_unknown_id: u32,
@@ -160,6 +162,7 @@ impl NodeCounters {
             setpoints_rejected: node.setpoints_rejected,
             params_rejected: node.params_rejected,
             tx_dropped: node.tx_dropped,
+            blocked_by_failure: node.blocked_by_failure,
             parser_frames_ok: parser.frames_ok,
             parser_crc_errors: parser.crc_errors,
             parser_unknown_id: parser.unknown_id,
