@@ -173,6 +173,21 @@ macro_rules! real {
     };
 }
 
+/// A failure-detector angle limit [deg], INT32 as PX4's `FD_FAIL_R`: 0 (off) or 60..=180
+/// (`FlightParams::validate` refuses 1..=59).
+macro_rules! fd_deg {
+    ($name:literal, $field:ident) => {
+        ParamDef {
+            name: $name,
+            kind: ParamKind::Int,
+            min: 0.0,
+            max: 180.0,
+            get: |s| s.flight.$field,
+            set: |s, v| s.flight.$field = v,
+        }
+    };
+}
+
 /// The PX4 output function of channel `$ch` (1-based), INT32: 0 disabled, 101/102 the upper
 /// and lower rotor, 201/202 the `l_x` and `l_y` servo; other numbers are refused.
 macro_rules! pwm_func {
@@ -445,6 +460,10 @@ pub const PARAMS: &[ParamDef] = &[
     },
     real!("SMH_MIX_KQ", 1e-3, 1.0, outputs.kq),
     real!("SMH_MIX_TMAX", 0.5, 200.0, outputs.t_max),
+    fd_deg!("FD_FAIL_R", fd_fail_roll_deg),
+    fd_deg!("FD_FAIL_P", fd_fail_pitch_deg),
+    seconds!("FD_FAIL_R_TTRI", 0.02, 5.0, flight.fd_fail_roll_ttri_us),
+    seconds!("FD_FAIL_P_TTRI", 0.02, 5.0, flight.fd_fail_pitch_ttri_us),
     ParamDef {
         name: "SYS_FAILURE_EN",
         kind: ParamKind::Int,

@@ -309,3 +309,61 @@ fn a_stuck_sensor_repeats_its_last_healthy_value_newly_stamped() {
     );
     assert!(c.thrust.is_finite() && c.m_psi.is_finite(), "{c:?}");
 }
+
+/// Ticks with the roll held at `roll` [rad] (the kinematic vehicle keeps its attitude).
+fn tilted(g: &mut Gcs, roll: f32, ticks: usize) {
+    for _ in 0..ticks {
+        g.state.eta.x = roll;
+        g.tick();
+    }
+}
+
+#[test]
+fn a_roll_past_fd_fail_r_for_its_trigger_time_terminates_the_flight() {
+    let mut g = Gcs::airborne();
+    // 29 ticks (0.29 s) beyond 60 deg: not yet; back level resets the timer.
+    tilted(&mut g, 1.1, 29);
+    tilted(&mut g, 0.0, 1);
+    tilted(&mut g, 1.1, 29);
+    assert!(g.node.flight().armed());
+    g.inbox.clear();
+    tilted(&mut g, 1.1, 2);
+    assert!(!g.node.flight().armed(), "terminated");
+    let texts = common::texts(&g);
+    assert!(
+        texts.iter().any(|t| t == "Attitude failure detected: flight termination"),
+        "{texts:?}"
+    );
+    // Disarmed: the rotors are off.
+    assert!(!g.tick_output().motors_on);
+}
+
+#[test]
+fn fd_fail_r_0_switches_the_detector_off_and_the_limits_are_px4s() {
+    let mut s = Settings::default();
+    let i = smh_firmware::params::find(b"FD_FAIL_R").unwrap();
+    let int32 = smh_firmware::params::MAV_PARAM_TYPE_INT32;
+    assert_eq!(
+        s.set(i, f32::from_bits(30), int32),
+        Err(smh_firmware::params::ParamError::Inconsistent),
+        "below PX4's 60 deg minimum"
+    );
+    assert_eq!(s.set(i, f32::from_bits(0), int32), Ok(0.0));
+    let mut g = Gcs::with(s);
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7), MavResult::MAV_RESULT_ACCEPTED);
+    g.ticks(1000);
+    tilted(&mut g, 1.4, 100);
+    assert!(g.node.flight().armed(), "FD_FAIL_R = 0: no termination");
+    // On the ground no tilt is a failure (a vehicle lying on its side after a landing).
+    let mut g = Gcs::new();
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    tilted(&mut g, 1.4, 100);
+    assert!(g.node.flight().armed());
+}

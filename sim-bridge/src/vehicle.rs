@@ -7,7 +7,7 @@ use crate::simulated::sensors::Reading;
 use nalgebra::Vector3;
 use smh_firmware::estimator::Estimator;
 use smh_firmware::link::ParserStats;
-use smh_firmware::node::failure::Sensor;
+use smh_firmware::node::failure::{InjectError, Injection, Sensor, TYPE_NAMES, UNIT_NAMES};
 use smh_firmware::node::sensors::Measurement;
 use smh_firmware::node::{ActuatorOutput, GeoOrigin, Node, NodeStats};
 use smh_firmware::params::Settings;
@@ -45,6 +45,75 @@ pub trait Vehicle {
     /// this process (a HIL board reports its drops only through SYS_STATUS).
     fn counters(&self) -> Option<(NodeStats, ParserStats)> {
         None
+    }
+    /// Injects a failure as the operator (`--fault`), whatever `SYS_FAILURE_EN` says; only a
+    /// vehicle in this process can (a board takes MAV_CMD_INJECT_FAILURE over its link).
+    fn inject_failure(&mut self, _injection: &Injection) -> Result<(), String> {
+        Err("--fault needs the in-process vehicle (over HIL send MAV_CMD_INJECT_FAILURE)".into())
+    }
+}
+
+/// A failure injected at a simulated time: `--fault UNIT:TYPE[:INSTANCE]@T_S` in PX4's
+/// `failure` command vocabulary, e.g. `gps:off@12`, `motor:off:1@5`, `servo:stuck:2@20`,
+/// `vio:ok@30`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FaultEvent {
+    /// Simulated time from the start of the session [us].
+    pub at_us: u64,
+    pub injection: Injection,
+}
+
+impl FaultEvent {
+    pub fn parse(s: &str) -> Result<FaultEvent, String> {
+        let names =
+            |table: &[(&str, u8)]| table.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ");
+        let (what, at) = s.split_once('@').ok_or_else(|| {
+            format!("expected UNIT:TYPE[:INSTANCE]@SECONDS (e.g. gps:off@12), got `{s}`")
+        })?;
+        let t: f64 = at
+            .trim()
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t >= 0.0 && *t < 1e9)
+            .ok_or_else(|| format!("time `{at}` is not a number of seconds >= 0"))?;
+        let parts: Vec<&str> = what.split(':').map(str::trim).collect();
+        let (unit, kind, instance) = match parts[..] {
+            [u, k] => (u, k, 0),
+            [u, k, i] => (
+                u,
+                k,
+                i.parse::<u8>()
+                    .map_err(|_| format!("instance `{i}` is not a number 0-255"))?,
+            ),
+            _ => return Err(format!("expected UNIT:TYPE[:INSTANCE]@SECONDS, got `{s}`")),
+        };
+        let injection = match Injection::from_names(unit, kind, instance) {
+            None if !UNIT_NAMES.iter().any(|(n, _)| *n == unit) => {
+                return Err(format!(
+                    "unknown unit `{unit}` (units: {})",
+                    names(&UNIT_NAMES)
+                ))
+            }
+            None => {
+                return Err(format!(
+                    "unknown type `{kind}` (types: {})",
+                    names(&TYPE_NAMES)
+                ))
+            }
+            Some(Err(InjectError::Unsupported)) => {
+                return Err(format!(
+                    "`{unit}:{kind}` is not a failure this vehicle simulates"
+                ))
+            }
+            Some(Err(InjectError::BadInstance)) => {
+                return Err(format!("`{unit}` has no instance {instance}"))
+            }
+            Some(Ok(i)) => i,
+        };
+        Ok(FaultEvent {
+            at_us: (t * 1e6).round() as u64,
+            injection,
+        })
     }
 }
 
@@ -136,6 +205,11 @@ impl Vehicle for InProcess {
 
     fn counters(&self) -> Option<(NodeStats, ParserStats)> {
         Some((self.node.stats(), self.node.link_stats()))
+    }
+
+    fn inject_failure(&mut self, injection: &Injection) -> Result<(), String> {
+        self.node.inject_failure(injection);
+        Ok(())
     }
 }
 

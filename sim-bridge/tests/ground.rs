@@ -181,3 +181,36 @@ fn on_ground_tolerances() {
     s.vel.z = -0.5;
     assert!(!on_ground(&s));
 }
+
+#[test]
+fn a_tumbling_vehicle_is_held_at_80_deg_and_falls_to_the_ground_finite() {
+    use sim_bridge::simulated::ground::{tumble_stop, TUMBLE_STOP_RAD};
+    // Within the stop: untouched.
+    let mut s = TrueState::at_rest(Vector3::new(0.0, 0.0, 3.0), Vector3::new(1.0, -1.2, 0.3));
+    assert!(tumble_stop(&s).is_none());
+    // Beyond: put back on it, roll and pitch rates zeroed, the rest kept.
+    s.eta = Vector3::new(1.5, -1.5, 0.3);
+    s.eta_dot = Vector3::new(4.0, -4.0, 20.0);
+    s.vel = Vector3::new(1.0, 2.0, -3.0);
+    let g = tumble_stop(&s).expect("beyond the stop");
+    assert_eq!(g.eta, Vector3::new(TUMBLE_STOP_RAD, -TUMBLE_STOP_RAD, 0.3));
+    assert_eq!(g.eta_dot, Vector3::new(0.0, 0.0, 20.0));
+    assert_eq!((g.pos, g.vel), (s.pos, s.vel));
+    // Both plants, pitching up at 10 rad/s with one rotor's torque and hover thrust: without
+    // the stop the Euler angles reach 90 deg; with it the vehicle falls and lands, finite.
+    for kind in KINDS {
+        let mut start = TrueState::at_rest(Vector3::new(0.0, 0.0, 2.5), Vector3::zeros());
+        start.eta_dot = Vector3::new(0.0, 10.0, 30.0);
+        let mut p = grounded(kind, &start);
+        let input = Actuation {
+            m_psi: -0.5,
+            ..thrust(hover())
+        };
+        let mut max_tilt: f64 = 0.0;
+        fly(&mut p, &input, 3.0, |s| {
+            max_tilt = max_tilt.max(s.eta.y.abs()).max(s.eta.x.abs());
+        });
+        assert!(max_tilt <= TUMBLE_STOP_RAD + 1e-12, "{kind:?}: {max_tilt}");
+        assert!(p.in_contact() || p.state().pos.z < 1e-9, "{kind:?}: {:?}", p.state());
+    }
+}

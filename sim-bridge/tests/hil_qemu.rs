@@ -302,6 +302,7 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
         plant_dt_s: 0.001,
         state: StateSource::Truth,
         sensors: SensorProfile::mocap(),
+        faults: Vec::new(),
     };
     let links = vec![LinkSpec::new(
         "gcs",

@@ -16,6 +16,8 @@ pub enum DisarmReason {
     AutoLand,
     /// `COM_DISARM_PRFLT` after arming without taking off.
     AutoPreflight,
+    /// The failure detector terminated the flight (the rotors stopped in the air).
+    FlightTermination,
 }
 
 /// Something the node may report (STATUSTEXT).
@@ -47,6 +49,9 @@ pub enum FlightEvent {
     NavigationLost,
     /// The state estimate is usable again.
     NavigationRegained,
+    /// Roll or pitch beyond `FD_FAIL_R` / `FD_FAIL_P` for their trigger time in the air; the
+    /// flight is terminated (its `Disarmed(FlightTermination)` comes right after).
+    AttitudeFailure,
 }
 
 /// Events not yet handed out; when full the oldest is dropped.

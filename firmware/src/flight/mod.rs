@@ -73,6 +73,7 @@
 //!   ground (not while a takeoff is running). 0 disables either.
 
 mod arming;
+mod attitude_failure;
 mod builtin;
 mod clock;
 mod events;

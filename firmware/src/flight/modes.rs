@@ -4,6 +4,7 @@
 //! behaviour.
 
 use super::arming::{ArmChecks, Arming};
+use super::attitude_failure::AttitudeFailureDetector;
 use super::builtin::{self, Flying};
 use super::clock::LinkClock;
 use super::events::EventQueue;
@@ -89,6 +90,8 @@ pub struct FlightManager {
     mission: MissionRun,
     link_clock: LinkClock,
     events: EventQueue,
+    /// PX4's failure detector, attitude part.
+    attitude_failure: AttitudeFailureDetector,
 }
 
 impl FlightManager {
@@ -127,6 +130,7 @@ impl FlightManager {
             mission: MissionRun::default(),
             link_clock: LinkClock::blank(),
             events: EventQueue::blank(),
+            attitude_failure: AttitudeFailureDetector::blank(),
         }
     }
 
@@ -168,6 +172,7 @@ impl FlightManager {
             mission,
             link_clock,
             events,
+            attitude_failure,
         } = self;
         *m_params = params;
         *m_shaper = shaper;
@@ -187,6 +192,7 @@ impl FlightManager {
         mission.reset();
         link_clock.reset();
         events.reset();
+        attitude_failure.reset();
         Ok(())
     }
 
@@ -475,6 +481,7 @@ impl FlightManager {
         let _ = self.shaper.reset(&self.reference);
         self.arming.arm(now_us);
         self.land.armed();
+        self.attitude_failure.reset();
         self.events.push(FlightEvent::Armed);
         match self.mode {
             FlightMode::Offboard => {
@@ -818,6 +825,7 @@ impl FlightManager {
             }
             if finite {
                 self.detect_ground(now_us, state);
+                self.detect_attitude_failure(now_us, state);
             }
             self.check_failsafes(now_us);
             if let Some(reason) =
@@ -1022,6 +1030,21 @@ impl FlightManager {
 
     /// The failsafe watches of an armed tick, in order; each trip reacts at once. (A battery
     /// check goes here.)
+    /// An attitude failure in the air terminates the flight: the rotors stop.
+    fn detect_attitude_failure(&mut self, now_us: u64, state: &VehicleState) {
+        if !self.armed() || self.land.on_ground() {
+            self.attitude_failure.reset();
+            return;
+        }
+        if self
+            .attitude_failure
+            .update(now_us, state.eta.x, state.eta.y, &self.params)
+        {
+            self.events.push(FlightEvent::AttitudeFailure);
+            self.do_disarm(DisarmReason::FlightTermination);
+        }
+    }
+
     fn check_failsafes(&mut self, now_us: u64) {
         let on_ground = self.land.on_ground();
         if let Some(trip) = self

@@ -162,6 +162,14 @@ pub struct FlightParams {
     pub fence_max_ver_m: f32,
     /// `FLW_TGT_*`.
     pub follow: FollowParams,
+    /// `FD_FAIL_R`, `FD_FAIL_P`: the failure detector's roll and pitch limits [deg], 0 = off.
+    /// PX4 default 60.
+    pub fd_fail_roll_deg: f32,
+    pub fd_fail_pitch_deg: f32,
+    /// `FD_FAIL_R_TTRI`, `FD_FAIL_P_TTRI`: how long beyond the limit is a failure [us]. PX4
+    /// default 0.3 s.
+    pub fd_fail_roll_ttri_us: u64,
+    pub fd_fail_pitch_ttri_us: u64,
 }
 
 impl Default for FlightParams {
@@ -191,6 +199,10 @@ impl Default for FlightParams {
             fence_max_hor_m: 0.0,
             fence_max_ver_m: 0.0,
             follow: FollowParams::default(),
+            fd_fail_roll_deg: 60.0,
+            fd_fail_pitch_deg: 60.0,
+            fd_fail_roll_ttri_us: 300_000,
+            fd_fail_pitch_ttri_us: 300_000,
         }
     }
 }
@@ -227,5 +239,11 @@ impl FlightParams {
             && (0.0..=100_000.0).contains(&self.fence_max_hor_m)
             && (0.0..=100_000.0).contains(&self.fence_max_ver_m)
             && self.follow.is_valid()
+            && [self.fd_fail_roll_deg, self.fd_fail_pitch_deg]
+                .iter()
+                .all(|d| *d == 0.0 || (60.0..=180.0).contains(d))
+            && [self.fd_fail_roll_ttri_us, self.fd_fail_pitch_ttri_us]
+                .iter()
+                .all(|t| (20_000..=5_000_000).contains(t))
     }
 }

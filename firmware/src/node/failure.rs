@@ -155,6 +155,47 @@ impl Injection {
     }
 }
 
+/// PX4's `failure` console command names, `(name, FAILURE_UNIT)` (the units this vehicle
+/// has).
+pub const UNIT_NAMES: [(&str, u8); UNITS] = [
+    ("gyro", 0),
+    ("accel", 1),
+    ("mag", 2),
+    ("baro", 3),
+    ("gps", 4),
+    ("vio", 6),
+    ("motor", 101),
+    ("servo", 102),
+    ("rc_signal", 104),
+    ("mavlink_signal", 105),
+];
+
+/// PX4's failure type names, `(name, FAILURE_TYPE)`.
+pub const TYPE_NAMES: [(&str, u8); 8] = [
+    ("ok", 0),
+    ("off", 1),
+    ("stuck", 2),
+    ("garbage", 3),
+    ("wrong", 4),
+    ("slow", 5),
+    ("delayed", 6),
+    ("intermittent", 7),
+];
+
+impl Injection {
+    /// The injection PX4's console writes `failure UNIT TYPE -i INSTANCE`; `None` for a name
+    /// that is not in [`UNIT_NAMES`] / [`TYPE_NAMES`].
+    pub fn from_names(
+        unit: &str,
+        kind: &str,
+        instance: u8,
+    ) -> Option<Result<Injection, InjectError>> {
+        let u = UNIT_NAMES.iter().find(|(n, _)| *n == unit)?.1;
+        let k = TYPE_NAMES.iter().find(|(n, _)| *n == kind)?.1;
+        Some(Injection::parse(u as f32, k as f32, instance as f32))
+    }
+}
+
 /// The sensor a sample came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Sensor {

@@ -181,5 +181,9 @@ pub(super) fn event_text(e: &FlightEvent, mode: FlightMode) -> (MavSeverity, &'s
             "Failsafe: no valid position estimate",
         ),
         FlightEvent::NavigationRegained => (MAV_SEVERITY_INFO, "Position estimate valid"),
+        FlightEvent::AttitudeFailure => (
+            MAV_SEVERITY_EMERGENCY,
+            "Attitude failure detected: flight termination",
+        ),
     }
 }

@@ -9,6 +9,9 @@
 //! [`Plant::state`]/[`Plant::set_state`], so it is consistent for both plants (the rigid plant
 //! stores body rates, the paper plant Euler rates; both are zero here). A non-finite state is
 //! left alone so that divergence checks still see it.
+//!
+//! With the ground comes the tumble stop ([`tumble_stop`]): a vehicle out of control (a rotor
+//! off) falls at no more than 80 deg of tilt instead of reaching the Euler angles' singularity.
 
 use crate::simulated::plant::{Actuation, Disturbance, Plant, TrueState};
 
@@ -45,9 +48,35 @@ pub fn ground_contact(s: &TrueState, ground_z: f64) -> Option<TrueState> {
     Some(g)
 }
 
-/// Applies [`ground_contact`] to a plant; returns whether it touched the ground. For loops that
+/// Largest roll or pitch either plant keeps [rad] (80 deg): both integrate Euler angles,
+/// singular at 90 deg pitch, so a vehicle that tumbles (a rotor lost) would end in NaN there.
+pub const TUMBLE_STOP_RAD: f64 = 80.0 * std::f64::consts::PI / 180.0;
+
+/// The state held at the tumble stop, or `None` within it: a roll or pitch beyond
+/// [`TUMBLE_STOP_RAD`] is put back on it and the roll and pitch rates zeroed (an inelastic
+/// stop; yaw, position and velocity kept). What the simulation cannot model, the flips of a
+/// vehicle out of control, becomes a vehicle falling at 80 deg of tilt until the ground stops
+/// it. A non-finite state is left alone.
+pub fn tumble_stop(s: &TrueState) -> Option<TrueState> {
+    let beyond = |a: f64| a.abs() > TUMBLE_STOP_RAD;
+    if !(beyond(s.eta.x) || beyond(s.eta.y)) {
+        return None;
+    }
+    let mut g = *s;
+    g.eta.x = s.eta.x.clamp(-TUMBLE_STOP_RAD, TUMBLE_STOP_RAD);
+    g.eta.y = s.eta.y.clamp(-TUMBLE_STOP_RAD, TUMBLE_STOP_RAD);
+    g.eta_dot.x = 0.0;
+    g.eta_dot.y = 0.0;
+    Some(g)
+}
+
+/// Applies [`tumble_stop`], then [`ground_contact`], to a plant; returns whether it touched
+/// the ground. For loops that
 /// hold a `Box<dyn Plant>` and step it themselves.
 pub fn apply_ground(plant: &mut dyn Plant, ground_z: f64) -> bool {
+    if let Some(g) = tumble_stop(&plant.state()) {
+        plant.set_state(&g);
+    }
     match ground_contact(&plant.state(), ground_z) {
         Some(g) => {
             plant.set_state(&g);

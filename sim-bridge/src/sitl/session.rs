@@ -26,7 +26,7 @@ use crate::runs::scenario::TickRecord;
 use crate::simulated::closed_loop::{ClosedLoop, LoopConfig, StateSource};
 use crate::simulated::plant::{Actuation, PlantKind, TrueState};
 use crate::simulated::sensors::SensorProfile;
-use crate::vehicle::Vehicle;
+use crate::vehicle::{FaultEvent, Vehicle};
 use nalgebra::Vector3;
 use smh_dialect::smh::{MavMessage, MavModeFlag, SMH_CONTROLLER_DATA};
 use smh_dialect::{MavlinkReader, MavlinkVersion};
@@ -63,6 +63,8 @@ pub struct SitlOptions {
     /// What the vehicle flies on; with `Estimated` the loop simulates `sensors`.
     pub state: StateSource,
     pub sensors: SensorProfile,
+    /// Failures injected at simulated times (`--fault`), every vehicle of the session.
+    pub faults: Vec<FaultEvent>,
 }
 
 /// What a session did, for the exit report and the benchmarks.
@@ -276,6 +278,8 @@ struct Instance<'a> {
     watch: Watch,
     report: SitlReport,
     last_mode: (u32, bool),
+    /// `--fault` events not yet injected, latest first.
+    faults: Vec<FaultEvent>,
 }
 
 /// Buffers the instances share (one serves at a time).
@@ -333,6 +337,11 @@ impl Instance<'_> {
             watch: Watch::default(),
             report: SitlReport::default(),
             last_mode: (0, false),
+            faults: {
+                let mut f = opts.faults.clone();
+                f.sort_by_key(|e| std::cmp::Reverse(e.at_us));
+                f
+            },
         })
     }
 
@@ -389,6 +398,12 @@ impl Instance<'_> {
     /// One lockstep tick at `now_us`: links, vehicle, links again, logs, plant.
     fn tick(&mut self, now_us: u64, keep_plot: bool, s: &mut Scratch) -> Result<(), String> {
         self.serve(now_us, s);
+        while self.faults.last().is_some_and(|f| f.at_us <= now_us) {
+            let f = self.faults.pop().expect("checked");
+            self.vehicle
+                .inject_failure(&f.injection)
+                .map_err(|e| format!("{}{e}", self.tag))?;
+        }
         let truth = self.sim.truth();
         let input = self.sim.input();
         debug_assert_eq!(input.now_us, now_us);

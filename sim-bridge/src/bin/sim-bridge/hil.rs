@@ -39,6 +39,11 @@ pub struct HilArgs {
 }
 
 pub fn run_hil(args: HilArgs) -> ExitCode {
+    if !args.session.faults.is_empty() {
+        return usage_error(
+            "--fault is sitl only: a HIL board takes MAV_CMD_INJECT_FAILURE over its link (SYS_FAILURE_EN = 1)",
+        );
+    }
     if args.board.is_some() && args.qemu.is_none() {
         return usage_error("--board picks the board QEMU emulates: it needs --qemu");
     }

@@ -8,6 +8,7 @@ use sim_bridge::simulated::plant::PlantKind;
 use sim_bridge::sitl::links::{self, LinkSpec};
 use sim_bridge::sitl::pacing::Speed;
 use sim_bridge::sitl::session::{Console, SitlOptions};
+use sim_bridge::vehicle::FaultEvent;
 use smh_firmware::node::GeoOrigin;
 use std::path::{Path, PathBuf};
 
@@ -73,6 +74,11 @@ pub struct SitlArgs {
     /// instance, in order (replaces --spacing).
     #[arg(long, value_name = "NORTH,EAST", allow_hyphen_values = true, value_parser = parse_offset)]
     pub offset: Vec<(f64, f64)>,
+    /// Inject a failure at a simulated time, UNIT:TYPE[:INSTANCE]@SECONDS in PX4's `failure`
+    /// vocabulary (repeatable), e.g. gps:off@12, motor:off:1@5, servo:stuck:2@20, vio:ok@30.
+    /// As the operator: SYS_FAILURE_EN is not needed. sitl only.
+    #[arg(long = "fault", value_name = "UNIT:TYPE[:I]@S", value_parser = FaultEvent::parse)]
+    pub faults: Vec<FaultEvent>,
     #[command(flatten)]
     pub sensing: SensingArgs,
 }
@@ -270,6 +276,7 @@ pub fn plan_session(args: &SitlArgs) -> Result<(Vec<InstancePlan>, SitlOptions),
         },
         duration_s: args.duration,
         plant_dt_s: 0.001,
+        faults: args.faults.clone(),
     };
     Ok((plans, opts))
 }
