@@ -161,14 +161,23 @@ fn raised_ground() {
 #[test]
 fn contact_leaves_states_above_ground_and_non_finite_states_alone() {
     let mut s = TrueState::at_rest(Vector3::new(0.0, 0.0, 0.1), Vector3::new(0.1, 0.0, 0.0));
-    assert_eq!(ground_contact(&s, 0.0), None);
+    assert_eq!(ground_contact(&s, 0.0, H), None);
     s.pos.z = f64::NAN;
-    assert_eq!(ground_contact(&s, 0.0), None);
+    assert_eq!(ground_contact(&s, 0.0, H), None);
     s.pos.z = -0.1;
     s.vel = Vector3::new(1.0, 2.0, 3.0);
-    let g = ground_contact(&s, 0.0).unwrap();
+    let g = ground_contact(&s, 0.0, f64::INFINITY).unwrap();
     assert_eq!(g.vel, Vector3::new(0.0, 0.0, 3.0), "rising: vz kept");
-    assert_eq!(ground_contact(&s, f64::NAN), None);
+    // Within a step the gear takes off at most 3 g: 0.03 m/s in 1 ms.
+    s.vel = Vector3::new(1.0, -0.01, -0.7);
+    let g = ground_contact(&s, 0.0, H).unwrap();
+    assert!(
+        (g.vel - Vector3::new(0.97, 0.0, -0.67)).norm() < 1e-12,
+        "{:?}",
+        g.vel
+    );
+    assert_eq!(g.pos.z, 0.0);
+    assert_eq!(ground_contact(&s, f64::NAN, H), None);
 }
 
 #[test]
@@ -211,6 +220,10 @@ fn a_tumbling_vehicle_is_held_at_80_deg_and_falls_to_the_ground_finite() {
             max_tilt = max_tilt.max(s.eta.y.abs()).max(s.eta.x.abs());
         });
         assert!(max_tilt <= TUMBLE_STOP_RAD + 1e-12, "{kind:?}: {max_tilt}");
-        assert!(p.in_contact() || p.state().pos.z < 1e-9, "{kind:?}: {:?}", p.state());
+        assert!(
+            p.in_contact() || p.state().pos.z < 1e-9,
+            "{kind:?}: {:?}",
+            p.state()
+        );
     }
 }

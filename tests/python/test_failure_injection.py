@@ -3,9 +3,11 @@ MAV_CMD_INJECT_FAILURE behind SYS_FAILURE_EN, through pymavlink and MAVSDK's Fai
 and `--fault` on the command line. Each test checks the vehicle's response in its own
 telemetry and in the recorded flight (sitl.csv: the true state).
 
-- test_pymavlink_vio_off_lands: DENIED while SYS_FAILURE_EN = 0; then, hovering, motion
-  capture off -> the position-loss failsafe lands (AUTO.LAND) within the estimator's 5 s
-  dead-reckoning limit; the true height falls; every message finite.
+- test_pymavlink_position_source_off_lands[vio|gps]: DENIED while SYS_FAILURE_EN = 0; then,
+  hovering, motion capture off (mocap sensors) or GPS off (gps sensors) -> the position-loss
+  failsafe lands (AUTO.LAND) within the estimator's 5 s dead-reckoning limit (PX4's
+  COM_POS_FS_DELAY is 1 s after its own EKF gives up); the true height falls; every message
+  finite.
 - test_mavsdk_motor_off_terminates_and_falls: MAVSDK refuses to inject while the vehicle's
   SYS_FAILURE_EN reads 0 (DISABLED); set to 1 through MAVSDK's Param plugin, the upper rotor off in the hover: the yaw
   torque is unbalanced, the vehicle spins and tilts past FD_FAIL_R/P (60 deg), the failure
@@ -24,12 +26,15 @@ import time
 
 import pytest
 
-from conftest import (LAND, arm, command_long, non_finite_fields, recv_until, takeoff,
-                      wait_heartbeat, wait_mode, wait_param)
+from conftest import (HOLD, LAND, arm, command_long, command_ok, non_finite_fields,
+                      recv_until, takeoff, wait_heartbeat, wait_mode, wait_param)
+
+TAKEOFF = (4, 2)
 
 INJECT_FAILURE = 420
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_DENIED = 2
+FAILURE_UNIT_GPS = 4
 FAILURE_UNIT_VIO = 6
 FAILURE_UNIT_MOTOR = 101
 FAILURE_TYPE_OFF = 1
@@ -73,38 +78,51 @@ def truth_rows(sitl):
     return rows
 
 
-def test_pymavlink_vio_off_lands(sitl):
+@pytest.mark.parametrize("unit,sensors", [
+    (FAILURE_UNIT_VIO, "mocap"),
+    pytest.param(FAILURE_UNIT_GPS, "gps", marks=pytest.mark.xfail(strict=True, reason=(
+        "found here, open (issue 22 items 3, 7): on the gps profile the estimate's height runs "
+        "away downwards after the touchdown although the baro reads the ground; the vehicle "
+        "climbs off again"))),
+], ids=["vio", "gps"])
+def test_pymavlink_position_source_off_lands(sitl_factory, unit, sensors):
+    sitl = sitl_factory(extra=["--sensors", sensors])
     conn = sitl.connect()
     assert wait_heartbeat(conn, 10.0) is not None
-    ack = command_long(conn, INJECT_FAILURE, (FAILURE_UNIT_VIO, FAILURE_TYPE_OFF, 0))
+    ack = command_long(conn, INJECT_FAILURE, (unit, FAILURE_TYPE_OFF, 0))
     assert ack is not None and ack.result == MAV_RESULT_DENIED, f"with SYS_FAILURE_EN 0: {ack}"
     set_int_param(conn, "SYS_FAILURE_EN", 1)
     arm(conn)
-    takeoff(conn, 2.5)
+    # Take-off complete (HOLD) rather than conftest's 10 cm hover check: the gps profile's
+    # estimate wanders by more than that.
+    command_ok(conn, 22, (float("nan"),) * 7)
+    assert wait_mode(conn, TAKEOFF, 3.0) is not None, "no AUTO.TAKEOFF"
+    assert wait_mode(conn, HOLD, 40.0) is not None, "take-off did not complete"
     t0 = time.monotonic()
-    ack = command_long(conn, INJECT_FAILURE, (FAILURE_UNIT_VIO, FAILURE_TYPE_OFF, 0))
-    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, f"vio off: {ack}"
+    ack = command_long(conn, INJECT_FAILURE, (unit, FAILURE_TYPE_OFF, 0))
+    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, f"{sensors} off: {ack}"
     text = recv_until(conn, "STATUSTEXT", 10.0,
                       lambda m: m.text.startswith("Failsafe: no valid position"))
-    assert text is not None, "no position-loss failsafe within 10 s of the mocap going off"
+    assert text is not None, f"no position-loss failsafe within 10 s of {sensors} going off"
     hb = wait_mode(conn, LAND, 3.0)
     assert hb is not None, "not in AUTO.LAND after the position-loss failsafe"
     landing_after = time.monotonic() - t0
-    time.sleep(6.0)
+    time.sleep(12.0)
     assert sitl.stop() == 0, sitl.stderr()[-2000:]
     rows = truth_rows(sitl)
     assert all(ok for *_, ok in rows), "a non-finite true state"
     hover = max(z for _, z, *_ in rows)
-    final = rows[-1][1]
-    print(f"vio off: LAND {landing_after:.2f} s after the injection; true height "
-          f"{hover:.2f} m at most, {final:.2f} m at the end")
-    assert hover > 2.0 and final < hover - 1.0, f"did not descend: {hover} -> {final}"
+    contact = next((t for t, z, *_ in rows if t > 5.0 and z <= 0.0), None)
+    end = rows[-1][0]
     texts, bad = vehicle_record(sitl)
+    print(f"{sensors} off: LAND {landing_after:.2f} s after the injection; true height "
+          f"{hover:.2f} m at most; touchdown at {contact} s of {end:.1f} s; 'Landing detected' "
+          f"{'Landing detected' in texts}, 'Disarmed' {'Disarmed' in texts}")
     assert bad == [], bad[:5]
-    # Without a position the land detector cannot confirm the touchdown (issue 22 item 3):
-    # reported, not asserted.
-    print(f"vio off: after the touchdown 'Landing detected' {'Landing detected' in texts}, "
-          f"'Disarmed' {'Disarmed' in texts}")
+    assert hover > 2.0 and contact is not None, "did not come down"
+    stayed = [z for t, z, *_ in rows if t >= contact]
+    assert max(stayed) < 0.05, f"left the ground again after the touchdown: {max(stayed):.2f} m"
+    assert "Disarmed" in texts, "not disarmed after the touchdown"
 
 
 mavsdk = pytest.importorskip("mavsdk")

@@ -155,7 +155,7 @@ impl ClosedLoop {
         let params = cfg.model.params;
         let mut plant = make_plant_with(cfg.plant, &cfg.model, &cfg.initial);
         if let Some(z) = cfg.ground_z {
-            apply_ground(plant.as_mut(), z);
+            apply_ground(plant.as_mut(), z, f64::INFINITY);
         }
         let tick_s = cfg.tick_us as f64 * 1e-6;
         let substeps = (tick_s / cfg.plant_dt_s).round().max(1.0) as u64;
@@ -301,7 +301,7 @@ impl ClosedLoop {
             let before = self.plant.state();
             self.plant.step(applied, t, self.h, &disturbance);
             if let Some(z) = self.ground_z {
-                apply_ground(self.plant.as_mut(), z);
+                apply_ground(self.plant.as_mut(), z, self.h);
             }
             let after = self.plant.state();
             // The mean acceleration over the step: what an accelerometer integrating over the

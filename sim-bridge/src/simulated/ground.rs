@@ -2,9 +2,10 @@
 //! (paper frame, z up) instead of falling through it while disarmed or landed.
 //!
 //! The contact model is deliberately crude (a landing gear that sticks): after each plant step,
-//! if `z < ground_z` the state is replaced by one on the ground: `z = ground_z`,
-//! `vz = max(0, vz)`, horizontal velocity and all angular rates zero, roll and pitch level,
-//! yaw and servo positions kept. Nothing holds the vehicle down: with more than hover thrust
+//! if `z < ground_z` the state is replaced by one on the ground: `z = ground_z`, the velocity
+//! into and along the ground taken down at the gear's 3 g ([`GEAR_DECEL_M_S2`], so that the
+//! accelerometer sees the touchdown), all angular rates zero, roll and pitch level, yaw and
+//! servo positions kept. Nothing holds the vehicle down: with more than hover thrust
 //! it accelerates upwards and leaves the ground on the next step. The correction goes through
 //! [`Plant::state`]/[`Plant::set_state`], so it is consistent for both plants (the rigid plant
 //! stores body rates, the paper plant Euler rates; both are zero here). A non-finite state is
@@ -31,17 +32,33 @@ pub fn on_ground_at(s: &TrueState, ground_z: f64) -> bool {
     (s.pos.z - ground_z).abs() <= ON_GROUND_HEIGHT_TOL && s.vel.z.abs() < ON_GROUND_VZ_TOL
 }
 
-/// The state after contact with the ground at `ground_z`, or `None` if `s` is not below it.
-pub fn ground_contact(s: &TrueState, ground_z: f64) -> Option<TrueState> {
+/// The deceleration the landing gear gives a vehicle that reaches the ground [m/s^2] (3 g): a
+/// touchdown at the 0.7 m/s land speed stops in 24 ms. Stopping it within one plant step made
+/// an impulse no accelerometer sample could see (700 m/s^2 for 1 ms, clipped at 16 g and
+/// sampled every 2 ms), so the estimate went on descending through the ground after every
+/// touchdown flown without a position fix.
+pub const GEAR_DECEL_M_S2: f64 = 30.0;
+
+/// The state after contact with the ground at `ground_z` at the end of a plant step of `h`
+/// seconds, or `None` if `s` is not below it: on the ground, level, no angular rate; the
+/// velocity into the ground and along it taken down by at most [`GEAR_DECEL_M_S2`] over the
+/// step (`h` infinite: stopped at once). Rising, `vz` is kept.
+pub fn ground_contact(s: &TrueState, ground_z: f64, h: f64) -> Option<TrueState> {
     // A NaN height is not below the ground: a non-finite state is not touched.
     if s.pos.z.partial_cmp(&ground_z) != Some(std::cmp::Ordering::Less) {
         return None;
     }
+    let dv = GEAR_DECEL_M_S2 * h;
+    let slow = |v: f64| v.signum() * (v.abs() - dv).max(0.0);
     let mut g = *s;
     g.pos.z = ground_z;
-    g.vel.x = 0.0;
-    g.vel.y = 0.0;
-    g.vel.z = s.vel.z.max(0.0);
+    g.vel.x = slow(s.vel.x);
+    g.vel.y = slow(s.vel.y);
+    g.vel.z = if s.vel.z < 0.0 {
+        slow(s.vel.z)
+    } else {
+        s.vel.z
+    };
     g.eta.x = 0.0;
     g.eta.y = 0.0;
     g.eta_dot.fill(0.0);
@@ -70,14 +87,14 @@ pub fn tumble_stop(s: &TrueState) -> Option<TrueState> {
     Some(g)
 }
 
-/// Applies [`tumble_stop`], then [`ground_contact`], to a plant; returns whether it touched
-/// the ground. For loops that
+/// Applies [`tumble_stop`], then [`ground_contact`] after a step of `h` seconds, to a plant;
+/// returns whether it touched the ground. For loops that
 /// hold a `Box<dyn Plant>` and step it themselves.
-pub fn apply_ground(plant: &mut dyn Plant, ground_z: f64) -> bool {
+pub fn apply_ground(plant: &mut dyn Plant, ground_z: f64, h: f64) -> bool {
     if let Some(g) = tumble_stop(&plant.state()) {
         plant.set_state(&g);
     }
-    match ground_contact(&plant.state(), ground_z) {
+    match ground_contact(&plant.state(), ground_z, h) {
         Some(g) => {
             plant.set_state(&g);
             true
@@ -97,7 +114,7 @@ pub struct Grounded<P: Plant> {
 impl<P: Plant> Grounded<P> {
     /// Wraps `plant`; if it starts below the ground it is put on it.
     pub fn new(mut plant: P, ground_z: f64) -> Self {
-        let in_contact = apply_ground(&mut plant, ground_z);
+        let in_contact = apply_ground(&mut plant, ground_z, f64::INFINITY);
         Grounded {
             plant,
             ground_z,
@@ -145,7 +162,7 @@ impl<P: Plant> Plant for Grounded<P> {
         disturbance: &dyn Fn(f64) -> Disturbance,
     ) {
         self.plant.step(input, t, h, disturbance);
-        self.in_contact = apply_ground(&mut self.plant, self.ground_z);
+        self.in_contact = apply_ground(&mut self.plant, self.ground_z, h);
     }
 
     fn measures_servo(&self) -> bool {

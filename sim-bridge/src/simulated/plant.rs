@@ -119,7 +119,12 @@ impl PlantModel {
     }
 }
 
-/// The command as the plant applies it: thrust in `[0, T_max]`, `l` within `+-L`.
+/// The rotors' drag-torque constant `kq` [m]: `M_psi = kq (T_upper - T_lower)` (the
+/// mixer's default `SMH_MIX_KQ`, `docs/model.md` section 2).
+const ROTOR_KQ_M: f64 = 0.05;
+
+/// The command as the plant applies it: thrust in `[0, T_max]`, `l` within `+-L`, `M_psi`
+/// within what the rotors can make, `kq T_max` (one rotor at all the thrust, the other off).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Actuation {
     pub thrust: f64,
@@ -135,7 +140,9 @@ impl Actuation {
             thrust: (cmd.thrust as f64).clamp(0.0, thrust_max),
             l_x: (cmd.l_x as f64).clamp(-l, l),
             l_y: (cmd.l_y as f64).clamp(-l, l),
-            m_psi: cmd.m_psi as f64,
+            // A runaway yaw loop asked for 1e4 N m once (a crash without a position fix): the
+            // plant spun to NaN.
+            m_psi: (cmd.m_psi as f64).clamp(-ROTOR_KQ_M * thrust_max, ROTOR_KQ_M * thrust_max),
         }
     }
     /// What the plant gets from the vehicle's output: the command while the motors run, the
