@@ -192,3 +192,135 @@ fn a_board_node_with_a_small_queue_is_smaller_and_still_answers() {
     }
     assert_eq!(replies, 1);
 }
+
+fn frame_of(msg: &MavMessage) -> Vec<u8> {
+    let mut wire = Vec::new();
+    let header = MavHeader {
+        system_id: 245,
+        component_id: 190,
+        sequence: 0,
+    };
+    write_v2_msg(&mut wire, header, msg).expect("encode");
+    wire
+}
+
+/// The four HIL messages that carry the vehicle's clock, stamped `t`.
+fn stamped(t: u64) -> [(&'static str, Vec<u8>); 4] {
+    [
+        ("SMH_HIL_STATE", hil_frame(t, &odd_state())),
+        (
+            "HIL_SENSOR",
+            frame_of(&MavMessage::HIL_SENSOR(HIL_SENSOR_DATA {
+                time_usec: t,
+                zacc: -9.8,
+                fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F),
+                ..Default::default()
+            })),
+        ),
+        (
+            "HIL_GPS",
+            frame_of(&MavMessage::HIL_GPS(HIL_GPS_DATA {
+                time_usec: t,
+                fix_type: 3,
+                eph: 50,
+                epv: 80,
+                ..Default::default()
+            })),
+        ),
+        (
+            "ATT_POS_MOCAP",
+            frame_of(&MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
+                time_usec: t,
+                q: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            })),
+        ),
+    ]
+}
+
+#[test]
+fn a_far_future_or_backward_hil_stamp_is_refused_counted_and_leaves_the_clock_alone() {
+    // Over a UART stream (a board) and over datagrams (SITL's links), for each message kind.
+    for stream in [true, false] {
+        for k in 0..4 {
+            let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+            let feed = |node: &mut Node, bytes: &[u8], now: u64| {
+                if stream {
+                    node.receive_stream(0, bytes, now);
+                } else {
+                    node.receive_datagram(0, bytes, now);
+                }
+            };
+            // The vehicle at 100 s of lockstep, its first stamp taken 1.5 s before (what that
+            // sample made the node say is out of the STATUSTEXT limiter's second by now).
+            feed(&mut node, &stamped(98_500_000)[k].1, 98_500_000);
+            node.tick(100_000_000, &odd_state());
+            let _ = node.take_hil_state();
+            let _ = node.take_hil_sensor_tick();
+            let _ = sent(&mut node);
+            let (name, _) = &stamped(0)[k];
+            for (bad, why) in [
+                (u64::MAX - 5, "too far ahead"),
+                (101_000_001, "too far ahead"),
+                (98_999_999, "went back"),
+            ] {
+                let before = node.stats().stamps_refused;
+                feed(&mut node, &stamped(bad)[k].1, 100_000_000);
+                assert_eq!(node.stats().stamps_refused, before + 1, "{name} at {bad}");
+                assert_eq!(node.take_hil_state(), None, "{name} at {bad}");
+                assert_eq!(node.take_hil_sensor_tick(), None, "{name} at {bad}");
+                let texts: Vec<String> = sent(&mut node)
+                    .iter()
+                    .filter_map(|m| match m {
+                        MavMessage::STATUSTEXT(t) => Some(
+                            String::from_utf8_lossy(&t.text[..])
+                                .trim_end_matches('\0')
+                                .to_string(),
+                        ),
+                        _ => None,
+                    })
+                    .collect();
+                // One text a second at most: only the first of the three says it.
+                if bad == u64::MAX - 5 {
+                    assert_eq!(
+                        texts,
+                        vec![format!("HIL time stamp refused: {why}")],
+                        "{name}"
+                    );
+                } else {
+                    assert!(texts.is_empty(), "{name}: {texts:?}");
+                }
+            }
+            // Timers unaffected: the next tick is at 100.01 s, the heartbeat keeps its pace
+            // (one within the next second of ticks), and in-bound stamps still pass.
+            feed(&mut node, &stamped(100_010_000)[k].1, 100_010_000);
+            assert_eq!(node.stats().stamps_refused, 3, "{name}");
+            let mut heartbeats = 0;
+            for i in 1..=100u64 {
+                node.tick(100_000_000 + i * 10_000, &odd_state());
+                heartbeats += sent(&mut node)
+                    .iter()
+                    .filter(|m| matches!(m, MavMessage::HEARTBEAT(_)))
+                    .count();
+            }
+            assert!(
+                (1..=2).contains(&heartbeats),
+                "{name}: {heartbeats} heartbeats in 1 s"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_first_stamp_after_boot_picks_up_the_simulation_time_within_30_days() {
+    // A board reset in the middle of a session: its clock is 0, the simulation's 1.23 s.
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    node.receive_stream(0, &hil_frame(1_230_000, &odd_state()), 0);
+    assert_eq!(node.take_hil_state().map(|(t, _)| t), Some(1_230_000));
+    // But not the end of the clock's range.
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    node.receive_stream(0, &hil_frame(u64::MAX, &odd_state()), 0);
+    node.receive_stream(0, &hil_frame(30 * 86_400_000_000 + 1, &odd_state()), 0);
+    assert_eq!(node.take_hil_state(), None);
+    assert_eq!(node.stats().stamps_refused, 2);
+}

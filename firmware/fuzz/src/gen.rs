@@ -394,10 +394,20 @@ pub fn command_payload(command: u16, params: &[f32; 7], to: (u8, u8), int: bool)
 
 /// `time_usec` for a sample: now (the vehicle's clock in lockstep), a little off, or anything.
 pub fn sample_time(input: &mut Input, now_us: u64) -> u64 {
-    match input.u8() % 8 {
+    use smh_firmware::node::sensors::{STAMP_AHEAD_US, STAMP_BEHIND_US};
+    // Either side of the node's stamp bounds, by a few microseconds.
+    let edge = |input: &mut Input| u64::from(input.u8() % 16);
+    match input.u8() % 10 {
         0..=4 => now_us,
         5 => now_us.saturating_sub(u64::from(input.u16())),
         6 => now_us.saturating_add(u64::from(input.u16())),
+        7 => now_us
+            .saturating_add(STAMP_AHEAD_US)
+            .saturating_sub(8)
+            .saturating_add(edge(input)),
+        8 => now_us
+            .saturating_sub(STAMP_BEHIND_US + 8)
+            .saturating_add(edge(input)),
         _ => input.u64(),
     }
 }

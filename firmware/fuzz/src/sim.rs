@@ -210,6 +210,19 @@ impl<const Q: usize> Sim<Q> {
             None => self.node.take_hil_sensor_tick().map(|t| (t, None)),
         };
         if let Some((t, state)) = tick {
+            // A HIL stamp moves the vehicle's clock by at most the bound, or to at most 30
+            // days by the first stamp (the clock only moves forward: one stamped near
+            // u64::MAX would have held it there for good).
+            use smh_firmware::node::sensors::{FIRST_STAMP_MAX_US, STAMP_AHEAD_US};
+            let bound = self
+                .node
+                .now_us()
+                .saturating_add(STAMP_AHEAD_US)
+                .max(FIRST_STAMP_MAX_US);
+            assert!(
+                t <= bound,
+                "a lockstep tick at {t} us, beyond the stamp bound {bound}"
+            );
             self.ticks += 1;
             self.now_us = self.now_us.max(t);
             let out = match state {

@@ -21,12 +21,11 @@
 //!
 //! `ok` ends a unit's failure. Instance 0 means every instance of the unit.
 
-use super::sensors::{
-    HeightFix, ImuSample, MagSample, Measurement, PositionFix, VelocityFix, YawFix,
-};
+use super::measurement::Measurement;
 use crate::control::Command;
 use crate::outputs::{mix, OutputParams};
 use crate::params::is_whole;
+use smh_estimator::{HeightFix, ImuSample, MagSample, PositionFix, VelocityFix, YawFix};
 
 /// MAV_CMD_INJECT_FAILURE.
 pub const INJECT_FAILURE: u16 = 420;

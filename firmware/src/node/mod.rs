@@ -15,6 +15,7 @@
 // none of them uses this file (no `super::Node`).
 mod constants;
 pub mod failure;
+mod measurement;
 mod modes;
 mod outbox;
 mod params;
@@ -185,6 +186,11 @@ impl<const Q: usize> Node<Q> {
             let defaults = self.flight.reinit(Default::default(), home, 0.0);
             debug_assert!(defaults.is_ok(), "the default flight parameters are valid");
         }
+    }
+
+    /// The node's clock [us]: the latest time a caller gave it (it never moves back).
+    pub fn now_us(&self) -> u64 {
+        self.now_us
     }
 
     pub fn sysid(&self) -> u8 {

@@ -16,6 +16,7 @@
 
 use super::constants::TICK_US;
 use super::failure::{Failures, Sensor};
+pub use super::measurement::Measurement;
 use super::outbox::Outbox;
 use crate::frames::{self, GeoOrigin};
 use crate::link::Frame;
@@ -27,17 +28,6 @@ pub use smh_estimator::{
     Estimate, Estimator, EstimatorConfig, HeightFix, ImuSample, MagSample, PositionFix,
     SampleCheck, VelocityFix, YawFix,
 };
-
-/// One sensor sample for the estimator (paper frame, stamped when taken).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Measurement {
-    Imu(ImuSample),
-    Position(PositionFix),
-    Velocity(VelocityFix),
-    Yaw(YawFix),
-    Height(HeightFix),
-    Mag(MagSample),
-}
 
 /// Latency assumed for external-vision fixes that arrive without the vehicle's time [us]
 /// (PX4's EKF2_EV_DELAY default is 0; a motion-capture bridge over Wi-Fi is a few ms).
@@ -79,6 +69,8 @@ pub(super) struct SensorInput {
     pub(super) hil_state: Option<(u64, VehicleState)>,
     /// When a refused sensor sample was last reported (STATUSTEXT at most 1 Hz).
     last_text_us: Option<u64>,
+    /// A HIL stamp was accepted since boot (the later ones are bounded by the node's clock).
+    stamped: bool,
     /// The latest accepted samples, for GPS_RAW_INT and HIGHRES_IMU.
     pub(super) last: LastSamples,
 }
@@ -122,6 +114,7 @@ impl SensorInput {
             hil_sensor_tick: None,
             hil_state: None,
             last_text_us: None,
+            stamped: false,
             last: LastSamples {
                 imu: None,
                 mag: None,
@@ -192,18 +185,26 @@ impl SensorInput {
         match f.msg_id {
             HIL_SENSOR_DATA::ID => {
                 if let Some(m) = f.decode::<HIL_SENSOR_DATA>() {
-                    return self.hil_sensor(&m, out, origin, failures);
+                    if self.stamp_ok(m.time_usec, out) {
+                        return self.hil_sensor(&m, out, origin, failures);
+                    }
                 }
             }
             ATT_POS_MOCAP_DATA::ID => {
-                if let Some(m) = f.decode::<ATT_POS_MOCAP_DATA>() {
+                if let Some(m) = f
+                    .decode::<ATT_POS_MOCAP_DATA>()
+                    .filter(|m| self.stamp_ok(m.time_usec, out))
+                {
                     let t = fix_time(m.time_usec);
                     let yaw = frames::paper_yaw_from_ned_quat(&m.q);
                     self.vision_fix(out, failures, t, [m.x, m.y, m.z], &m.covariance, Some(yaw));
                 }
             }
             HIL_GPS_DATA::ID => {
-                if let Some(m) = f.decode::<HIL_GPS_DATA>() {
+                if let Some(m) = f
+                    .decode::<HIL_GPS_DATA>()
+                    .filter(|m| self.stamp_ok(m.time_usec, out))
+                {
                     self.hil_gps(&m, out, origin, failures);
                 }
             }
@@ -220,11 +221,46 @@ impl SensorInput {
                 }
             }
             SMH_HIL_STATE_DATA::ID => {
-                if let Some(m) = f.decode::<SMH_HIL_STATE_DATA>() {
+                if let Some(m) = f
+                    .decode::<SMH_HIL_STATE_DATA>()
+                    .filter(|m| self.stamp_ok(m.time_usec, out))
+                {
                     self.hil_state = Some((m.time_usec, hil_state(&m)));
                 }
             }
             _ => {}
+        }
+        false
+    }
+
+    /// Whether a HIL message's stamp (the vehicle's own clock, in lockstep) is within
+    /// [`STAMP_AHEAD_US`] ahead of and [`STAMP_BEHIND_US`] behind the node's clock; the first
+    /// one since boot within [`FIRST_STAMP_MAX_US`] (a board reset in the middle of a session
+    /// picks the simulation's time up again). A HIL stamp becomes the time of a lockstep tick,
+    /// and the node's clock only moves forward: one stamped near `u64::MAX` would have moved it
+    /// there for good. Refusals are counted and reported at most once a second.
+    fn stamp_ok(&mut self, t_us: u64, out: &mut Outbox) -> bool {
+        let now = out.now_us;
+        let ahead = if self.stamped {
+            now.saturating_add(STAMP_AHEAD_US)
+        } else {
+            now.max(FIRST_STAMP_MAX_US)
+        };
+        let text = if t_us > ahead {
+            "HIL time stamp refused: too far ahead"
+        } else if t_us.saturating_add(STAMP_BEHIND_US) < now {
+            "HIL time stamp refused: went back"
+        } else {
+            self.stamped = true;
+            return true;
+        };
+        out.stats.stamps_refused = out.stats.stamps_refused.wrapping_add(1);
+        if self
+            .last_text_us
+            .is_none_or(|t| now.saturating_sub(t) >= 1_000_000)
+        {
+            self.last_text_us = Some(now);
+            out.status_text(MavSeverity::MAV_SEVERITY_WARNING, text);
         }
         false
     }
@@ -402,6 +438,14 @@ fn hil_state(m: &SMH_HIL_STATE_DATA) -> VehicleState {
         servo: servo.iter().all(|c| c.is_finite()).then_some(servo),
     }
 }
+
+/// How far a HIL stamp may be ahead of the node's clock [us]: lockstep sends a tick's samples
+/// at most one tick (10 ms) ahead; 1 s leaves room for a slow link.
+pub const STAMP_AHEAD_US: u64 = 1_000_000;
+/// How far behind [us]: the simulated GNSS is stamped 100 ms before it arrives; 1 s again.
+pub const STAMP_BEHIND_US: u64 = 1_000_000;
+/// The latest first stamp after boot [us]: 30 days of simulated time.
+pub const FIRST_STAMP_MAX_US: u64 = 30 * 86_400 * 1_000_000;
 
 /// Barometer and GNSS velocity noise assumed for HIL samples (the messages carry none) [m],
 /// [m/s]: the simulator's defaults.

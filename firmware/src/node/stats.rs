@@ -14,4 +14,6 @@ pub struct NodeStats {
     /// Received frames ignored because an injected failure (RC or MAVLink signal off) hides
     /// them.
     pub blocked_by_failure: u32,
+    /// HIL messages refused for a time stamp too far ahead of or behind the node's clock.
+    pub stamps_refused: u32,
 }

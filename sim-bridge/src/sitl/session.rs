@@ -144,6 +144,8 @@ pub struct NodeCounters {
     pub tx_dropped: u32,
     /// Frames an injected RC or MAVLink signal failure hid.
     pub blocked_by_failure: u32,
+    /// HIL messages refused for their time stamp.
+    pub stamps_refused: u32,
     pub parser_frames_ok: u32,
     pub parser_crc_errors: u32,
     pub parser_unknown_id: u32,
@@ -165,6 +167,7 @@ impl NodeCounters {
             params_rejected: node.params_rejected,
             tx_dropped: node.tx_dropped,
             blocked_by_failure: node.blocked_by_failure,
+            stamps_refused: node.stamps_refused,
             parser_frames_ok: parser.frames_ok,
             parser_crc_errors: parser.crc_errors,
             parser_unknown_id: parser.unknown_id,
