@@ -186,17 +186,7 @@ fn mavlink_signal_off_hides_everything_but_the_command_that_ends_it() {
         ..Default::default()
     });
     g.send(&hb);
-    assert_eq!(
-        g.command(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-        ),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    assert_eq!(
-        g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
+    g.arm_and_take_off();
     for k in 0..1000 {
         if k % 100 == 0 {
             g.send(&hb);
@@ -331,7 +321,9 @@ fn a_roll_past_fd_fail_r_for_its_trigger_time_terminates_the_flight() {
     assert!(!g.node.flight().armed(), "terminated");
     let texts = common::texts(&g);
     assert!(
-        texts.iter().any(|t| t == "Attitude failure detected: flight termination"),
+        texts
+            .iter()
+            .any(|t| t == "Attitude failure detected: flight termination"),
         "{texts:?}"
     );
     // Disarmed: the rotors are off.
@@ -349,19 +341,16 @@ fn fd_fail_r_0_switches_the_detector_off_and_the_limits_are_px4s() {
         "below PX4's 60 deg minimum"
     );
     assert_eq!(s.set(i, f32::from_bits(0), int32), Ok(0.0));
-    let mut g = Gcs::with(s);
-    assert_eq!(
-        g.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    assert_eq!(g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7), MavResult::MAV_RESULT_ACCEPTED);
-    g.ticks(1000);
+    let mut g = Gcs::airborne_with(s);
     tilted(&mut g, 1.4, 100);
     assert!(g.node.flight().armed(), "FD_FAIL_R = 0: no termination");
     // On the ground no tilt is a failure (a vehicle lying on its side after a landing).
     let mut g = Gcs::new();
     assert_eq!(
-        g.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        g.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
         MavResult::MAV_RESULT_ACCEPTED
     );
     tilted(&mut g, 1.4, 100);

@@ -168,6 +168,7 @@ fn hold_flight(
         noise: SensorNoise::default(),
         sensors: None,
         model: PlantModel::nominal(),
+        faults: Vec::new(),
     }
 }
 

@@ -107,18 +107,13 @@ impl Gcs {
     /// A ground station whose vehicle is armed and hovering at the takeoff altitude (2.5 m)
     /// over home.
     pub fn airborne() -> Self {
-        let mut g = Gcs::new();
-        assert_eq!(
-            g.command(
-                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-            ),
-            MavResult::MAV_RESULT_ACCEPTED
-        );
-        assert_eq!(
-            g.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7),
-            MavResult::MAV_RESULT_ACCEPTED
-        );
+        Gcs::airborne_with(Settings::default())
+    }
+
+    /// [`Gcs::airborne`] with `settings`.
+    pub fn airborne_with(settings: Settings) -> Self {
+        let mut g = Gcs::with(settings);
+        g.arm_and_take_off();
         g.ticks(1000);
         assert!(
             (g.state.pos.z - 2.5).abs() < 0.05,
@@ -126,6 +121,21 @@ impl Gcs {
             g.state.pos
         );
         g
+    }
+
+    /// Arms and commands a take-off (both must be accepted); no tick.
+    pub fn arm_and_take_off(&mut self) {
+        assert_eq!(
+            self.command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            self.command(MavCmd::MAV_CMD_NAV_TAKEOFF, NAN7),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
     }
 
     pub fn ticks(&mut self, n: usize) {

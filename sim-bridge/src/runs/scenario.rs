@@ -6,9 +6,11 @@ use crate::simulated::closed_loop::{ClosedLoop, LoopConfig, StateSource, Vehicle
 use crate::simulated::plant::{Actuation, DisturbanceStep, PlantKind, PlantModel, TrueState};
 use crate::simulated::sensors::SensorProfile;
 use crate::simulated::CONTROL_PERIOD_US;
+use crate::vehicle::FaultEvent;
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
+use smh_firmware::node::failure::Failures;
 use smh_firmware::trajectory::{Helix, Quintic};
 use smh_firmware::{
     Controller, ControllerConfig, Decoupling, Gains, ReferenceSample, TickOutput, Trajectory,
@@ -102,6 +104,9 @@ pub struct RunSpec {
     pub sensor_seed: u64,
     /// The simulated vehicle's physics (the controller keeps its nominal model).
     pub model: PlantModel,
+    /// Failures injected at flight times (`--fault`), as the vehicle's failure injection does
+    /// them: sensors before the estimator, actuators after the controller.
+    pub faults: Vec<FaultEvent>,
 }
 
 impl RunSpec {
@@ -125,6 +130,7 @@ impl RunSpec {
             sensors: SensorProfile::mocap(),
             sensor_seed: 1,
             model: PlantModel::nominal(),
+            faults: Vec::new(),
         }
     }
 
@@ -300,6 +306,8 @@ pub struct Flight {
     pub sensors: Option<(SensorProfile, u64)>,
     /// The simulated vehicle's physics.
     pub model: PlantModel,
+    /// Failures injected at flight times.
+    pub faults: Vec<FaultEvent>,
 }
 
 impl RunSpec {
@@ -316,6 +324,7 @@ impl RunSpec {
             sensors: (self.state == StateSource::Estimated)
                 .then(|| (self.sensors.clone(), self.sensor_seed)),
             model: self.model,
+            faults: self.faults.clone(),
         }
     }
 }
@@ -341,6 +350,8 @@ struct OnBoard {
     estimator: Option<smh_firmware::estimator::Estimator>,
     noise: NoiseSource,
     measurements: Vec<smh_firmware::node::sensors::Measurement>,
+    /// The injected failures (`--fault`).
+    failures: Failures,
 }
 
 impl OnBoard {
@@ -357,8 +368,11 @@ impl OnBoard {
                 for r in &input.readings {
                     self.measurements.clear();
                     crate::vehicle::measurements_of(r, &mut self.measurements);
+                    let sensor = crate::vehicle::sensor_of(r);
                     for m in &self.measurements {
-                        smh_firmware::node::sensors::push_to(est, m);
+                        if let Some(m) = self.failures.sample(sensor, m) {
+                            smh_firmware::node::sensors::push_to(est, &m);
+                        }
                     }
                 }
                 est.update(input.now_us);
@@ -408,7 +422,12 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
             .map(|_| smh_firmware::estimator::Estimator::new(Default::default())),
         noise: NoiseSource::new(&flight.noise),
         measurements: Vec::new(),
+        failures: Failures::new(),
     };
+    // Latest first, popped when due.
+    let mut faults = flight.faults.clone();
+    faults.sort_by_key(|f| std::cmp::Reverse(f.at_us));
+    let outputs = smh_firmware::outputs::OutputParams::default();
     if onboard.estimator.is_some() {
         while sim.now_us() < ALIGN_US {
             let input = sim.input();
@@ -434,13 +453,18 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
             break;
         }
         let reference = flight.trajectory.sample(t_us);
+        while faults.last().is_some_and(|f| f.at_us <= t_us) {
+            let f = faults.pop().expect("checked");
+            onboard.failures.apply(&f.injection);
+        }
         let input = sim.input();
         let Some(measured) = onboard.state(&input) else {
             diverged = Some(format!("no state estimate at t = {t:.2} s"));
             break;
         };
         let output = onboard.controller.tick(&measured, &reference);
-        let applied = sim.actuation_of(&output.command);
+        let command = onboard.failures.actuate(&output.command, &outputs);
+        let applied = sim.actuation_of(&command);
         let estimate = onboard.estimator.as_ref().map(|_| measured);
         if let (Some(m), Some(est)) = (est_acc.as_mut(), onboard.estimator.as_ref()) {
             m.add(&state, &measured, est);

@@ -9,6 +9,7 @@ use sim_bridge::runs::scenario::{
 use sim_bridge::simulated::closed_loop::{SensorsKind, StateSource};
 use sim_bridge::simulated::plant::{DisturbanceStep, PlantKind};
 use sim_bridge::simulated::sensors::SensorProfile;
+use sim_bridge::vehicle::FaultEvent;
 use std::path::PathBuf;
 
 #[derive(Args, Clone)]
@@ -79,6 +80,11 @@ pub struct FlightArgs {
     /// per second, angles a tenth in rad, rates the same in rad/s); 0 = off.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub noise: f64,
+    /// Inject a failure at a flight time, UNIT:TYPE[:INSTANCE]@SECONDS in PX4's `failure`
+    /// vocabulary (repeatable), e.g. servo:stuck:1@30 (the l_x swash pair), motor:off:2@20,
+    /// gps:off@15 (sensors need --state estimated).
+    #[arg(long = "fault", value_name = "UNIT:TYPE[:I]@S", value_parser = FaultEvent::parse)]
+    pub faults: Vec<FaultEvent>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -143,6 +149,15 @@ pub fn spec_from(
     }
     spec.plant_dt_s = args.plant_dt;
     spec.noise = SensorNoise::from_sd(args.noise, seed);
+    if spec.state != StateSource::Estimated {
+        if let Some(f) = args.faults.iter().find(|f| f.injection.unit.is_sensor()) {
+            return Err(format!(
+                "--fault: a {:?} failure acts on the sensors: it needs --state estimated",
+                f.injection.unit
+            ));
+        }
+    }
+    spec.faults = args.faults.clone();
     Ok(spec)
 }
 
@@ -169,6 +184,22 @@ mod tests {
             ControllerKind::Robust,
             1,
         )
+    }
+
+    #[test]
+    fn a_sensor_fault_needs_the_estimator_an_actuator_fault_does_not() {
+        let e = spec(ScenarioKind::Helix, &["--fault", "gps:off@10"])
+            .err()
+            .unwrap();
+        assert!(e.contains("--state estimated"), "{e}");
+        let s = spec(ScenarioKind::Helix, &["--fault", "servo:stuck:1@30"]).unwrap();
+        assert_eq!(s.faults.len(), 1);
+        let s = spec(
+            ScenarioKind::Helix,
+            &["--fault", "vio:off@10", "--state", "estimated"],
+        )
+        .unwrap();
+        assert_eq!(s.faults[0].at_us, 10_000_000);
     }
 
     #[test]

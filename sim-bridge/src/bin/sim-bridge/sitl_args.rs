@@ -309,6 +309,27 @@ mod tests {
     }
 
     #[test]
+    fn faults_parse_in_px4_vocabulary_and_bad_ones_name_what_is_wrong() {
+        let a = args(&["--fault", "gps:off@12", "--fault", "motor:off:2@5.5"]).unwrap();
+        assert_eq!(a.faults.len(), 2);
+        assert_eq!(a.faults[0].at_us, 12_000_000);
+        assert_eq!(a.faults[1].at_us, 5_500_000);
+        assert_eq!(a.faults[1].injection.mask, 0b10);
+        for (bad, says) in [
+            ("gps:off", "UNIT:TYPE"),
+            ("lidar:off@1", "unknown unit `lidar`"),
+            ("gps:broken@1", "unknown type `broken`"),
+            ("servo:off@1", "not a failure this vehicle simulates"),
+            ("motor:off:3@1", "no instance 3"),
+            ("gps:off@-1", "seconds >= 0"),
+            ("gps:off@nan", "seconds >= 0"),
+        ] {
+            let e = args(&["--fault", bad]).err().expect(bad);
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
+
+    #[test]
     fn sysids_follow_the_first_and_stay_within_mavlink_ids() {
         assert_eq!(instance_sysids(&args(&[]).unwrap()), Ok(vec![1]));
         let three = args(&["--sysid", "7", "--instances", "3"]).unwrap();
