@@ -3,7 +3,7 @@
 
 use core::sync::atomic::{AtomicU32, Ordering};
 use cortex_m::peripheral::syst::SystClkSource;
-use cortex_m::peripheral::SYST;
+use cortex_m::peripheral::{SCB, SYST};
 use cortex_m_rt::exception;
 
 /// SysTick interrupts per second.
@@ -40,10 +40,21 @@ pub fn cycles() -> u64 {
     let reload = RELOAD.load(Ordering::Relaxed);
     loop {
         let t0 = SYSTICKS.load(Ordering::Relaxed);
-        let v = SYST::get_current();
+        let v0 = SYST::get_current();
+        // A wrap whose interrupt has not run yet: the counter has reloaded but SYSTICKS is
+        // one short. Read without this, the figure went back a whole period (a bench tick
+        // measured as 2^64 - 1 cycles, once a layout change moved a read onto a wrap).
+        let pending = SCB::is_pendst_pending();
+        let v1 = SYST::get_current();
         let t1 = SYSTICKS.load(Ordering::Relaxed);
         if t0 == t1 {
-            return t0 as u64 * (reload as u64 + 1) + reload.saturating_sub(v) as u64;
+            // Pending: v1 was read after the wrap; not pending: v0 was read before any.
+            let (wraps, v) = if pending {
+                (t0 as u64 + 1, v1)
+            } else {
+                (t0 as u64, v0)
+            };
+            return wraps * (reload as u64 + 1) + reload.saturating_sub(v) as u64;
         }
     }
 }
