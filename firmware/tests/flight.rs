@@ -425,6 +425,65 @@ fn velocity_only_setpoints_move_the_position_reference() {
     s.assert_continuous();
 }
 
+#[test]
+fn acceleration_only_setpoints_are_flown_on_the_measured_state() {
+    let mut s = Sim::airborne();
+    // The vehicle moves on its own (the state does not follow the reference): the reference
+    // is its measured position and velocity, with the setpoint's acceleration.
+    s.follow = false;
+    s.state.pos = Vector3::new(1.0, 2.0, 2.5);
+    s.state.vel = Vector3::new(0.3, 0.0, 0.0);
+    let sp = OffboardSetpoint {
+        acc: Some(Vector3::new(1.0, -0.5, 0.0)),
+        ..Default::default()
+    };
+    s.fm.offboard_setpoint(s.now, sp).unwrap();
+    s.fm.set_mode(s.now, FlightMode::Offboard).unwrap();
+    let yaw0 = s.outs.last().unwrap().reference.yaw;
+    for _ in 0..50 {
+        s.fm.offboard_setpoint(s.now, sp).unwrap();
+        s.tick();
+    }
+    let r = s.outs.last().unwrap().reference;
+    assert_eq!((r.pos, r.vel), (s.state.pos, s.state.vel));
+    assert_eq!(r.acc, Vector3::new(1.0, -0.5, 0.0));
+    assert!(
+        (r.yaw - yaw0).abs() < 1e-6,
+        "yaw held: {} -> {}",
+        yaw0,
+        r.yaw
+    );
+    // With a yaw rate the heading turns; with a yaw it is that yaw.
+    let turning = OffboardSetpoint {
+        yaw_rate: Some(0.5),
+        ..sp
+    };
+    for _ in 0..100 {
+        s.fm.offboard_setpoint(s.now, turning).unwrap();
+        s.tick();
+    }
+    let r = s.outs.last().unwrap().reference;
+    assert!(
+        (r.yaw - yaw0 - 0.5).abs() < 0.02,
+        "turned: {}",
+        r.yaw - yaw0
+    );
+    assert_eq!(r.yaw_rate, 0.5);
+    let pointed = OffboardSetpoint {
+        yaw: Some(-1.0),
+        ..sp
+    };
+    s.fm.offboard_setpoint(s.now, pointed).unwrap();
+    s.tick();
+    assert_eq!(s.outs.last().unwrap().reference.yaw, -1.0);
+    // A position setpoint takes over from where the vehicle is.
+    s.sp_pos(Vector3::new(1.0, 2.0, 2.5)).unwrap();
+    s.tick();
+    let r = s.outs.last().unwrap().reference;
+    assert!((r.pos - s.state.pos).norm() < 0.01, "bumpless: {:?}", r.pos);
+    assert_eq!(s.fm.mode(), FlightMode::Offboard);
+}
+
 fn offboard_loss(action: OffboardLossAction) -> Sim {
     let mut p = FlightParams::default();
     p.offboard_loss_action = action;
@@ -502,7 +561,7 @@ fn rejected_setpoints_are_counted_and_are_not_proof_of_life() {
             ..Default::default()
         },
         OffboardSetpoint {
-            acc: Some(Vector3::zeros()),
+            acc: Some(Vector3::new(0.0, 0.0, 60.0)),
             ..Default::default()
         },
         OffboardSetpoint::default(),

@@ -16,6 +16,10 @@ sitl`, checked by what the vehicle does, not only by the ACK:
   to level (within 2 deg); `offboard.stop()` brakes to rest in HOLD.
 - test_velocity_body_moves_along_the_nose: facing east, `offboard.set_velocity_body(1, 0, 0)`
   moves the vehicle east.
+- test_offboard_acceleration_ned: `offboard.set_acceleration_ned(1, 0, 0)` alone (flown on
+  the measured state, the acceleration as feedforward) speeds the vehicle north past 1.5 m/s
+  with the height held within 0.3 m; the opposite acceleration brakes it, a zero velocity
+  setpoint stops it.
 - test_posctl_with_sticks: MAVSDK-Python's manual_control flow (`set_manual_control_input`,
   `start_position_control`): centred sticks hold within 0.3 m, full pitch flies forward,
   throttle up climbs, and when the sticks stop NAV_RCL_ACT returns; the swash-mass travel of the
@@ -51,8 +55,8 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 from mavsdk.plugins.follow_me import Config as FollowConfig, TargetLocation  # noqa: E402
 from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon  # noqa: E402
-from mavsdk.plugins.offboard import (Attitude, AttitudeRate, PositionNedYaw,  # noqa: E402
-                                     VelocityBodyYawspeed)
+from mavsdk.plugins.offboard import (AccelerationNed, Attitude, AttitudeRate,  # noqa: E402
+                                     PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw)
 
 FENCE_HALF_M = 30.0
 
@@ -271,6 +275,44 @@ async def body_velocity_flow(sitl, log):
 def test_velocity_body_moves_along_the_nose(sitl_factory, mavsdk_log):
     sitl = sitl_factory(speed=SPEED)
     asyncio.run(asyncio.wait_for(body_velocity_flow(sitl, mavsdk_log), 120.0))
+
+
+async def acceleration_flow(sitl, log):
+    sdk, system = await connect(sitl.api_mavsdk_url)
+    rec = None
+    try:
+        action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), \
+            TelemetryAsync(system)
+        rec = await take_off(action, telemetry, log)
+        p0 = (await settle(telemetry, log, "at rest after takeoff")).position
+        # 1 m/s^2 north, nothing else given (MAVSDK ignores position, velocity and yaw).
+        await offboard.set_acceleration_ned(AccelerationNed(1.0, 0.0, 0.0))
+        await offboard.start()
+        pv = await first(telemetry.subscribe_position_velocity_ned,
+                         lambda pv: pv.velocity.north_m_s > 1.5, 20.0, "1.5 m/s north", log)
+        v, p = pv.velocity, pv.position
+        d = p.north_m - p0.north_m
+        print(f"set_acceleration_ned(1, 0, 0): {v.north_m_s:.2f} m/s north after {d:.2f} m "
+              f"(v^2/2d = {v.north_m_s ** 2 / (2 * d):.3f} m/s^2), east {v.east_m_s:+.3f} "
+              f"m/s, down {v.down_m_s:+.3f} m/s, height change {p0.down_m - p.down_m:+.3f} m")
+        assert abs(v.east_m_s) < 0.2 and abs(v.down_m_s) < 0.2, vars(v)
+        assert abs(p.down_m - p0.down_m) < 0.3, "height not held by the thrust feedforward"
+        # Braking: the opposite acceleration, then a velocity setpoint of zero.
+        await offboard.set_acceleration_ned(AccelerationNed(-1.0, 0.0, 0.0))
+        await first(telemetry.subscribe_position_velocity_ned,
+                    lambda pv: pv.velocity.north_m_s < 0.3, 20.0, "braked", log)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await settle(telemetry, log, "at rest after braking")
+        await offboard.stop()
+    finally:
+        if rec is not None:
+            await rec.close()
+        del sdk
+
+
+def test_offboard_acceleration_ned(sitl_factory, mavsdk_log):
+    sitl = sitl_factory(speed=SPEED)
+    asyncio.run(asyncio.wait_for(acceleration_flow(sitl, mavsdk_log), 120.0))
 
 
 async def attitude_flow(sitl, log):

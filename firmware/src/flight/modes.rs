@@ -822,6 +822,10 @@ impl FlightManager {
             }
             if self.attitude_in_force().is_some() && finite {
                 self.follow_state(state);
+            } else if self.mode == FlightMode::Offboard && finite {
+                if let Some(acc) = self.offboard.acceleration_only() {
+                    self.follow_acceleration(state, acc);
+                }
             }
             if finite {
                 self.detect_ground(now_us, state);
@@ -867,6 +871,32 @@ impl FlightManager {
         self.reference = ReferenceSample {
             vel: state.vel,
             ..ReferenceSample::hold(state.pos, wrap_pi(state.eta.z))
+        };
+        let _ = self.shaper.reset(&self.reference);
+    }
+
+    /// An acceleration-only offboard setpoint (PX4 feeds it to its thrust vector): the
+    /// reference is the measured position and velocity with the setpoint's acceleration, so
+    /// the controller flies the acceleration as feedforward alone and its position and
+    /// velocity errors stay zero. Yaw: the setpoint's, else held where the vehicle points
+    /// (turning at the setpoint's yaw rate).
+    fn follow_acceleration(
+        &mut self,
+        state: &VehicleState,
+        (acc, yaw, yaw_rate): (Vector3<f32>, Option<f32>, Option<f32>),
+    ) {
+        let yaw_rate = if yaw.is_some() {
+            0.0
+        } else {
+            yaw_rate.unwrap_or(0.0)
+        };
+        // The shaper, reset below with the yaw rate, turned the reference already this tick.
+        let yaw = yaw.unwrap_or(self.reference.yaw);
+        self.reference = ReferenceSample {
+            vel: state.vel,
+            acc,
+            yaw_rate,
+            ..ReferenceSample::hold(state.pos, wrap_pi(yaw))
         };
         let _ = self.shaper.reset(&self.reference);
     }

@@ -114,6 +114,20 @@ impl Offboard {
         }
     }
 
+    /// The newest setpoint's acceleration when it gives neither a position nor a velocity
+    /// (MAVSDK's `set_acceleration_ned`): flown on the measured state (see
+    /// `FlightManager::follow_acceleration`).
+    pub(super) fn acceleration_only(&self) -> Option<(Vector3<f32>, Option<f32>, Option<f32>)> {
+        if self.attitude_newest {
+            return None;
+        }
+        let (sp, _) = self.last?;
+        match (sp.pos, sp.vel, sp.acc) {
+            (None, None, Some(a)) => Some((a, sp.yaw, sp.yaw_rate)),
+            _ => None,
+        }
+    }
+
     /// Out of Offboard: a body-rate stream starts again from the vehicle's attitude.
     pub(super) fn forget_rates(&mut self) {
         self.integrated = None;
@@ -292,9 +306,9 @@ fn check_setpoint(sp: &OffboardSetpoint, lim: &SetpointLimits) -> Result<(), Ref
     if !(pos_ok && vel_ok && acc_ok && yaw_ok && rate_ok) {
         return Err(Refusal::InvalidSetpoint);
     }
-    let any_motion = sp.pos.is_some() || sp.vel.is_some();
+    let any_motion = sp.pos.is_some() || sp.vel.is_some() || sp.acc.is_some();
     let any_yaw = sp.yaw.is_some() || sp.yaw_rate.is_some();
-    if !any_motion && (sp.acc.is_some() || !any_yaw) {
+    if !any_motion && !any_yaw {
         return Err(Refusal::UnsupportedSetpoint);
     }
     Ok(())
