@@ -61,6 +61,13 @@ from mavsdk.plugins.offboard import (AccelerationNed, Attitude, AttitudeRate,  #
 FENCE_HALF_M = 30.0
 
 
+def fly(sitl_factory, flow, log, timeout):
+    """Runs `flow(sitl, log)` against a SITL at SPEED, within `timeout` wall seconds."""
+    sitl = sitl_factory(speed=SPEED)
+    asyncio.run(asyncio.wait_for(flow(sitl, log), timeout))
+    return sitl
+
+
 async def settle(telemetry, log, what, timeout=30.0):
     """The first position/velocity sample at rest (|v| < 0.05 m/s)."""
     return await first(telemetry.subscribe_position_velocity_ned,
@@ -167,8 +174,7 @@ async def goto_flow(sitl, log):
 
 
 def test_goto_speed_fence_kill(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(goto_flow(sitl, mavsdk_log), 180.0))
+    fly(sitl_factory, goto_flow, mavsdk_log, 180.0)
 
 
 async def telemetry_flow(sitl, log):
@@ -195,8 +201,7 @@ async def telemetry_flow(sitl, log):
 
 
 def test_gps_info_imu_rate_and_quaternion(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(telemetry_flow(sitl, mavsdk_log), 60.0))
+    fly(sitl_factory, telemetry_flow, mavsdk_log, 60.0)
 
 
 async def orbit_flow(sitl, log):
@@ -239,8 +244,7 @@ async def orbit_flow(sitl, log):
 
 
 def test_do_orbit(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(orbit_flow(sitl, mavsdk_log), 120.0))
+    fly(sitl_factory, orbit_flow, mavsdk_log, 120.0)
 
 
 async def body_velocity_flow(sitl, log):
@@ -273,8 +277,7 @@ async def body_velocity_flow(sitl, log):
 
 
 def test_velocity_body_moves_along_the_nose(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(body_velocity_flow(sitl, mavsdk_log), 120.0))
+    fly(sitl_factory, body_velocity_flow, mavsdk_log, 120.0)
 
 
 async def acceleration_flow(sitl, log):
@@ -311,8 +314,7 @@ async def acceleration_flow(sitl, log):
 
 
 def test_offboard_acceleration_ned(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(acceleration_flow(sitl, mavsdk_log), 120.0))
+    fly(sitl_factory, acceleration_flow, mavsdk_log, 120.0)
 
 
 async def attitude_flow(sitl, log):
@@ -375,8 +377,7 @@ async def attitude_flow(sitl, log):
 
 
 def test_attitude_offboard_holds_the_roll(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(attitude_flow(sitl, mavsdk_log), 120.0))
+    fly(sitl_factory, attitude_flow, mavsdk_log, 120.0)
 
 
 async def sticks_flow(sitl, log):
@@ -432,8 +433,7 @@ async def sticks_flow(sitl, log):
 
 
 def test_posctl_with_sticks(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(sticks_flow(sitl, mavsdk_log), 120.0))
+    sitl = fly(sitl_factory, sticks_flow, mavsdk_log, 120.0)
     # How far the swash masses travelled for those sticks (SMH_ACTUATORS in the tlog).
     sitl.stop()
     from pymavlink import mavutil
@@ -495,5 +495,4 @@ async def follow_flow(sitl, log):
 
 
 def test_follow_me(sitl_factory, mavsdk_log):
-    sitl = sitl_factory(speed=SPEED)
-    asyncio.run(asyncio.wait_for(follow_flow(sitl, mavsdk_log), 120.0))
+    fly(sitl_factory, follow_flow, mavsdk_log, 120.0)
