@@ -1394,3 +1394,67 @@ fn a_stuck_imu_repeats_its_last_sample_and_the_frozen_imu_check_refuses_it() {
     assert_eq!(both.refused_frozen, 100 - 7, "{both:?}");
     assert!(sim.node.estimator().failsafe());
 }
+
+#[test]
+fn vibration_at_half_a_hertz_and_odometry_on_request() {
+    // At rest the jitter (+-2 mm/s^2 on a 7-sample cycle) is all the vibration there is.
+    let mut s = Sim::new(Vector3::new(1.0, 2.0, -3.0), 0.3);
+    s.align(2_000_000);
+    s.inbox.clear();
+    s.run_us(4_100_000);
+    let vib: Vec<VIBRATION_DATA> = s
+        .inbox
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::VIBRATION(v) => Some(v.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(vib.len(), 2, "0.5 Hz over 4.1 s");
+    let v = &vib[1];
+    for level in [v.vibration_x, v.vibration_y, v.vibration_z] {
+        assert!(level > 1e-4 && level < 3e-3, "at rest: {v:?}");
+    }
+    assert_eq!(v.clipping_0, 0);
+
+    // ODOMETRY: off by default; on request the estimate, NED pose, body-frame velocity, the
+    // estimator's variances on the diagonals.
+    assert!(!s.inbox.iter().any(|(_, m)| m.message_id() == 331));
+    s.inbox.clear();
+    let (r, _) = s.command(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [331.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let o = s
+        .inbox
+        .iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::ODOMETRY(o) => Some(o.clone()),
+            _ => None,
+        })
+        .expect("ODOMETRY");
+    assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
+    assert_eq!(o.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
+    assert!(
+        (Vector3::new(o.x, o.y, o.z) - Vector3::new(1.0, 2.0, -3.0)).norm() < 0.05,
+        "{o:?}"
+    );
+    let yaw = 2.0 * o.q[3].atan2(o.q[0]);
+    assert!(wrap(yaw - 0.3).abs() < 0.05, "NED yaw {yaw}");
+    assert!(
+        Vector3::new(o.vx, o.vy, o.vz).norm() < 0.05,
+        "at rest: {o:?}"
+    );
+    for i in [0, 6, 11] {
+        assert!(
+            o.pose_covariance[i] > 0.0 && o.pose_covariance[i] < 1e-2,
+            "{o:?}"
+        );
+    }
+    assert!(o.velocity_covariance[0] > 0.0);
+    assert_eq!(
+        o.estimator_type,
+        MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT
+    );
+}

@@ -24,7 +24,7 @@ pub fn target(input: &mut Input) -> (u8, u8) {
 }
 
 /// The MAV_CMDs the node implements (and a few it does not).
-pub const COMMANDS: [u16; 24] = [
+pub const COMMANDS: [u16; 25] = [
     400, // COMPONENT_ARM_DISARM
     176, // DO_SET_MODE
     22,  // NAV_TAKEOFF
@@ -48,13 +48,14 @@ pub const COMMANDS: [u16; 24] = [
     178, // DO_CHANGE_SPEED
     185, // DO_FLIGHTTERMINATION
     186, // DO_CHANGE_ALTITUDE
+    420, // INJECT_FAILURE
     0xFFFF,
 ];
 
 /// Message ids a REQUEST_MESSAGE / SET_MESSAGE_INTERVAL names (the streams and the replies).
-pub const MESSAGE_IDS: [f32; 22] = [
+pub const MESSAGE_IDS: [f32; 24] = [
     0.0, 1.0, 2.0, 24.0, 26.0, 30.0, 31.0, 32.0, 33.0, 36.0, 74.0, 85.0, 105.0, 141.0, 148.0,
-    242.0, 245.0, 300.0, 360.0, 375.0, 395.0, 397.0,
+    241.0, 242.0, 245.0, 300.0, 331.0, 360.0, 375.0, 395.0, 397.0,
 ];
 
 /// A command's seven parameters, biased per command.
@@ -93,6 +94,15 @@ pub fn command_params(input: &mut Input, command: u16) -> [f32; 7] {
             p[4] = input.pick(&[47.397_74, 47.3978, 0.0, 91.0, f32::NAN]);
             p[5] = input.pick(&[8.545_594, 8.5457, 0.0, f32::NAN]);
             p[6] = input.pick(&[490.0, 5.0, 1e9, f32::NAN]);
+        }
+        // INJECT_FAILURE: every unit the vehicle has and a few it has not, every type, the
+        // instances either side of the two rotors and swash pairs.
+        420 => {
+            p[0] = input.pick(&[
+                0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 101.0, 102.0, 104.0, 105.0, 5.0, 100.0,
+            ]);
+            p[1] = f32::from(input.u8() % 9);
+            p[2] = input.pick(&[0.0, 1.0, 2.0, 3.0, f32::NAN, 0.5]);
         }
         178 | 186 => {
             p[0] = input.pick(&[0.0, 1.0, 2.0, 3.0, 5.0, f32::NAN]);

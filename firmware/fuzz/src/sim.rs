@@ -63,7 +63,16 @@ impl<const Q: usize> Default for Sim<Q> {
 impl<const Q: usize> Sim<Q> {
     pub fn new() -> Self {
         Sim {
-            node: Node::<Q>::with_queue(SYSID, GeoOrigin::default(), Settings::default()),
+            // Failure injection enabled (SYS_FAILURE_EN = 1): INJECT_FAILURE reaches the
+            // failures (DENIED while 0 is a node test).
+            node: Node::<Q>::with_queue(
+                SYSID,
+                GeoOrigin::default(),
+                Settings {
+                    failure_injection: true,
+                    ..Settings::default()
+                },
+            ),
             now_us: 0,
             link_now_us: None,
             state: VehicleState::at_rest(Vector3::zeros(), 0.0),

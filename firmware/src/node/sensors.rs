@@ -73,6 +73,46 @@ pub(super) struct SensorInput {
     stamped: bool,
     /// The latest accepted samples, for GPS_RAW_INT and HIGHRES_IMU.
     pub(super) last: LastSamples,
+    /// The accelerometer's vibration levels, for VIBRATION.
+    pub(super) vibration: Vibration,
+}
+
+/// Vibration levels of the accelerometer as ArduPilot computes them for VIBRATION: per axis,
+/// the RMS of the signal above 5 Hz (the sample minus its 5 Hz low-pass), the square low-passed
+/// at 2 Hz [m/s^2]. First-order filters stepped per accepted sample.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Vibration {
+    /// The 5 Hz low-pass of the accelerometer (`None` before the first sample).
+    floor: Option<Vector3<f32>>,
+    /// The 2 Hz low-pass of the high-passed square.
+    mean_square: Vector3<f32>,
+    last_t_us: Option<u64>,
+}
+
+impl Vibration {
+    fn push(&mut self, s: &ImuSample) {
+        let dt = match self.last_t_us {
+            Some(t) if s.t_us > t => (s.t_us - t) as f32 * 1e-6,
+            Some(_) => return,
+            None => 0.0,
+        };
+        self.last_t_us = Some(s.t_us);
+        // alpha = dt / (RC + dt), RC = 1 / (2 pi f).
+        let alpha = |f_hz: f32| dt / (1.0 / (2.0 * core::f32::consts::PI * f_hz) + dt);
+        // Held within 100 g: a finite sample far beyond the sensor's range (the estimator
+        // takes it, flagged as clipped) must not overflow the squares.
+        let a = s.accel.map(|c| crate::control::clampf(c, -1000.0, 1000.0));
+        let floor = self.floor.get_or_insert(a);
+        *floor += (a - *floor) * alpha(5.0);
+        let hp = a - *floor;
+        self.mean_square += (hp.component_mul(&hp) - self.mean_square) * alpha(2.0);
+    }
+
+    /// The levels per FLU axis [m/s^2].
+    pub(super) fn levels(&self) -> Vector3<f32> {
+        self.mean_square
+            .map(|m| nalgebra::ComplexField::sqrt(m.max(0.0)))
+    }
 }
 
 /// The latest sample of each kind the estimator accepted, whichever path it came by (HIL
@@ -122,6 +162,11 @@ impl SensorInput {
                 gnss: None,
                 position: None,
             },
+            vibration: Vibration {
+                floor: None,
+                mean_square: Vector3::new(0.0, 0.0, 0.0),
+                last_t_us: None,
+            },
         }
     }
 
@@ -157,6 +202,9 @@ impl SensorInput {
         let check = push_to(&mut self.estimator, m);
         if check.accepted() {
             self.last.record(m);
+            if let Measurement::Imu(s) = m {
+                self.vibration.push(s);
+            }
         } else {
             let now = out.now_us;
             let due = self

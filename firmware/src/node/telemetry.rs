@@ -82,6 +82,11 @@ streams! {
     ActuatorOutputStatus => ACTUATOR_OUTPUT_STATUS_DATA, fixed 0.0;
     /// SYSTEM_TIME: off until asked for (no wall clock on board: time_unix_usec 0).
     SystemTime => SYSTEM_TIME_DATA, fixed 0.0;
+    /// VIBRATION, 0.5 Hz while IMU samples come.
+    Vibration => VIBRATION_DATA, fixed 0.5;
+    /// ODOMETRY (the state estimate for a companion, as PX4's onboard streams): off until
+    /// asked for.
+    Odometry => ODOMETRY_DATA, fixed 0.0;
 }
 
 impl Stream {

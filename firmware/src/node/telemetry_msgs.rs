@@ -48,6 +48,8 @@ impl<const Q: usize> Node<Q> {
                     time_boot_ms: self.time_boot_ms(),
                 }),
             ),
+            Stream::Vibration => self.emit(prio, self.vibration()),
+            Stream::Odometry => self.emit(prio, Some(self.odometry())),
             Stream::EstimatorStatus => {
                 let m = self
                     .sensors
@@ -196,6 +198,80 @@ impl<const Q: usize> Node<Q> {
             zmag: milli(h.zmag),
             temperature: 0,
         })
+    }
+
+    /// VIBRATION: the accelerometer's vibration levels per FRD axis ([`super::sensors`]) and
+    /// the samples the estimator counted as clipped (one IMU: clipping_0); none before an IMU
+    /// sample.
+    fn vibration(&self) -> Option<VIBRATION_DATA> {
+        let imu = self.sensors.last.imu?;
+        let v = self.sensors.vibration.levels();
+        Some(VIBRATION_DATA {
+            time_usec: imu.t_us,
+            // Levels are magnitudes: FLU to FRD changes no sign that matters.
+            vibration_x: v.x,
+            vibration_y: v.y,
+            vibration_z: v.z,
+            clipping_0: self.sensors.estimator.status().imu.clipped,
+            clipping_1: 0,
+            clipping_2: 0,
+        })
+    }
+
+    /// ODOMETRY as PX4 sends it: pose in MAV_FRAME_LOCAL_NED, velocity and rates in the body
+    /// (MAV_FRAME_BODY_FRD), the variances on the diagonals: the estimator's 1-sigma squared,
+    /// 0 on the given state (a simulator's truth is exact); the rates' variance is not
+    /// estimated (0). Estimator type: AUTOPILOT (8, as PX4 marks its EKF's) or NAIVE (1) on the
+    /// given state.
+    fn odometry(&self) -> ODOMETRY_DATA {
+        let s = &self.last.state;
+        let p = frames::ned_from_paper(&s.pos);
+        let q = frames::ned_quat_from_paper(&s.eta);
+        let att = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        ));
+        let v_body = att.inverse_transform_vector(&frames::ned_from_paper(&s.vel));
+        let a = self.attitude();
+        let (mut pose, mut twist) = ([0.0f32; 21], [0.0f32; 21]);
+        let estimated = self.sensors.flies_estimated();
+        if estimated {
+            let st = self.sensors.estimator.status();
+            // Upper-triangle indices of the diagonal of a 6x6: 0, 6, 11, 15, 18, 20.
+            let diag = [0, 6, 11, 15, 18, 20];
+            let sq = |x: f32| x * x;
+            let (ps, vs, at) = (st.pos_sigma, st.vel_sigma, st.att_sigma);
+            for (i, var) in diag.iter().zip([ps.x, ps.y, ps.z, at.x, at.y, at.z]) {
+                pose[*i] = sq(var);
+            }
+            for (i, var) in diag.iter().take(3).zip([vs.x, vs.y, vs.z]) {
+                twist[*i] = sq(var);
+            }
+        }
+        let finite = |v: f32| if v.is_finite() { v } else { 0.0 };
+        ODOMETRY_DATA {
+            time_usec: self.now_us,
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            q,
+            vx: v_body.x,
+            vy: v_body.y,
+            vz: v_body.z,
+            rollspeed: a.rollspeed,
+            pitchspeed: a.pitchspeed,
+            yawspeed: a.yawspeed,
+            pose_covariance: pose.map(finite),
+            velocity_covariance: twist.map(finite),
+            frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            reset_counter: 0,
+            estimator_type: if estimated {
+                MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT
+            } else {
+                MavEstimatorType::MAV_ESTIMATOR_TYPE_NAIVE
+            },
+            quality: 0,
+        }
     }
 
     /// ALTITUDE from the state estimate: AMSL (and monotonic: no barometer offset is kept
