@@ -35,6 +35,7 @@
 //! fly the built-in helix) over any [`Vehicle`]: the same flight and code path in SITL
 //! ([`InProcess`](crate::vehicle::InProcess)) and in HIL.
 
+use crate::hil_signing::BridgeSigning;
 use crate::simulated::closed_loop::{StateSource, VehicleInput};
 use crate::simulated::sensors::Reading;
 use crate::vehicle::Vehicle;
@@ -55,6 +56,8 @@ use std::time::{Duration, Instant};
 
 /// Our identity on the serial line (a simulator, not a ground station).
 const BRIDGE_SYS: u8 = 250;
+/// The board images' system id (`bsp`'s SYSID).
+const BOARD_SYSID: u8 = 1;
 const BRIDGE_COMP: u8 = 1;
 /// Wall-clock limit for the board's reply to one lockstep tick (`$SMH_HIL_REPLY_TIMEOUT_MS`
 /// overrides it, e.g. on a loaded machine).
@@ -172,6 +175,9 @@ pub struct HilVehicle {
     source: StateSource,
     /// The geodetic origin the board uses (HIL_GPS carries latitude and longitude).
     origin: GeoOrigin,
+    /// The board's signing key, once a relayed SETUP_SIGNING set it: the bridge's own frames
+    /// are signed with it.
+    signing: BridgeSigning,
 }
 
 /// Where `tools/build-board.sh` puts the boards' images (relative to the repository root).
@@ -475,7 +481,14 @@ impl HilVehicle {
             last_stale_ms: None,
             source: StateSource::Truth,
             origin: GeoOrigin::default(),
+            signing: BridgeSigning::new(BOARD_SYSID),
         }
+    }
+
+    /// Whether the bridge signs its frames (it learnt the board's key from a relayed
+    /// SETUP_SIGNING and saw the board sign with it).
+    pub fn signs(&self) -> bool {
+        self.signing.keyed()
     }
 
     pub fn set_reply_timeout(&mut self, t: Duration) {
@@ -494,8 +507,11 @@ impl HilVehicle {
     fn write_input(&mut self, input: &VehicleInput) -> Result<(), String> {
         let mut bytes = Vec::with_capacity(1024);
         let mut frame = [0u8; 300];
+        self.encoder.signed = self.signing.keyed();
+        let signing = &mut self.signing;
         let mut put = |enc: &mut Encoder, msg: &dyn EncodeInto| {
             let n = msg.encode_into(enc, &mut frame);
+            let n = signing.sign(&mut frame, n);
             bytes.extend_from_slice(&frame[..n]);
         };
         match self.source {
@@ -622,6 +638,7 @@ impl HilVehicle {
                     let text = String::from_utf8_lossy(&m.text[..])
                         .trim_end_matches('\0')
                         .to_string();
+                    self.signing.board_said(&text);
                     self.status_texts.push(text);
                 }
             }
@@ -642,6 +659,7 @@ impl Drop for HilVehicle {
 
 impl Vehicle for HilVehicle {
     fn receive(&mut self, _link: usize, datagram: &[u8], _now_us: u64) {
+        self.signing.relayed(datagram);
         // The board parses a stream: whole datagrams keep their frames whole. A write error
         // shows up as a tick error right after.
         let _ = self.write(datagram);
@@ -651,9 +669,16 @@ impl Vehicle for HilVehicle {
         let started = Instant::now();
         let now_us = input.now_us;
         self.write_input(input)?;
+        let mut keys = self.signing.changes();
         let want_ms = (now_us / 1000) as u32;
         let deadline = started + self.reply_timeout;
         loop {
+            if self.signing.changes() != keys {
+                // The board took (or dropped) a key since the input went out unsigned (or
+                // signed): it refused that copy.
+                keys = self.signing.changes();
+                self.write_input(input)?;
+            }
             if let Some(a) = self.sort_frames(want_ms) {
                 self.round_trips += 1;
                 self.round_trip_time += started.elapsed();

@@ -604,3 +604,69 @@ fn the_stm32f405_telemetry_usart_is_a_second_mavlink_link() {
         "the telemetry copy is the node's one sequence stream"
     );
 }
+
+/// A ground station keys the board through the bridge (SETUP_SIGNING, as pymavlink's
+/// `setup_signing` sends it): the board then refuses unsigned frames, and the lockstep goes on
+/// only because the bridge learnt the key and signs its SMH_HIL_STATE with it.
+#[test]
+fn a_board_keyed_through_the_bridge_keeps_its_lockstep() {
+    use sim_bridge::simulated::closed_loop::VehicleInput;
+    use sim_bridge::vehicle::Vehicle;
+    use smh_dialect::smh::{MavMessage, SETUP_SIGNING_DATA};
+    let _one = serial_test();
+    let mut hil = qemu(HilBoard::Mps2An386);
+    let s = smh_firmware::VehicleState::at_rest(nalgebra::Vector3::zeros(), 0.0);
+    let tick = |hil: &mut HilVehicle, t: &mut u64, n: u32| -> Result<(), String> {
+        for _ in 0..n {
+            *t += 10_000;
+            hil.tick(&VehicleInput::of_state(*t, s))?;
+        }
+        Ok(())
+    };
+    let mut t = 0u64;
+    tick(&mut hil, &mut t, 50).expect("unkeyed lockstep");
+    assert!(!hil.signs());
+    let setup = MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+        initial_timestamp: smh_firmware::link::signing::timestamp_from_unix_us(
+            sim_bridge::vehicle::unix_now_us(),
+        ),
+        target_system: 1,
+        target_component: 1,
+        secret_key: [0x5a; 32],
+    });
+    let mut wire = Vec::new();
+    let header = smh_dialect::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    smh_dialect::write_v2_msg(&mut wire, header, &setup).unwrap();
+    hil.receive(0, &wire, t);
+    // 3 s of lockstep after the key: every tick answered (a board refusing the bridge's
+    // frames would time out on the first).
+    tick(&mut hil, &mut t, 300).unwrap_or_else(|e| panic!("keyed lockstep: {e}"));
+    assert!(hil.signs(), "the bridge signs");
+    // The board's frames of the last tick are signed (MAVLink 2 incompat flag 0x01).
+    let mut out = vec![0u8; 1 << 20];
+    let n = hil.transmit(&mut out);
+    let (mut at, mut last_signed) = (0, None);
+    while at + 12 <= n && out[at] == 0xFD {
+        let signed = out[at + 2] & 1 == 1;
+        last_signed = Some(signed);
+        at += 12 + usize::from(out[at + 1]) + if signed { 13 } else { 0 };
+    }
+    assert_eq!(last_signed, Some(true), "the board signs its frames");
+    // The board's answer, and one refusal: the copy of the next input that went out before
+    // the answer (unsigned); the bridge sent it again, signed.
+    let texts: Vec<_> = hil
+        .status_texts
+        .iter()
+        .filter(|t| t.starts_with("Signing"))
+        .collect();
+    assert_eq!(
+        texts,
+        ["Signing key set", "Signing: unsigned frames refused"],
+        "{:?}",
+        hil.status_texts
+    );
+}
