@@ -1458,3 +1458,47 @@ fn vibration_at_half_a_hertz_and_odometry_on_request() {
         MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT
     );
 }
+
+#[test]
+fn a_stuck_imu_in_the_air_lands_blind_and_is_not_declared_down_before_the_descent_time() {
+    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
+    sim.align(2_000_000);
+    sim.run_us(500_000);
+    sim.enable_failure_injection();
+    assert_eq!(sim.arm().0, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = sim.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    // The truth (which does not follow the commands) climbs for 3 s, then hovers 1.5 m up,
+    // in the air all along.
+    sim.climb_from_us = Some(sim.now());
+    sim.run_us(3_000_000);
+    sim.start_ned = sim.truth_ned(sim.now());
+    sim.climb_from_us = None;
+    sim.run_us(2_000_000);
+    for unit in [FAILURE_UNIT_GYRO, FAILURE_UNIT_ACCEL] {
+        assert_eq!(
+            sim.inject(unit, FAILURE_STUCK, 0.0).0,
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+    }
+    sim.inbox.clear();
+    // The IMU refused (frozen) 16 ms later, the estimate 100 ms after: LAND, flown blind.
+    sim.run_us(5_000_000);
+    assert_eq!(
+        sim.node.flight().mode(),
+        FlightMode::Land,
+        "{:?}",
+        texts(&sim.inbox)
+    );
+    // No sensor says the ground is there: not landed within the descent time (1.5 m at
+    // 0.7 m/s, half as long again, plus 5 s: 8.2 s), although the frozen estimate is at rest.
+    assert!(sim.node.flight().armed(), "{:?}", texts(&sim.inbox));
+    assert_ne!(
+        sim.node.flight().landed_state(),
+        smh_firmware::flight::LandedState::OnGround
+    );
+    // After it (and the detector's 1 s): down by then, one way or another; COM_DISARM_LAND
+    // (2 s) disarms.
+    sim.run_us(7_000_000);
+    assert!(!sim.node.flight().armed(), "{:?}", texts(&sim.inbox));
+}

@@ -21,6 +21,8 @@ pub(super) struct LandDetector {
     landed_at_us: Option<u64>,
     /// Since when the detector's conditions hold.
     ground_since_us: Option<u64>,
+    /// Since when the vehicle descends blind (no usable estimate, no live IMU).
+    blind_since_us: Option<u64>,
 }
 
 /// What the detector looks at besides the measured state.
@@ -32,6 +34,19 @@ pub(super) struct LandInputs<'a> {
     pub descending: bool,
     /// Whether the state estimate is usable.
     pub nav_ok: bool,
+    /// Without a usable estimate, what a live IMU says ([`GroundHint`]); `None`: no live
+    /// IMU either.
+    pub ground_hint: Option<GroundHint>,
+}
+
+/// The IMU's view of ground contact, for a vehicle without a usable estimate: at rest (specific
+/// force within 15 % of g, no rotation) while the rotor pushes less than 85 % of the hover
+/// thrust, which only the ground can make up for (steady descent reads g too, but at hover
+/// thrust).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GroundHint {
+    Resting,
+    Moving,
 }
 
 impl LandDetector {
@@ -43,6 +58,7 @@ impl LandDetector {
             flown: false,
             landed_at_us: None,
             ground_since_us: None,
+            blind_since_us: None,
         }
     }
 
@@ -106,7 +122,26 @@ impl LandDetector {
         let near_home =
             (state.pos.z - inp.home_z).abs() < tol && inp.reference_z < inp.home_z + tol;
         let stalled = inp.descending && inp.reference_z < state.pos.z - 2.0 * tol;
-        if state.vel.z.abs() < p.land_vz_max_m_s && (near_home || stalled) {
+        let blind = !inp.nav_ok && inp.ground_hint.is_none();
+        if !blind {
+            self.blind_since_us = None;
+        }
+        let on_ground = if inp.nav_ok {
+            state.vel.z.abs() < p.land_vz_max_m_s && (near_home || stalled)
+        } else if blind {
+            // No sensor can tell: down once the descent from the last known height has had
+            // half as long again as it needs, plus 5 s (a vehicle without an IMU cannot hold
+            // its attitude either: it is down by then, one way or another).
+            let since = *self.blind_since_us.get_or_insert(now_us);
+            let height = (state.pos.z - inp.home_z).max(0.0);
+            let due_us = (1.5 * height / p.land_speed_m_s * 1e6) as u64 + 5_000_000;
+            now_us.saturating_sub(since) >= due_us
+        } else {
+            // The estimate cannot tell (a frozen one shows a vehicle at rest wherever it froze:
+            // it made landings in the air): only the live IMU can.
+            inp.ground_hint == Some(GroundHint::Resting)
+        };
+        if on_ground {
             let since = *self.ground_since_us.get_or_insert(now_us);
             if now_us.saturating_sub(since) >= p.land_detect_us {
                 self.on_ground = true;

@@ -94,6 +94,7 @@ pub mod shaper;
 pub mod sticks;
 
 pub use follow::FollowTarget;
+pub use land::GroundHint;
 pub use mission::{MissionAction, MissionInput, MissionRefusal, MissionRun, MissionState};
 pub use modes::{
     AttitudeSetpoint, BuiltIn, BuiltInKind, DisarmReason, FlightEvent, FlightManager, FlightMode,

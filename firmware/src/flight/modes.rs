@@ -11,7 +11,7 @@ use super::events::EventQueue;
 use super::failsafe::{Failsafes, Reaction, Trip};
 use super::finite::{finite3, state_finite};
 use super::follow::{Follow, FollowTarget};
-use super::land::{LandDetector, LandInputs, Touch};
+use super::land::{GroundHint, LandDetector, LandInputs, Touch};
 use super::mission::{self, Ctx, MissionAction, MissionInput, MissionRefusal, MissionRun};
 use super::mode::{LEG_POS_TOL, LEG_VEL_TOL};
 use super::offboard::{Offboard, SetpointLimits};
@@ -92,6 +92,8 @@ pub struct FlightManager {
     events: EventQueue,
     /// PX4's failure detector, attitude part.
     attitude_failure: AttitudeFailureDetector,
+    /// The IMU's view of ground contact, this tick ([`FlightManager::set_ground_hint`]).
+    ground_hint: Option<GroundHint>,
 }
 
 impl FlightManager {
@@ -131,6 +133,7 @@ impl FlightManager {
             link_clock: LinkClock::blank(),
             events: EventQueue::blank(),
             attitude_failure: AttitudeFailureDetector::blank(),
+            ground_hint: None,
         }
     }
 
@@ -173,6 +176,7 @@ impl FlightManager {
             link_clock,
             events,
             attitude_failure,
+            ground_hint,
         } = self;
         *m_params = params;
         *m_shaper = shaper;
@@ -193,6 +197,7 @@ impl FlightManager {
         link_clock.reset();
         events.reset();
         attitude_failure.reset();
+        *ground_hint = None;
         Ok(())
     }
 
@@ -345,6 +350,12 @@ impl FlightManager {
             reaction: in_air.then_some(Reaction::Land),
         };
         self.trip(now_us, trip);
+    }
+
+    /// What a live IMU says of ground contact, for the land detector while the estimate is
+    /// not usable (`None`: no live IMU). Set by the caller before each tick.
+    pub fn set_ground_hint(&mut self, hint: Option<GroundHint>) {
+        self.ground_hint = hint;
     }
 
     /// The vehicle flies on an estimator that is not valid yet: arming waits for
@@ -1036,6 +1047,7 @@ impl FlightManager {
             reference_z: self.reference.pos.z,
             descending,
             nav_ok: self.failsafes.nav_ok(),
+            ground_hint: self.ground_hint,
         };
         match self.land.update(now_us, state, &inputs) {
             Some(Touch::LiftOff) => self.events.push(FlightEvent::LiftOff),

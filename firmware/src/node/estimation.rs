@@ -4,6 +4,7 @@
 use super::failure::Sensor;
 use super::sensors::{Estimator, Measurement, SampleCheck};
 use super::Node;
+use crate::flight::GroundHint;
 use crate::outputs::ActuatorOutput;
 use crate::VehicleState;
 use nalgebra::{Vector2, Vector3};
@@ -50,6 +51,8 @@ impl<const Q: usize> Node<Q> {
         estimator.update(now_us);
         let nav_ok = !estimator.failsafe() && estimator.estimate().is_some();
         self.flight.set_navigation(now_us, nav_ok);
+        let hint = self.ground_hint(now_us);
+        self.flight.set_ground_hint(hint);
         let state = match self.sensors.estimator.estimate() {
             Some(e) => VehicleState {
                 pos: e.pos,
@@ -68,6 +71,26 @@ impl<const Q: usize> Node<Q> {
             },
         };
         self.tick(now_us, &state)
+    }
+
+    /// The IMU's view of ground contact ([`GroundHint`]): from the latest accepted sample if
+    /// it is at most 50 ms old, and the thrust the last tick commanded.
+    fn ground_hint(&self, now_us: u64) -> Option<GroundHint> {
+        let imu = self.sensors.last.imu?;
+        if now_us.saturating_sub(imu.t_us) > 50_000 {
+            return None;
+        }
+        let g = self.settings.controller.params.gravity;
+        let hover = self.settings.controller.params.hover_thrust();
+        let f = imu.accel.norm();
+        let resting = (f - g).abs() < 0.15 * g
+            && imu.gyro.norm() < 0.35
+            && self.last.output.command.thrust < 0.85 * hover;
+        Some(if resting {
+            GroundHint::Resting
+        } else {
+            GroundHint::Moving
+        })
     }
 
     /// Hardware in the loop with sensors: the time of the lockstep tick that the last
