@@ -6,8 +6,10 @@ telemetry and in the recorded flight (sitl.csv: the true state).
 - test_pymavlink_position_source_off_lands[vio|gps]: DENIED while SYS_FAILURE_EN = 0; then,
   hovering, motion capture off (mocap sensors) or GPS off (gps sensors) -> the position-loss
   failsafe lands (AUTO.LAND) within the estimator's 5 s dead-reckoning limit (PX4's
-  COM_POS_FS_DELAY is 1 s after its own EKF gives up); the true height falls; every message
-  finite.
+  COM_POS_FS_DELAY is 1 s after its own EKF gives up); touchdown, "Landing detected" (the
+  IMU's ground contact: no usable estimate), the rotor spools down, disarmed, and the vehicle
+  stays on the ground; every message finite. (On the gps profile the height estimate still
+  runs away on the ground; before the spool-down the controller climbed off again after it.)
 - test_mavsdk_motor_off_terminates_and_falls: MAVSDK refuses to inject while the vehicle's
   SYS_FAILURE_EN reads 0 (DISABLED); set to 1 through MAVSDK's Param plugin, the upper rotor off in the hover: the yaw
   torque is unbalanced, the vehicle spins and tilts past FD_FAIL_R/P (60 deg), the failure
@@ -78,13 +80,8 @@ def truth_rows(sitl):
     return rows
 
 
-@pytest.mark.parametrize("unit,sensors", [
-    (FAILURE_UNIT_VIO, "mocap"),
-    pytest.param(FAILURE_UNIT_GPS, "gps", marks=pytest.mark.xfail(strict=True, reason=(
-        "found here, open (issue 22 items 3, 7): on the gps profile the estimate's height runs "
-        "away downwards after the touchdown although the baro reads the ground; the vehicle "
-        "climbs off again"))),
-], ids=["vio", "gps"])
+@pytest.mark.parametrize("unit,sensors", [(FAILURE_UNIT_VIO, "mocap"),
+                                          (FAILURE_UNIT_GPS, "gps")], ids=["vio", "gps"])
 def test_pymavlink_position_source_off_lands(sitl_factory, unit, sensors):
     sitl = sitl_factory(extra=["--sensors", sensors])
     conn = sitl.connect()

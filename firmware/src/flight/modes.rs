@@ -54,6 +54,11 @@ pub struct FlightOutput {
     pub attitude: Option<AttitudeDemand>,
     /// False when disarmed: the node then outputs the idle command, not the controller's.
     pub motors_on: bool,
+    /// Landed at the end of a descent and still armed: the rotor idles at its lowest thrust,
+    /// masses centred, until COM_DISARM_LAND disarms (PX4 spools down after a landing). Else
+    /// the controller would go on flying a ground it cannot leave on whatever the estimate
+    /// says (on a drifting one it climbed off again).
+    pub spooled_down: bool,
     pub mode: FlightMode,
     pub landed: LandedState,
     pub armed: bool,
@@ -854,6 +859,11 @@ impl FlightManager {
             reference: self.reference,
             attitude: self.attitude_in_force(),
             motors_on: self.armed(),
+            spooled_down: self.armed()
+                && self.land.on_ground()
+                && self.land.flown()
+                && self.land.landed_at_us().is_some()
+                && self.descending(),
             mode: self.mode,
             landed: self.landed_state(),
             armed: self.armed(),

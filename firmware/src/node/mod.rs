@@ -391,7 +391,21 @@ impl<const Q: usize> Node<Q> {
             Some(d) => self.controller.tick_attitude(state, d),
             None => self.controller.tick(state, &out.reference),
         };
-        let output = if out.motors_on {
+        let output = if out.spooled_down {
+            // Landed: the rotor at its lowest thrust, the controller fresh for a take-off.
+            self.controller.reset();
+            let idle = Command {
+                thrust: self.settings.controller.limits.thrust_min,
+                l_x: 0.0,
+                l_y: 0.0,
+                m_psi: 0.0,
+            };
+            ActuatorOutput {
+                command: self.failures.actuate(&idle, &self.settings.outputs),
+                motors_on: true,
+                flags: tick.flags,
+            }
+        } else if out.motors_on {
             ActuatorOutput {
                 command: self.failures.actuate(&tick.command, &self.settings.outputs),
                 motors_on: true,
