@@ -843,11 +843,7 @@ fn link_loss_takes_nav_dll_act_after_com_dl_loss_t() {
     settings.flight.link_loss_action = smh_firmware::flight::LinkLossAction::Land;
     settings.flight.link_loss_timeout_us = 2_000_000;
     let mut g = Gcs::with(settings);
-    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        mavtype: MavType::MAV_TYPE_GCS,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        ..Default::default()
-    });
+    let hb = common::gcs_heartbeat();
     g.send(&hb);
     g.command(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,

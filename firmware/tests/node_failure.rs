@@ -180,11 +180,7 @@ fn mavlink_signal_off_hides_everything_but_the_command_that_ends_it() {
     let mut settings = enabled();
     settings.flight.link_loss_action = LinkLossAction::Land;
     let mut g = Gcs::with(settings);
-    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        mavtype: MavType::MAV_TYPE_GCS,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        ..Default::default()
-    });
+    let hb = common::gcs_heartbeat();
     g.send(&hb);
     g.arm_and_take_off();
     for k in 0..1000 {

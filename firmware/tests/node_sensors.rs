@@ -1284,6 +1284,19 @@ impl Sim {
         )
     }
 
+    /// Aligned at (1, 2, 0) NED, SYS_FAILURE_EN set, armed, NAV_TAKEOFF accepted (the truth
+    /// climbs once `climb_from_us` is set).
+    fn taking_off_with_failure_injection() -> Sim {
+        let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
+        sim.align(2_000_000);
+        sim.run_us(500_000);
+        sim.enable_failure_injection();
+        assert_eq!(sim.arm().0, MavResult::MAV_RESULT_ACCEPTED);
+        let (r, _) = sim.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+        sim
+    }
+
     fn enable_failure_injection(&mut self) {
         let mut name = [0u8; 16];
         name[..14].copy_from_slice(b"SYS_FAILURE_EN");
@@ -1333,13 +1346,7 @@ fn failure_injection_is_denied_until_sys_failure_en_is_set() {
 
 #[test]
 fn vio_off_in_the_air_lands_on_the_position_loss_failsafe_and_ok_restores_the_fixes() {
-    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
-    sim.align(2_000_000);
-    sim.run_us(500_000);
-    sim.enable_failure_injection();
-    assert_eq!(sim.arm().0, MavResult::MAV_RESULT_ACCEPTED);
-    let (r, _) = sim.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
-    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let mut sim = Sim::taking_off_with_failure_injection();
     sim.climb_from_us = Some(sim.now());
     sim.run_us(2_000_000);
     let fused = sim.node.estimator().status().pos.accepted;
@@ -1461,13 +1468,7 @@ fn vibration_at_half_a_hertz_and_odometry_on_request() {
 
 #[test]
 fn a_stuck_imu_in_the_air_lands_blind_and_is_not_declared_down_before_the_descent_time() {
-    let mut sim = Sim::new(Vector3::new(1.0, 2.0, 0.0), 0.0);
-    sim.align(2_000_000);
-    sim.run_us(500_000);
-    sim.enable_failure_injection();
-    assert_eq!(sim.arm().0, MavResult::MAV_RESULT_ACCEPTED);
-    let (r, _) = sim.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
-    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let mut sim = Sim::taking_off_with_failure_injection();
     // The truth (which does not follow the commands) climbs for 3 s, then hovers 1.5 m up,
     // in the air all along.
     sim.climb_from_us = Some(sim.now());

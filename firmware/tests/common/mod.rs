@@ -273,6 +273,15 @@ pub fn command_long(command: MavCmd, p: [f32; 7], sys: u8, comp: u8) -> MavMessa
         confirmation: 0,
     })
 }
+/// A ground station's HEARTBEAT (type GCS): what feeds the data-link-loss failsafe.
+pub fn gcs_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    })
+}
+
 pub const HOLD: (u32, u32) = (4, 3);
 pub const OFFBOARD: (u32, u32) = (6, 0);
 pub const MODE_HOLD: u32 = 0x0304_0000;
