@@ -887,3 +887,56 @@ fn global_int_setpoints_fly_to_latitude_longitude_at_amsl_or_relative_altitude()
     g.send(&MavMessage::SET_POSITION_TARGET_GLOBAL_INT(bad));
     assert_eq!(g.node.stats().setpoints_rejected, before + 3);
 }
+
+/// PX4's ALTCTL custom mode (main 2, sub 0).
+const ALTCTL_MODE: u32 = 2 << 16;
+
+#[test]
+fn altctl_sticks_tilt_the_vehicle_throttle_climbs_and_mid_throttle_holds_the_height() {
+    let mut g = Gcs::airborne();
+    let refused = g.set_mode(2, 0);
+    assert_eq!(
+        refused,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "no sticks yet"
+    );
+    sticks(&mut g, 0, 0, 500, 0);
+    assert_eq!(g.set_mode(2, 0), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(g.custom_mode(), ALTCTL_MODE);
+    let reference = |g: &Gcs| g.node.last_flight_output().unwrap().reference;
+    // Centred: no acceleration, the height held.
+    let z0 = reference(&g).pos.z;
+    fly_sticks(&mut g, 200, 0, 0, 500, 0);
+    let r = reference(&g);
+    assert_eq!((r.acc.x, r.acc.y), (0.0, 0.0));
+    assert!((r.pos.z - z0).abs() < 1e-4, "held: {z0} -> {}", r.pos.z);
+    // Full pitch forward, the nose north: the acceleration a full tilt gives, g tan(tilt_max),
+    // north (paper x), flown on the measured state.
+    fly_sticks(&mut g, 50, 1000, 0, 500, 0);
+    let tilt = g.node.settings().controller.limits.tilt_max;
+    let r = reference(&g);
+    assert!(
+        (r.acc.x - 9.80665 * tilt.tan()).abs() < 0.05 && r.acc.y.abs() < 0.05,
+        "{:?}",
+        r.acc
+    );
+    assert_eq!((r.pos.x, r.pos.y), (g.state.pos.x, g.state.pos.y));
+    // Half right roll: west is paper +y, so right (east) is -y.
+    fly_sticks(&mut g, 50, 0, 500, 500, 0);
+    let r = reference(&g);
+    assert!(r.acc.y < -1.0 && r.acc.x.abs() < 0.05, "{:?}", r.acc);
+    // Throttle up: climbs at MPC_Z_VEL_MAX_UP.
+    fly_sticks(&mut g, 300, 0, 0, 1000, 0);
+    let up = g.node.flight().params().shaper.up_vel;
+    assert!(
+        (reference(&g).vel.z - up).abs() < 1e-3,
+        "{:?}",
+        reference(&g).vel
+    );
+    // Sticks lost: NAV_RCL_ACT (return).
+    g.ticks(60);
+    assert_eq!(
+        g.node.flight().mode(),
+        smh_firmware::flight::FlightMode::Rtl
+    );
+}

@@ -5,6 +5,9 @@ own ATTITUDE shows the sticks as angles.
 - test_stabilized_sticks_are_angles: half right roll stick at mid throttle holds 15 deg of roll
   (half the 30 deg tilt limit) within 1 deg, pitch level within 1 deg; centred sticks bring it
   back level; without sticks the mode is refused (TEMPORARILY_REJECTED).
+- test_altctl_sticks_tilt_and_mid_throttle_holds_the_height: ALTCTL (2/0) with half right roll
+  at mid throttle tilts the vehicle to the stick's angle within 1.5 deg and holds the height
+  within 0.3 m; centred sticks level it.
 """
 
 import math
@@ -47,6 +50,17 @@ def attitudes(conn, sticks, seconds):
     return got
 
 
+def centred_sticks_level_it(conn, sticks, mode):
+    """Centres the sticks: within 0.7 s the roll is within 1 deg of level."""
+    sticks[0] = (0, 0, 500, 0)
+    t1 = time.monotonic()
+    seen = attitudes(conn, sticks, 1.2)
+    level = [r for t, r, _ in seen if t >= t1 + 0.7]
+    worst = max(abs(r) for r in level)
+    print(f"{mode}, centred sticks: roll within {worst:.3f} deg of level")
+    assert worst <= 1.0, f"roll {worst:.2f} deg with centred sticks"
+
+
 def test_stabilized_sticks_are_angles(sitl):
     conn = sitl.connect()
     assert wait_heartbeat(conn, 10.0) is not None, "no HEARTBEAT from the vehicle"
@@ -74,14 +88,49 @@ def test_stabilized_sticks_are_angles(sitl):
     assert roll_err <= 1.0, f"roll off by {roll_err:.2f} deg"
     assert pitch_err <= 1.0, f"pitch off by {pitch_err:.2f} deg"
 
-    sticks[0] = (0, 0, 500, 0)
-    t1 = time.monotonic()
-    seen = attitudes(conn, sticks, 1.2)
-    level = [r for t, r, _ in seen if t >= t1 + 0.7]
-    worst = max(abs(r) for r in level)
-    print(f"STABILIZED, centred sticks: roll within {worst:.3f} deg of level")
-    assert worst <= 1.0, f"roll {worst:.2f} deg with centred sticks"
+    centred_sticks_level_it(conn, sticks, "STABILIZED")
 
     # Back to HOLD: it brakes from the drift and holds.
     conn.mav.command_long_send(1, 1, 176, 0, 1, HOLD[0], HOLD[1], 0, 0, 0, 0)
     assert wait_mode(conn, HOLD, 3.0) is not None, "HOLD not shown after STABILIZED"
+
+
+ALTCTL = (2, 0)
+
+
+def test_altctl_sticks_tilt_and_mid_throttle_holds_the_height(sitl):
+    """ALTCTL (PX4 2/0): half right roll stick at mid throttle tilts the vehicle right (the
+    acceleration a 15 deg tilt gives) with the height held; centred sticks level it."""
+    conn = sitl.connect()
+    assert wait_heartbeat(conn, 10.0) is not None, "no HEARTBEAT from the vehicle"
+    arm(conn)
+    takeoff(conn, 2.5)
+    sticks = [(0, 500, 500, 0)]
+    pump(conn, sticks, lambda m: False, 0.3)
+    conn.mav.command_long_send(1, 1, 176, 0, 1, ALTCTL[0], ALTCTL[1], 0, 0, 0, 0)
+    ack = pump(conn, sticks, lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176, 2.0)
+    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, f"ALTCTL: {ack}"
+
+    heights = []
+
+    def keep(m):
+        if m.get_type() == "LOCAL_POSITION_NED":
+            heights.append(-m.z)
+        return False
+
+    t0 = time.monotonic()
+    seen = attitudes(conn, sticks, 1.5)
+    pump(conn, sticks, keep, 0.5)
+    held = [r for t, r, _ in seen if t >= t0 + 0.8]
+    assert len(held) >= 5, f"{len(held)} ATTITUDE samples"
+    # The stick's angle after PX4's deadzone and expo: (0.4 d + 0.6 d^3) of 30 deg.
+    d = (0.5 - 0.1) / 0.9
+    want = 30.0 * (0.4 * d + 0.6 * d ** 3)
+    roll_err = max(abs(r - want) for r in held)
+    drift = max(abs(h - 2.5) for h in heights)
+    print(f"ALTCTL, half right roll stick: roll within {roll_err:.3f} deg of {want:.2f}, height "
+          f"within {drift:.3f} m of 2.5 m")
+    assert roll_err <= 1.5, f"roll off by {roll_err:.2f} deg"
+    assert drift <= 0.3, f"height drifted {drift:.2f} m"
+
+    centred_sticks_level_it(conn, sticks, "ALTCTL")

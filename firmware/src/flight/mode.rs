@@ -37,6 +37,11 @@ pub enum FlightMode {
     /// angles, a yaw rate and the collective thrust, flown by the attitude loop alone.
     /// Entered only while stick input comes.
     Stabilized,
+    /// ALTCTL: the roll and pitch sticks tilt the vehicle (the acceleration that tilt gives,
+    /// flown on the measured state: centred, it drifts on), the throttle climbs or descends
+    /// with the height held at mid stick, the yaw stick turns. Entered only while stick input
+    /// comes.
+    Altctl,
 }
 
 /// Like MAVLink's `MAV_LANDED_STATE` in EXTENDED_SYS_STATE.

@@ -513,7 +513,8 @@ impl FlightManager {
             | FlightMode::FollowMe => self.enter(FlightMode::Hold),
             // Armed in AUTO.MISSION: the mission starts (with a takeoff), as in PX4.
             FlightMode::Mission => self.mission.start(true),
-            FlightMode::Hold | FlightMode::Posctl | FlightMode::Stabilized => {}
+            FlightMode::Hold | FlightMode::Posctl | FlightMode::Stabilized | FlightMode::Altctl => {
+            }
         }
         Ok(())
     }
@@ -567,7 +568,7 @@ impl FlightManager {
                 self.failsafes.active = false;
                 Ok(())
             }
-            FlightMode::Stabilized => {
+            FlightMode::Stabilized | FlightMode::Altctl => {
                 if self
                     .sticks
                     .fresh(now_us, &self.link_clock, &self.params)
@@ -842,6 +843,8 @@ impl FlightManager {
                 if let Some(acc) = self.offboard.acceleration_only() {
                     self.follow_acceleration(state, acc);
                 }
+            } else if self.mode == FlightMode::Altctl && finite {
+                self.altctl_horizontal(now_us, state);
             }
             if finite {
                 self.detect_ground(now_us, state);
@@ -922,6 +925,26 @@ impl FlightManager {
         let _ = self.shaper.reset(&self.reference);
     }
 
+    /// ALTCTL: the shaper flew the height and the heading from the sticks (as POSCTL); the
+    /// horizontal reference is the measured position and velocity with the sticks'
+    /// acceleration. Without fresh sticks (the loss failsafe acts): none, drifting.
+    fn altctl_horizontal(&mut self, now_us: u64, state: &VehicleState) {
+        let (ax, ay) = match self.sticks.fresh(now_us, &self.link_clock, &self.params) {
+            Some(input) => {
+                Sticks::altctl_acceleration(&input, self.reference.yaw, self.sticks.tilt_max())
+            }
+            None => (0.0, 0.0),
+        };
+        let r = &mut self.reference;
+        r.pos.x = state.pos.x;
+        r.pos.y = state.pos.y;
+        r.vel.x = state.vel.x;
+        r.vel.y = state.vel.y;
+        r.acc.x = ax;
+        r.acc.y = ay;
+        let _ = self.shaper.reset(&self.reference);
+    }
+
     /// Disarmed: the reference holds at the measured position (so arming is bumpless).
     fn hold_disarmed(&mut self, state: &VehicleState, finite: bool) {
         let hold = if finite {
@@ -950,7 +973,7 @@ impl FlightManager {
     fn advance(&mut self, now_us: u64, input: Option<&MissionInput>) -> Option<(BuiltInKind, f32)> {
         match self.mode {
             FlightMode::Mission => self.advance_mission(now_us, input),
-            FlightMode::Posctl => {
+            FlightMode::Posctl | FlightMode::Altctl => {
                 let p = &self.params;
                 if let Some(input) = self.sticks.fresh(now_us, &self.link_clock, p) {
                     Sticks::apply(&input, self.reference.yaw, &mut self.shaper);
@@ -1114,8 +1137,10 @@ impl FlightManager {
         }
         // Stick loss matters where the sticks fly the vehicle: POSCTL and STABILIZED in the
         // air.
-        let sticks_fly = matches!(self.mode, FlightMode::Posctl | FlightMode::Stabilized)
-            && !self.land.on_ground();
+        let sticks_fly = matches!(
+            self.mode,
+            FlightMode::Posctl | FlightMode::Stabilized | FlightMode::Altctl
+        ) && !self.land.on_ground();
         if sticks_fly && self.sticks.new_loss(now_us, &self.link_clock, &self.params) {
             let trip = Trip {
                 event: FlightEvent::ManualControlLost,

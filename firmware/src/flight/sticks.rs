@@ -12,6 +12,9 @@ use nalgebra::{ComplexField, RealField};
 
 /// Stick deflections inside this share of full travel count as centred (PX4 `MPC_HOLD_DZ`).
 pub const STICK_DEADZONE: f32 = 0.1;
+/// [m/s^2]: what ALTCTL's stick angles are turned into accelerations with.
+const STANDARD_GRAVITY: f32 = 9.80665;
+
 /// PX4's expo (`MPC_XY_MAN_EXPO`, also used for climb and yaw here): `(1 - e) x + e x^3`.
 pub const STICK_EXPO: f32 = 0.6;
 
@@ -138,6 +141,11 @@ impl Sticks {
         self.demand = None;
     }
 
+    /// The tilt limit full roll or pitch stick stands for [rad] (0 before any input).
+    pub(super) fn tilt_max(&self) -> f32 {
+        self.limits.tilt_max
+    }
+
     /// The input, if it came within `COM_RC_LOSS_T`.
     pub(super) fn fresh(
         &self,
@@ -184,5 +192,19 @@ impl Sticks {
         let _ = shaper.set_goals(Goal::Velocity(vx), Goal::Velocity(vy), Goal::Velocity(vz));
         // Clockwise (PX4 +) is negative in the paper frame.
         let _ = shaper.set_yaw_rate_target(-shape(input.yaw) * l.yaw_rate);
+    }
+
+    /// ALTCTL's horizontal acceleration [m/s^2, paper frame] for `input` with the nose at
+    /// `yaw`: the one a tilt of the sticks' angle (up to `tilt_max`, as STABILIZED) gives at
+    /// hover thrust, `g tan(angle)` along and across the nose; centred sticks: none (the
+    /// vehicle drifts on, as PX4's ALTCTL with the sticks let go).
+    pub(super) fn altctl_acceleration(input: &StickInput, yaw: f32, tilt_max: f32) -> (f32, f32) {
+        let accel = |stick: f32| {
+            let (s, c) = crate::trig::sin_cos(shape(stick) * tilt_max);
+            STANDARD_GRAVITY * s / c
+        };
+        let (fwd, right) = (accel(input.pitch), accel(input.roll));
+        let (s, c) = crate::trig::sin_cos(yaw);
+        (fwd * c + right * s, fwd * s - right * c)
     }
 }

@@ -16,7 +16,7 @@ pub struct Px4Mode {
 /// The one PX4 mode table: HEARTBEAT encoding, DO_SET_MODE / SET_MODE decoding and names.
 /// A built-in trajectory flies as AUTO.MISSION too (the mode clients show for "flying a
 /// plan"); a mode request 4/4 means the mission.
-pub const PX4_MODES: [Px4Mode; 12] = [
+pub const PX4_MODES: [Px4Mode; 13] = [
     Px4Mode {
         mode: FlightMode::Posctl,
         main: 3,
@@ -34,6 +34,12 @@ pub const PX4_MODES: [Px4Mode; 12] = [
         main: 7,
         sub: 0,
         name: "STABILIZED",
+    },
+    Px4Mode {
+        mode: FlightMode::Altctl,
+        main: 2,
+        sub: 0,
+        name: "ALTCTL",
     },
     // PX4 flies a multicopter's MANUAL as STABILIZED; the heartbeat then says STABILIZED.
     Px4Mode {
@@ -143,6 +149,7 @@ fn mode_text(m: FlightMode) -> &'static str {
         FlightMode::Orbit => "Mode: ORBIT",
         FlightMode::FollowMe => "Mode: FOLLOW TARGET",
         FlightMode::Stabilized => "Mode: STABILIZED",
+        FlightMode::Altctl => "Mode: ALTCTL",
     }
 }
 
