@@ -1017,3 +1017,48 @@ fn a_node_built_in_place_is_the_node_with_queue_returns() {
         }
     }
 }
+
+#[test]
+fn a_reboot_is_taken_only_from_a_host_that_can_and_never_while_armed() {
+    let reboot = |g: &mut Gcs, p1: f32| {
+        g.command(
+            MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+            [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    };
+    let mut g = Gcs::new();
+    assert_eq!(reboot(&mut g, 1.0), MavResult::MAV_RESULT_UNSUPPORTED);
+    assert!(!g.node.take_reboot_request());
+    g.node.enable_reboot();
+    for (p1, want) in [
+        (0.0, MavResult::MAV_RESULT_ACCEPTED),
+        (2.0, MavResult::MAV_RESULT_UNSUPPORTED),
+        (3.0, MavResult::MAV_RESULT_UNSUPPORTED),
+        (f32::NAN, MavResult::MAV_RESULT_DENIED),
+    ] {
+        assert_eq!(reboot(&mut g, p1), want, "p1 = {p1}");
+        assert!(!g.node.take_reboot_request(), "p1 = {p1}");
+    }
+    assert_eq!(
+        g.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(reboot(&mut g, 1.0), MavResult::MAV_RESULT_DENIED);
+    assert!(common::texts(&g)
+        .iter()
+        .any(|t| t == "Reboot denied: armed"));
+    assert!(!g.node.take_reboot_request());
+    assert_eq!(
+        g.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(reboot(&mut g, 1.0), MavResult::MAV_RESULT_ACCEPTED);
+    assert!(g.node.take_reboot_request());
+    assert!(!g.node.take_reboot_request(), "once");
+}

@@ -127,6 +127,11 @@ pub struct InProcess {
     wall_start: Instant,
     source: StateSource,
     measurements: Vec<Measurement>,
+    /// What the node was built with, for a reboot.
+    boot: (u8, GeoOrigin, Settings),
+    /// An accepted PREFLIGHT_REBOOT_SHUTDOWN: the node is rebuilt once its queue (the ACK,
+    /// "Rebooting") has gone out.
+    pending_reboot: bool,
 }
 
 impl InProcess {
@@ -142,15 +147,57 @@ impl InProcess {
         settings: Settings,
         source: StateSource,
     ) -> Self {
+        InProcess {
+            node: Self::boot_node(sysid, origin, settings, source),
+            wall_start: Instant::now(),
+            source,
+            measurements: Vec::new(),
+            boot: (sysid, origin, settings),
+            pending_reboot: false,
+        }
+    }
+
+    fn boot_node(sysid: u8, origin: GeoOrigin, settings: Settings, source: StateSource) -> Node {
         let mut node = Node::new(sysid, origin, settings);
         if source == StateSource::Estimated {
             node.fly_on_estimator();
         }
-        InProcess {
-            node,
-            wall_start: Instant::now(),
-            source,
-            measurements: Vec::new(),
+        // PREFLIGHT_REBOOT_SHUTDOWN: this host rebuilds the node (`reboot`).
+        node.enable_reboot();
+        node
+    }
+
+    /// Reboots the flight controller: a new node as at boot (what it had in RAM is gone; a
+    /// `PersistentVehicle` loads its records into it again).
+    pub fn reboot(&mut self) {
+        let (sysid, origin, settings) = self.boot;
+        self.node = Self::boot_node(sysid, origin, settings, self.source);
+    }
+
+    /// Whether a reboot is due now (accepted, and the old node's queue sent); once.
+    pub fn take_due_reboot(&mut self) -> bool {
+        let due = self.pending_reboot && !self.node.has_output();
+        if due {
+            self.pending_reboot = false;
+        }
+        due
+    }
+
+    /// One tick, without acting on a reboot request (see `Vehicle::tick`).
+    pub fn step(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
+        self.link_clock();
+        match self.source {
+            StateSource::Truth => Ok(self.node.tick(input.now_us, &input.truth)),
+            StateSource::Estimated => {
+                for r in &input.readings {
+                    self.measurements.clear();
+                    measurements_of(r, &mut self.measurements);
+                    for m in &self.measurements {
+                        self.node.push_measurement(sensor_of(r), m);
+                    }
+                }
+                Ok(self.node.tick_estimated(input.now_us, input.truth.servo))
+            }
         }
     }
 
@@ -170,24 +217,20 @@ impl Vehicle for InProcess {
     }
 
     fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
-        self.link_clock();
-        match self.source {
-            StateSource::Truth => Ok(self.node.tick(input.now_us, &input.truth)),
-            StateSource::Estimated => {
-                for r in &input.readings {
-                    self.measurements.clear();
-                    measurements_of(r, &mut self.measurements);
-                    for m in &self.measurements {
-                        self.node.push_measurement(sensor_of(r), m);
-                    }
-                }
-                Ok(self.node.tick_estimated(input.now_us, input.truth.servo))
-            }
+        let out = self.step(input);
+        // The tick's ACK and "Rebooting" go out with the old node's queue first.
+        if self.node.take_reboot_request() {
+            self.pending_reboot = true;
         }
+        out
     }
 
     fn transmit(&mut self, out: &mut [u8]) -> usize {
-        self.node.transmit(out)
+        let n = self.node.transmit(out);
+        if n == 0 && self.take_due_reboot() {
+            self.reboot();
+        }
+        n
     }
 
     fn reseal(&mut self, link: usize, frames: &[u8], out: &mut [u8]) -> usize {

@@ -349,3 +349,71 @@ fn an_unusable_directory_and_hil_are_usage_errors() {
     assert!(err.contains("--data-dir") && err.contains("board"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// COMMAND_LONG PREFLIGHT_REBOOT_SHUTDOWN (p1 = 1, what MAVSDK's `action.reboot()` sends) and
+/// its COMMAND_ACK result.
+fn reboot(sitl: &mut Sitl) -> MavResult {
+    sitl.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        command: MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    }));
+    sitl.wait_for("COMMAND_ACK of the reboot", |m| match m {
+        MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN => {
+            Some(a.result)
+        }
+        _ => None,
+    })
+}
+
+#[test]
+fn a_reboot_keeps_the_data_dir_and_forgets_what_was_only_in_ram() {
+    let dir = temp_dir("reboot");
+    let mut sitl = Sitl::start(&dir);
+    // Stored: a parameter. In RAM only: a stream turned on by SET_MESSAGE_INTERVAL.
+    sitl.param_set("MIS_TAKEOFF_ALT", 4.5);
+    sitl.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 141.0, // ALTITUDE
+        param2: 100_000.0,
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    }));
+    sitl.wait_for("ALTITUDE", |m| {
+        matches!(m, MavMessage::ALTITUDE(_)).then_some(())
+    });
+    assert_eq!(reboot(&mut sitl), MavResult::MAV_RESULT_ACCEPTED);
+    // The new node: no ALTITUDE any more (heartbeats go on), the parameter loaded again.
+    let quiet_from = Instant::now() + Duration::from_millis(500);
+    let mut altitudes_after = 0;
+    let mut heartbeats = 0;
+    while Instant::now() < quiet_from + Duration::from_secs(2) {
+        let late = Instant::now() > quiet_from;
+        sitl.wait_for("any message", |m| {
+            if late {
+                match m {
+                    MavMessage::ALTITUDE(_) => altitudes_after += 1,
+                    MavMessage::HEARTBEAT(_) => heartbeats += 1,
+                    _ => {}
+                }
+            }
+            Some(())
+        });
+    }
+    assert_eq!(
+        altitudes_after, 0,
+        "the RAM-only stream survived the reboot"
+    );
+    assert!(heartbeats >= 1, "no HEARTBEAT after the reboot");
+    assert_eq!(sitl.param_read("MIS_TAKEOFF_ALT"), 4.5);
+    let out = sitl.stop();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -51,6 +51,7 @@ pub mod cmd {
     pub const DO_REPOSITION: u16 = 192;
     pub const DO_ORBIT: u16 = 34;
     pub const INJECT_FAILURE: u16 = super::super::failure::INJECT_FAILURE;
+    pub const PREFLIGHT_REBOOT_SHUTDOWN: u16 = 246;
 }
 
 /// Message ids of REQUEST_MESSAGE answers beyond the streams.
@@ -210,6 +211,7 @@ impl<const Q: usize> Node<Q> {
             cmd::DO_CHANGE_SPEED => self.change_speed(p),
             cmd::DO_FLIGHTTERMINATION => self.flight_termination(p),
             cmd::INJECT_FAILURE => self.inject_failure_command(p),
+            cmd::PREFLIGHT_REBOOT_SHUTDOWN => self.reboot_command(p),
             _ => Err(CmdResult::Unsupported),
         }
     }
@@ -250,6 +252,39 @@ impl<const Q: usize> Node<Q> {
             "Failure injection ended"
         };
         self.status_text(MavSeverity::MAV_SEVERITY_WARNING, text);
+    }
+
+    /// PREFLIGHT_REBOOT_SHUTDOWN: p1 = 1 reboots the autopilot (0: nothing for it), as PX4:
+    /// refused while armed, and UNSUPPORTED unless the host can reboot ([`Node::enable_reboot`])
+    /// and for shutdown (2) and the bootloader (3). The host takes the request after the tick.
+    fn reboot_command(&mut self, p: &[f32; 7]) -> Result<(), CmdResult> {
+        if !self.reboot.supported {
+            return Err(CmdResult::Unsupported);
+        }
+        let what = required(p[0])?;
+        if what == 0.0 {
+            Ok(())
+        } else if what != 1.0 {
+            Err(CmdResult::Unsupported)
+        } else if self.flight.armed() {
+            self.status_text(MavSeverity::MAV_SEVERITY_WARNING, "Reboot denied: armed");
+            Err(CmdResult::Denied)
+        } else {
+            self.reboot.requested = true;
+            self.status_text(MavSeverity::MAV_SEVERITY_INFO, "Rebooting");
+            Ok(())
+        }
+    }
+
+    /// Says the host can reboot the node (rebuild it, its records loaded again): a
+    /// PREFLIGHT_REBOOT_SHUTDOWN then is accepted and [`Node::take_reboot_request`] returns it.
+    pub fn enable_reboot(&mut self) {
+        self.reboot.supported = true;
+    }
+
+    /// An accepted reboot request, once.
+    pub fn take_reboot_request(&mut self) -> bool {
+        core::mem::take(&mut self.reboot.requested)
     }
 
     /// The injected failures.

@@ -88,6 +88,15 @@ pub struct Node<const Q: usize = 32> {
     signing: signing::SigningLink,
     /// Injected failures ([`failure`]).
     failures: failure::Failures,
+    /// PREFLIGHT_REBOOT_SHUTDOWN: whether the host can reboot the node, and a request for it.
+    reboot: Reboot,
+}
+
+/// What the node knows of rebooting: a host that can (SITL rebuilds the node) says so.
+#[derive(Clone, Copy, Debug, Default)]
+struct Reboot {
+    supported: bool,
+    requested: bool,
 }
 
 /// The state the last tick flew on and its results.
@@ -175,6 +184,10 @@ impl<const Q: usize> Node<Q> {
             sensors: sensors::SensorInput::new(),
             signing: const { signing::SigningLink::new() },
             failures: failure::Failures::new(),
+            reboot: Reboot {
+                supported: false,
+                requested: false,
+            },
         }
     }
 

@@ -367,7 +367,17 @@ impl Vehicle for PersistentVehicle {
     }
 
     fn transmit(&mut self, out: &mut [u8]) -> usize {
-        self.vehicle.transmit(out)
+        let n = self.vehicle.node.transmit(out);
+        if n == 0 && self.vehicle.take_due_reboot() {
+            // A clean shutdown's records, then the new node boots on them (as PX4 SITL keeps
+            // its parameters across `reboot`).
+            self.vehicle.node.prepare_shutdown();
+            self.data.save_changed(&self.vehicle.node);
+            self.vehicle.reboot();
+            self.data.load_into(&mut self.vehicle.node, false);
+            self.contacted = false;
+        }
+        n
     }
 
     fn reseal(&mut self, link: usize, frames: &[u8], out: &mut [u8]) -> usize {
