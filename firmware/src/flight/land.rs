@@ -134,7 +134,8 @@ impl LandDetector {
             // its attitude either: it is down by then, one way or another).
             let since = *self.blind_since_us.get_or_insert(now_us);
             let height = (state.pos.z - inp.home_z).max(0.0);
-            let due_us = (1.5 * height / p.land_speed_m_s * 1e6) as u64 + 5_000_000;
+            // Saturating: a height near f32::MAX is u64::MAX microseconds (found by fuzzing).
+            let due_us = ((1.5 * height / p.land_speed_m_s * 1e6) as u64).saturating_add(5_000_000);
             now_us.saturating_sub(since) >= due_us
         } else {
             // The estimate cannot tell (a frozen one shows a vehicle at rest wherever it froze:
