@@ -940,3 +940,36 @@ fn altctl_sticks_tilt_the_vehicle_throttle_climbs_and_mid_throttle_holds_the_hei
         smh_firmware::flight::FlightMode::Rtl
     );
 }
+
+#[test]
+fn acro_sticks_are_body_rates_integrated_within_the_tilt_limit() {
+    let mut g = Gcs::airborne();
+    sticks(&mut g, 0, 0, 500, 0);
+    assert_eq!(g.set_mode(5, 0), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(g.custom_mode(), 5 << 16);
+    let demand = |g: &Gcs| g.node.last_flight_output().unwrap().attitude.unwrap();
+    // Centred: the attitude the vehicle had, held; mid throttle is half the thrust.
+    fly_sticks(&mut g, 50, 0, 0, 500, 0);
+    let d = demand(&g);
+    assert!(d.phi.abs() < 1e-6 && d.theta.abs() < 1e-6, "{d:?}");
+    let thrust_max = g.node.settings().controller.limits.thrust_max;
+    assert!((d.thrust - 0.5 * thrust_max).abs() < 1e-4, "{d:?}");
+    // Full right roll for 0.1 s: 100 deg/s -> 10 deg (roll right is phi > 0 in the paper's
+    // frame, as in NED).
+    fly_sticks(&mut g, 10, 0, 1000, 500, 0);
+    let phi = demand(&g).phi.to_degrees();
+    assert!((phi - 10.0).abs() < 1.1, "{phi} deg");
+    // Centred again: the roll stays where the rate left it.
+    fly_sticks(&mut g, 50, 0, 0, 500, 0);
+    assert!((demand(&g).phi.to_degrees() - phi).abs() < 1e-3);
+    // Held at the tilt limit however long the stick stays.
+    fly_sticks(&mut g, 200, 0, 1000, 500, 0);
+    let tilt = g.node.settings().controller.limits.tilt_max;
+    assert!((demand(&g).phi - tilt).abs() < 1e-5, "{:?}", demand(&g));
+    // Sticks lost: NAV_RCL_ACT.
+    g.ticks(60);
+    assert_eq!(
+        g.node.flight().mode(),
+        smh_firmware::flight::FlightMode::Rtl
+    );
+}

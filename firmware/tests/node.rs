@@ -276,7 +276,6 @@ fn do_set_mode_refuses_what_it_cannot_do_and_keeps_the_mode() {
     let cases = [
         ([0.0, 4.0, 3.0], "p1 without CUSTOM_MODE_ENABLED"),
         ([1.0, 4.0, 4.0], "MISSION without a mission"),
-        ([1.0, 5.0, 0.0], "ACRO"),
         ([1.0, f32::NAN, 0.0], "NaN main mode"),
         ([f32::INFINITY, 4.0, 3.0], "Inf base mode"),
         ([1.0, 4.5, 3.0], "fractional mode"),
@@ -290,7 +289,12 @@ fn do_set_mode_refuses_what_it_cannot_do_and_keeps_the_mode() {
         assert_eq!(g.custom_mode(), MODE_HOLD, "{what}");
     }
     // STABILIZED, MANUAL and ALTCTL without stick input: not now (TEMPORARILY_REJECTED).
-    for (main, what) in [(7.0, "STABILIZED"), (1.0, "MANUAL"), (2.0, "ALTCTL")] {
+    for (main, what) in [
+        (7.0, "STABILIZED"),
+        (1.0, "MANUAL"),
+        (2.0, "ALTCTL"),
+        (5.0, "ACRO"),
+    ] {
         let r = g.command(
             MavCmd::MAV_CMD_DO_SET_MODE,
             [1.0, main, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],

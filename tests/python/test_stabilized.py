@@ -8,6 +8,8 @@ own ATTITUDE shows the sticks as angles.
 - test_altctl_sticks_tilt_and_mid_throttle_holds_the_height: ALTCTL (2/0) with half right roll
   at mid throttle tilts the vehicle to the stick's angle within 1.5 deg and holds the height
   within 0.3 m; centred sticks level it.
+- test_acro_sticks_are_rates_and_centred_sticks_hold_the_attitude: ACRO (5/0) with full right
+  roll for 0.2 s rolls the vehicle right; centred sticks hold the roll reached within 1.5 deg.
 """
 
 import math
@@ -48,6 +50,20 @@ def attitudes(conn, sticks, seconds):
 
     pump(conn, sticks, keep, seconds)
     return got
+
+
+def airborne_in(sitl, mode, name, sticks):
+    """Connects, arms, takes off to 2.5 m, streams sticks[0] and switches to `mode`
+    (DO_SET_MODE, which must be ACCEPTED); returns the connection."""
+    conn = sitl.connect()
+    assert wait_heartbeat(conn, 10.0) is not None, "no HEARTBEAT from the vehicle"
+    arm(conn)
+    takeoff(conn, 2.5)
+    pump(conn, sticks, lambda m: False, 0.3)
+    conn.mav.command_long_send(1, 1, 176, 0, 1, mode[0], mode[1], 0, 0, 0, 0)
+    ack = pump(conn, sticks, lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176, 2.0)
+    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, f"{name}: {ack}"
+    return conn
 
 
 def centred_sticks_level_it(conn, sticks, mode):
@@ -101,15 +117,8 @@ ALTCTL = (2, 0)
 def test_altctl_sticks_tilt_and_mid_throttle_holds_the_height(sitl):
     """ALTCTL (PX4 2/0): half right roll stick at mid throttle tilts the vehicle right (the
     acceleration a 15 deg tilt gives) with the height held; centred sticks level it."""
-    conn = sitl.connect()
-    assert wait_heartbeat(conn, 10.0) is not None, "no HEARTBEAT from the vehicle"
-    arm(conn)
-    takeoff(conn, 2.5)
     sticks = [(0, 500, 500, 0)]
-    pump(conn, sticks, lambda m: False, 0.3)
-    conn.mav.command_long_send(1, 1, 176, 0, 1, ALTCTL[0], ALTCTL[1], 0, 0, 0, 0)
-    ack = pump(conn, sticks, lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176, 2.0)
-    assert ack is not None and ack.result == MAV_RESULT_ACCEPTED, f"ALTCTL: {ack}"
+    conn = airborne_in(sitl, ALTCTL, "ALTCTL", sticks)
 
     heights = []
 
@@ -134,3 +143,26 @@ def test_altctl_sticks_tilt_and_mid_throttle_holds_the_height(sitl):
     assert drift <= 0.3, f"height drifted {drift:.2f} m"
 
     centred_sticks_level_it(conn, sticks, "ALTCTL")
+
+
+ACRO = (5, 0)
+
+
+def test_acro_sticks_are_rates_and_centred_sticks_hold_the_attitude(sitl):
+    """ACRO (PX4 5/0): full right roll for about 0.2 s at 100 deg/s rolls the vehicle right by
+    about 20 deg; centred sticks then hold that roll (rates, not angles)."""
+    sticks = [(0, 0, 500, 0)]
+    conn = airborne_in(sitl, ACRO, "ACRO", sticks)
+    pump(conn, sticks, lambda m: False, 0.5)
+    sticks[0] = (0, 1000, 500, 0)
+    pump(conn, sticks, lambda m: False, 0.2)
+    sticks[0] = (0, 0, 500, 0)
+    t0 = time.monotonic()
+    seen = attitudes(conn, sticks, 1.5)
+    held = [r for t, r, _ in seen if t >= t0 + 0.5]
+    assert len(held) >= 5, f"{len(held)} ATTITUDE samples"
+    spread = max(held) - min(held)
+    print(f"ACRO, full right roll for 0.2 s then centred: roll {min(held):.2f}..{max(held):.2f} "
+          f"deg held")
+    assert 8.0 <= min(held) and max(held) <= 30.5, f"roll {min(held):.1f}..{max(held):.1f}"
+    assert spread <= 1.5, f"roll not held: spread {spread:.2f} deg"

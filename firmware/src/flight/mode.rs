@@ -42,6 +42,10 @@ pub enum FlightMode {
     /// with the height held at mid stick, the yaw stick turns. Entered only while stick input
     /// comes.
     Altctl,
+    /// ACRO: the sticks are body rates integrated into the attitude (within the tilt limit),
+    /// the throttle the thrust, flown by the attitude loop alone. Entered only while stick
+    /// input comes.
+    Acro,
 }
 
 /// Like MAVLink's `MAV_LANDED_STATE` in EXTENDED_SYS_STATE.

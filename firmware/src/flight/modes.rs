@@ -513,8 +513,11 @@ impl FlightManager {
             | FlightMode::FollowMe => self.enter(FlightMode::Hold),
             // Armed in AUTO.MISSION: the mission starts (with a takeoff), as in PX4.
             FlightMode::Mission => self.mission.start(true),
-            FlightMode::Hold | FlightMode::Posctl | FlightMode::Stabilized | FlightMode::Altctl => {
-            }
+            FlightMode::Hold
+            | FlightMode::Posctl
+            | FlightMode::Stabilized
+            | FlightMode::Altctl
+            | FlightMode::Acro => {}
         }
         Ok(())
     }
@@ -568,7 +571,7 @@ impl FlightManager {
                 self.failsafes.active = false;
                 Ok(())
             }
-            FlightMode::Stabilized | FlightMode::Altctl => {
+            FlightMode::Stabilized | FlightMode::Altctl | FlightMode::Acro => {
                 if self
                     .sticks
                     .fresh(now_us, &self.link_clock, &self.params)
@@ -834,6 +837,8 @@ impl FlightManager {
                 let yaw_rate_max = self.shaper.limits().yaw_rate;
                 self.sticks
                     .step_stabilized(now_us, state.eta.z, yaw_rate_max);
+            } else if self.mode == FlightMode::Acro && finite {
+                self.sticks.step_acro(now_us, &state.eta);
             } else {
                 self.sticks.leave_stabilized();
             }
@@ -884,7 +889,7 @@ impl FlightManager {
         }
         match self.mode {
             FlightMode::Offboard => self.offboard.attitude_demand(),
-            FlightMode::Stabilized => self.sticks.stabilized_demand(),
+            FlightMode::Stabilized | FlightMode::Acro => self.sticks.stabilized_demand(),
             _ => None,
         }
     }
@@ -981,7 +986,7 @@ impl FlightManager {
                 self.shaper.step();
             }
             // STABILIZED: the reference follows the vehicle (`follow_state`).
-            FlightMode::Hold | FlightMode::Land | FlightMode::Stabilized => {
+            FlightMode::Hold | FlightMode::Land | FlightMode::Stabilized | FlightMode::Acro => {
                 self.shaper.step();
             }
             FlightMode::Takeoff => {
@@ -1139,7 +1144,7 @@ impl FlightManager {
         // air.
         let sticks_fly = matches!(
             self.mode,
-            FlightMode::Posctl | FlightMode::Stabilized | FlightMode::Altctl
+            FlightMode::Posctl | FlightMode::Stabilized | FlightMode::Altctl | FlightMode::Acro
         ) && !self.land.on_ground();
         if sticks_fly && self.sticks.new_loss(now_us, &self.link_clock, &self.params) {
             let trip = Trip {

@@ -160,14 +160,7 @@ impl Offboard {
             now_us,
         ));
         let dt = super::clock::integration_step_s(since, now_us);
-        let rates = crate::model::euler_e(&crate::model::Trig::new(&Vector3::new(
-            d.phi, d.theta, d.psi,
-        ))) * omega;
-        let clamp = |a: f32| crate::control::clampf(a, -tilt_max, tilt_max);
-        d.phi = clamp(d.phi + dt * rates.x);
-        d.theta = clamp(d.theta + dt * rates.y);
-        d.psi = crate::control::wrap_pi(d.psi + dt * rates.z);
-        d.psi_rate = rates.z;
+        integrate_body_rates(&mut d, &omega, dt, tilt_max);
         d.thrust = thrust;
         self.integrated = Some((d, now_us));
     }
@@ -283,6 +276,25 @@ impl Offboard {
             }
         }
     }
+}
+
+/// Advances a demand's angles by FLU body rates `omega` [rad/s] over `dt` [s]: the Euler rates
+/// `E(eta) omega`, roll and pitch held within `tilt_max` [rad], the yaw wrapped; `psi_rate` is
+/// the yaw's rate. Offboard body rates and ACRO's sticks fly the same integration.
+pub(super) fn integrate_body_rates(
+    d: &mut AttitudeDemand,
+    omega: &Vector3<f32>,
+    dt: f32,
+    tilt_max: f32,
+) {
+    let rates = crate::model::euler_e(&crate::model::Trig::new(&Vector3::new(
+        d.phi, d.theta, d.psi,
+    ))) * omega;
+    let clamp = |a: f32| crate::control::clampf(a, -tilt_max, tilt_max);
+    d.phi = clamp(d.phi + dt * rates.x);
+    d.theta = clamp(d.theta + dt * rates.y);
+    d.psi = crate::control::wrap_pi(d.psi + dt * rates.z);
+    d.psi_rate = rates.z;
 }
 
 /// Every given field finite, position within `max_distance_m` of home, `|vel| <=

@@ -12,6 +12,10 @@ use nalgebra::{ComplexField, RealField};
 
 /// Stick deflections inside this share of full travel count as centred (PX4 `MPC_HOLD_DZ`).
 pub const STICK_DEADZONE: f32 = 0.1;
+/// Full-stick body rate in ACRO [rad/s]: PX4's `MC_ACRO_R_MAX` / `_P_MAX` / `_Y_MAX` default
+/// (100 deg/s).
+pub const ACRO_RATE_MAX: f32 = 100.0 * core::f32::consts::PI / 180.0;
+
 /// [m/s^2]: what ALTCTL's stick angles are turned into accelerations with.
 const STANDARD_GRAVITY: f32 = 9.80665;
 
@@ -71,8 +75,10 @@ pub(super) struct Sticks {
     limits: StickLimits,
     /// STABILIZED: the heading the yaw stick turns [rad, paper] and the time it is for.
     heading: Option<(f32, u64)>,
-    /// STABILIZED: this tick's attitude demand.
+    /// STABILIZED and ACRO: this tick's attitude demand (ACRO integrates its own, with the
+    /// time it is for).
     demand: Option<AttitudeDemand>,
+    acro_at_us: Option<u64>,
     lost: bool,
 }
 
@@ -87,6 +93,7 @@ impl Sticks {
             },
             heading: None,
             demand: None,
+            acro_at_us: None,
             lost: false,
         }
     }
@@ -135,10 +142,47 @@ impl Sticks {
         })
     }
 
-    /// Out of STABILIZED: no demand; the next entry starts from the vehicle's heading again.
+    /// Out of STABILIZED and ACRO: no demand; the next entry starts from the vehicle's
+    /// attitude again.
     pub(super) fn leave_stabilized(&mut self) {
         self.heading = None;
         self.demand = None;
+        self.acro_at_us = None;
+    }
+
+    /// A tick of ACRO: the sticks are FRD body rates up to [`ACRO_RATE_MAX`] (roll right,
+    /// pitch forward = nose down, yaw clockwise; the POSCTL deadzone and expo), integrated
+    /// into the demanded attitude from the vehicle's `eta` when the mode started, roll and
+    /// pitch held within the tilt limit (the SMH's swash masses cannot right a vehicle beyond
+    /// it: no flips); the throttle is the thrust, as STABILIZED.
+    pub(super) fn step_acro(&mut self, now_us: u64, eta: &nalgebra::Vector3<f32>) {
+        let Some((input, _)) = self.last else {
+            self.demand = None;
+            return;
+        };
+        let l = self.limits;
+        let mut d = self
+            .demand
+            .filter(|_| self.acro_at_us.is_some())
+            .unwrap_or(AttitudeDemand {
+                phi: eta.x,
+                theta: eta.y,
+                psi: eta.z,
+                psi_rate: 0.0,
+                thrust: 0.0,
+            });
+        let since = self.acro_at_us.unwrap_or(now_us);
+        let dt = super::clock::integration_step_s(since, now_us);
+        let frd = nalgebra::Vector3::new(
+            shape(input.roll) * ACRO_RATE_MAX,
+            -shape(input.pitch) * ACRO_RATE_MAX,
+            shape(input.yaw) * ACRO_RATE_MAX,
+        );
+        let omega = crate::frames::flu_from_frd(&frd);
+        super::offboard::integrate_body_rates(&mut d, &omega, dt, l.tilt_max);
+        d.thrust = input.throttle * l.thrust_max;
+        self.demand = Some(d);
+        self.acro_at_us = Some(now_us);
     }
 
     /// The tilt limit full roll or pitch stick stands for [rad] (0 before any input).

@@ -16,7 +16,7 @@ pub struct Px4Mode {
 /// The one PX4 mode table: HEARTBEAT encoding, DO_SET_MODE / SET_MODE decoding and names.
 /// A built-in trajectory flies as AUTO.MISSION too (the mode clients show for "flying a
 /// plan"); a mode request 4/4 means the mission.
-pub const PX4_MODES: [Px4Mode; 13] = [
+pub const PX4_MODES: [Px4Mode; 14] = [
     Px4Mode {
         mode: FlightMode::Posctl,
         main: 3,
@@ -40,6 +40,12 @@ pub const PX4_MODES: [Px4Mode; 13] = [
         main: 2,
         sub: 0,
         name: "ALTCTL",
+    },
+    Px4Mode {
+        mode: FlightMode::Acro,
+        main: 5,
+        sub: 0,
+        name: "ACRO",
     },
     // PX4 flies a multicopter's MANUAL as STABILIZED; the heartbeat then says STABILIZED.
     Px4Mode {
@@ -150,6 +156,7 @@ fn mode_text(m: FlightMode) -> &'static str {
         FlightMode::FollowMe => "Mode: FOLLOW TARGET",
         FlightMode::Stabilized => "Mode: STABILIZED",
         FlightMode::Altctl => "Mode: ALTCTL",
+        FlightMode::Acro => "Mode: ACRO",
     }
 }
 
