@@ -6,16 +6,9 @@
 //! if later) and run on the wall clock, strictly increasing.
 
 use smh_dialect::smh::SETUP_SIGNING_DATA;
-use smh_dialect::MessageData;
-use smh_firmware::link::signing::{timestamp_from_unix_us, KEY_LEN};
-use smh_firmware::link::{SecretKey, Signing};
+use smh_firmware::link::signing::timestamp_from_unix_us;
+use smh_firmware::link::{Parser, SecretKey, Signing};
 use std::time::Instant;
-
-/// MAVLink 2 framing the bridge reads: magic, the signed flag, the 13-byte signature.
-const STX_V2: u8 = 0xFD;
-const IFLAG_SIGNED: u8 = 0x01;
-const SIGNATURE_LEN: usize = 13;
-const HEADER_LEN: usize = 10;
 
 /// What the bridge knows of the board's key.
 pub struct BridgeSigning {
@@ -49,26 +42,15 @@ impl BridgeSigning {
 
     /// A datagram a ground station sends the board: a SETUP_SIGNING to it is remembered.
     pub fn relayed(&mut self, datagram: &[u8]) {
-        let mut at = 0;
-        while let Some((start, len)) = next_frame(&datagram[at..]) {
-            let f = &datagram[at + start..at + start + len];
-            at += start + len;
-            if msg_id(f) != SETUP_SIGNING_DATA::ID {
-                continue;
+        let board = self.board_sysid;
+        let candidate = &mut self.candidate;
+        Parser::new().parse_datagram(datagram, |f| {
+            if let Some(m) = f.decode::<SETUP_SIGNING_DATA>() {
+                if m.target_system == board {
+                    *candidate = Some((SecretKey::new(m.secret_key), m.initial_timestamp));
+                }
             }
-            let n = usize::from(f[1]);
-            let mut payload = [0u8; SETUP_SIGNING_DATA::ENCODED_LEN];
-            let m = n.min(payload.len());
-            payload[..m].copy_from_slice(&f[HEADER_LEN..HEADER_LEN + m]);
-            // initial_timestamp u64, target_system, target_component, secret_key[32].
-            if payload[8] != self.board_sysid {
-                continue;
-            }
-            let mut key = [0u8; KEY_LEN];
-            key.copy_from_slice(&payload[10..10 + KEY_LEN]);
-            let ts = u64::from_le_bytes(payload[..8].try_into().expect("8 bytes"));
-            self.candidate = Some((SecretKey::new(key), ts));
-        }
+        });
     }
 
     /// A STATUSTEXT from the board: its answer to a SETUP_SIGNING.
@@ -110,26 +92,4 @@ impl BridgeSigning {
         self.signing.advance_by_us(dt.as_micros() as u64);
         self.signing.sign_in_place(frame, len, 0).unwrap_or(len)
     }
-}
-
-/// The message id of a MAVLink 2 frame.
-fn msg_id(f: &[u8]) -> u32 {
-    u32::from_le_bytes([f[7], f[8], f[9], 0])
-}
-
-/// The next whole MAVLink 2 frame in `bytes`: its start and length (CRC not checked: the board
-/// checks it; the bridge only looks for a SETUP_SIGNING to learn from).
-fn next_frame(bytes: &[u8]) -> Option<(usize, usize)> {
-    let start = bytes.iter().position(|&b| b == STX_V2)?;
-    let rest = &bytes[start..];
-    if rest.len() < HEADER_LEN + 2 {
-        return None;
-    }
-    let signed = if rest[2] & IFLAG_SIGNED != 0 {
-        SIGNATURE_LEN
-    } else {
-        0
-    };
-    let len = HEADER_LEN + usize::from(rest[1]) + 2 + signed;
-    (rest.len() >= len).then_some((start, len))
 }

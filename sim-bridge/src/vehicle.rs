@@ -63,6 +63,30 @@ pub struct FaultEvent {
     pub injection: Injection,
 }
 
+/// `--fault` events not yet injected, taken in time order.
+#[derive(Clone, Debug, Default)]
+pub struct PendingFaults {
+    /// Latest first: the next one due is at the end.
+    events: Vec<FaultEvent>,
+}
+
+impl PendingFaults {
+    pub fn new(events: &[FaultEvent]) -> Self {
+        let mut events = events.to_vec();
+        events.sort_by_key(|e| std::cmp::Reverse(e.at_us));
+        PendingFaults { events }
+    }
+
+    /// The next injection due at `now_us` (call until `None`).
+    pub fn next_due(&mut self, now_us: u64) -> Option<Injection> {
+        if self.events.last()?.at_us <= now_us {
+            self.events.pop().map(|e| e.injection)
+        } else {
+            None
+        }
+    }
+}
+
 impl FaultEvent {
     pub fn parse(s: &str) -> Result<FaultEvent, String> {
         let names =

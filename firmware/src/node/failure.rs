@@ -25,6 +25,8 @@ use super::measurement::Measurement;
 use crate::control::Command;
 use crate::outputs::{mix, OutputParams};
 use crate::params::is_whole;
+use smh_dialect::smh::MANUAL_CONTROL_DATA;
+use smh_dialect::MessageData;
 use smh_estimator::{HeightFix, ImuSample, MagSample, PositionFix, VelocityFix, YawFix};
 
 /// MAV_CMD_INJECT_FAILURE.
@@ -394,10 +396,9 @@ impl Failures {
     /// Whether a received frame is ignored: MANUAL_CONTROL while the RC signal is off,
     /// everything but an INJECT_FAILURE command while the MAVLink signal is off.
     pub fn blocks(&self, msg_id: u32, command_id: Option<u16>) -> bool {
-        const MANUAL_CONTROL: u32 = 69;
         if self.of(Unit::MavlinkSignal).is_some() && command_id != Some(INJECT_FAILURE) {
             return true;
         }
-        msg_id == MANUAL_CONTROL && self.of(Unit::RcSignal).is_some()
+        msg_id == MANUAL_CONTROL_DATA::ID && self.of(Unit::RcSignal).is_some()
     }
 }

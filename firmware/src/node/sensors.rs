@@ -206,16 +206,7 @@ impl SensorInput {
                 self.vibration.push(s);
             }
         } else {
-            let now = out.now_us;
-            let due = self
-                .last_text_us
-                // Not `t + 1 s`: the clock can be anywhere up to u64::MAX (hardware in the loop
-                // ticks at the time stamp of the last SMH_HIL_STATE; found by fuzzing).
-                .is_none_or(|t| now.saturating_sub(t) >= 1_000_000);
-            if due {
-                self.last_text_us = Some(now);
-                out.status_text(MavSeverity::MAV_SEVERITY_WARNING, check.text());
-            }
+            self.warn_at_most_1_hz(out, check.text());
         }
         Some(check)
     }
@@ -303,14 +294,22 @@ impl SensorInput {
             return true;
         };
         out.stats.stamps_refused = out.stats.stamps_refused.wrapping_add(1);
-        if self
+        self.warn_at_most_1_hz(out, text);
+        false
+    }
+
+    /// A STATUSTEXT warning about the sensing path, at most one a second.
+    fn warn_at_most_1_hz(&mut self, out: &mut Outbox, text: &str) {
+        let now = out.now_us;
+        let due = self
             .last_text_us
-            .is_none_or(|t| now.saturating_sub(t) >= 1_000_000)
-        {
+            // Not `t + 1 s`: the clock can be anywhere up to u64::MAX (hardware in the loop
+            // ticks at the time stamp of the last SMH_HIL_STATE; found by fuzzing).
+            .is_none_or(|t| now.saturating_sub(t) >= 1_000_000);
+        if due {
             self.last_text_us = Some(now);
             out.status_text(MavSeverity::MAV_SEVERITY_WARNING, text);
         }
-        false
     }
 
     /// ODOMETRY in local NED (PX4 also accepts LOCAL_FRD, the same axes for a vision system

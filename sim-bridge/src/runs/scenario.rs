@@ -6,7 +6,7 @@ use crate::simulated::closed_loop::{ClosedLoop, LoopConfig, StateSource, Vehicle
 use crate::simulated::plant::{Actuation, DisturbanceStep, PlantKind, PlantModel, TrueState};
 use crate::simulated::sensors::SensorProfile;
 use crate::simulated::CONTROL_PERIOD_US;
-use crate::vehicle::FaultEvent;
+use crate::vehicle::{FaultEvent, PendingFaults};
 use nalgebra::Vector3;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -424,9 +424,7 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
         measurements: Vec::new(),
         failures: Failures::new(),
     };
-    // Latest first, popped when due.
-    let mut faults = flight.faults.clone();
-    faults.sort_by_key(|f| std::cmp::Reverse(f.at_us));
+    let mut faults = PendingFaults::new(&flight.faults);
     let outputs = smh_firmware::outputs::OutputParams::default();
     if onboard.estimator.is_some() {
         while sim.now_us() < ALIGN_US {
@@ -453,9 +451,8 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
             break;
         }
         let reference = flight.trajectory.sample(t_us);
-        while faults.last().is_some_and(|f| f.at_us <= t_us) {
-            let f = faults.pop().expect("checked");
-            onboard.failures.apply(&f.injection);
+        while let Some(injection) = faults.next_due(t_us) {
+            onboard.failures.apply(&injection);
         }
         let input = sim.input();
         let Some(measured) = onboard.state(&input) else {

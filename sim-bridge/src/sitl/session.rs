@@ -26,7 +26,7 @@ use crate::runs::scenario::TickRecord;
 use crate::simulated::closed_loop::{ClosedLoop, LoopConfig, StateSource};
 use crate::simulated::plant::{Actuation, PlantKind, TrueState};
 use crate::simulated::sensors::SensorProfile;
-use crate::vehicle::{FaultEvent, Vehicle};
+use crate::vehicle::{FaultEvent, PendingFaults, Vehicle};
 use nalgebra::Vector3;
 use smh_dialect::smh::{MavMessage, MavModeFlag, SMH_CONTROLLER_DATA};
 use smh_dialect::{MavlinkReader, MavlinkVersion};
@@ -281,8 +281,8 @@ struct Instance<'a> {
     watch: Watch,
     report: SitlReport,
     last_mode: (u32, bool),
-    /// `--fault` events not yet injected, latest first.
-    faults: Vec<FaultEvent>,
+    /// `--fault` events not yet injected.
+    faults: PendingFaults,
 }
 
 /// Buffers the instances share (one serves at a time).
@@ -340,11 +340,7 @@ impl Instance<'_> {
             watch: Watch::default(),
             report: SitlReport::default(),
             last_mode: (0, false),
-            faults: {
-                let mut f = opts.faults.clone();
-                f.sort_by_key(|e| std::cmp::Reverse(e.at_us));
-                f
-            },
+            faults: PendingFaults::new(&opts.faults),
         })
     }
 
@@ -401,10 +397,9 @@ impl Instance<'_> {
     /// One lockstep tick at `now_us`: links, vehicle, links again, logs, plant.
     fn tick(&mut self, now_us: u64, keep_plot: bool, s: &mut Scratch) -> Result<(), String> {
         self.serve(now_us, s);
-        while self.faults.last().is_some_and(|f| f.at_us <= now_us) {
-            let f = self.faults.pop().expect("checked");
+        while let Some(injection) = self.faults.next_due(now_us) {
             self.vehicle
-                .inject_failure(&f.injection)
+                .inject_failure(&injection)
                 .map_err(|e| format!("{}{e}", self.tag))?;
         }
         let truth = self.sim.truth();
