@@ -1503,3 +1503,200 @@ fn a_stuck_imu_in_the_air_lands_blind_and_is_not_declared_down_before_the_descen
     sim.run_us(7_000_000);
     assert!(!sim.node.flight().armed(), "{:?}", texts(&sim.inbox));
 }
+
+// ---------------------------------------------------------------------------------------------
+// SMH_HIL_SENSORS: one tick's samples in one frame
+// ---------------------------------------------------------------------------------------------
+
+const GYRO_LSB: f32 = 1.0653e-3;
+const ACCEL_LSB: f32 = 4.788e-3;
+
+/// IMU sample `k` (FRD) as whole counts: gyro and accelerometer.
+fn imu_counts(k: u64) -> ([i16; 3], [i16; 3]) {
+    let j = |k: u64| (k % 7) as i16 - 3;
+    (
+        [j(k + 1), j(k + 2), j(k + 4)],
+        [j(k), j(k + 3), -2048 + j(k + 5)],
+    )
+}
+
+/// The motion capture of tick `n` (NED position, NED yaw), taken 8 ms before the tick.
+fn mocap_of(n: u64) -> ([f32; 3], f32) {
+    (
+        [1.0 + jitter(n, 2e-4), 2.0 + jitter(n + 2, 2e-4), -3.0],
+        0.5 + jitter(n, 1e-3),
+    )
+}
+
+/// Tick `n` (time `n` x 10 ms) as PX4's messages: four HIL_SENSORs, the ATT_POS_MOCAP, a
+/// magnetometer and barometer HIL_SENSOR on even ticks, the tick's HIL_SENSOR last.
+fn tick_as_standard(n: u64) -> Vec<MavMessage> {
+    let t = n * TICK_US;
+    let imu = |k: u64| {
+        let (g, a) = imu_counts(k);
+        let f = |c: i16, lsb: f32| c as f32 * lsb;
+        MavMessage::HIL_SENSOR(HIL_SENSOR_DATA {
+            time_usec: k * IMU_US,
+            xgyro: f(g[0], GYRO_LSB),
+            ygyro: f(g[1], GYRO_LSB),
+            zgyro: f(g[2], GYRO_LSB),
+            xacc: f(a[0], ACCEL_LSB),
+            yacc: f(a[1], ACCEL_LSB),
+            zacc: f(a[2], ACCEL_LSB),
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x3F),
+            ..Default::default()
+        })
+    };
+    let k_tick = t / IMU_US;
+    let mut out: Vec<_> = (k_tick - 4..k_tick).map(imu).collect();
+    let (p, yaw) = mocap_of(n);
+    let mut covariance = [0.0f32; 21];
+    covariance[0] = 1e-6;
+    covariance[20] = 1e-4;
+    out.push(MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
+        time_usec: t - 8_000,
+        q: ned_quat_of_yaw(yaw),
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        covariance,
+    }));
+    if n.is_multiple_of(2) {
+        out.push(MavMessage::HIL_SENSOR(HIL_SENSOR_DATA {
+            time_usec: t - 4_000,
+            xmag: 0.21,
+            zmag: 0.42,
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(0x7 << 6),
+            ..Default::default()
+        }));
+        out.push(MavMessage::HIL_SENSOR(HIL_SENSOR_DATA {
+            time_usec: t - 6_000,
+            pressure_alt: GeoOrigin::default().alt_mm as f32 * 1e-3 + 3.0 + jitter(n, 0.02),
+            fields_updated: HilSensorUpdatedFlags::from_bits_truncate(1 << 11),
+            ..Default::default()
+        }));
+    }
+    out.push(imu(k_tick));
+    out
+}
+
+/// The same tick as one SMH_HIL_SENSORS.
+fn tick_as_batch(n: u64) -> SMH_HIL_SENSORS_DATA {
+    let t = n * TICK_US;
+    let mut m = SMH_HIL_SENSORS_DATA {
+        time_usec: t,
+        gyro_lsb: GYRO_LSB,
+        accel_lsb: ACCEL_LSB,
+        period_us: IMU_US as u16,
+        count: 5,
+        mocap_age_us: 8_000,
+        mocap_pos_sigma: 1e-3,
+        mocap_yaw_sigma: 1e-2,
+        flags: SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MOCAP,
+        ..Default::default()
+    };
+    for i in 0..5 {
+        let (g, a) = imu_counts(t / IMU_US - 4 + i as u64);
+        m.gyro[3 * i..3 * i + 3].copy_from_slice(&g);
+        m.accel[3 * i..3 * i + 3].copy_from_slice(&a);
+    }
+    (m.mocap_pos, m.mocap_yaw) = mocap_of(n);
+    if n.is_multiple_of(2) {
+        m.flags |= SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MAG
+            | SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BARO;
+        m.mag = [0.21, 0.0, 0.42];
+        m.mag_age_us = 4_000;
+        m.pressure_alt = GeoOrigin::default().alt_mm as f32 * 1e-3 + 3.0 + jitter(n, 0.02);
+        m.baro_age_us = 6_000;
+    }
+    m
+}
+
+#[test]
+fn an_smh_hil_sensors_tick_gives_the_estimator_what_px4s_messages_of_that_tick_give_it() {
+    let mut standard = Node::new(1, GeoOrigin::default(), Settings::default());
+    let mut batched = Node::new(1, GeoOrigin::default(), Settings::default());
+    let (mut seq_a, mut seq_b) = (0u8, 0u8);
+    for n in 1..=300u64 {
+        let t = n * TICK_US;
+        for m in tick_as_standard(n) {
+            standard.receive_datagram(0, &frame(&mut seq_a, &m), t);
+        }
+        let m = MavMessage::SMH_HIL_SENSORS(tick_as_batch(n));
+        batched.receive_datagram(0, &frame(&mut seq_b, &m), t);
+        // Each ends the tick at its time, once.
+        assert_eq!(standard.take_hil_sensor_tick(), Some(t));
+        assert_eq!(batched.take_hil_sensor_tick(), Some(t));
+        assert_eq!(batched.take_hil_sensor_tick(), None);
+        standard.tick_estimated(t, None);
+        batched.tick_estimated(t, None);
+        drain(&mut standard);
+        drain(&mut batched);
+    }
+    let (a, b) = (standard.estimator().status(), batched.estimator().status());
+    for (what, x, y) in [
+        ("imu", a.imu.accepted, b.imu.accepted),
+        ("pos", a.pos.accepted, b.pos.accepted),
+        ("yaw", a.yaw.accepted, b.yaw.accepted),
+        ("mag", a.mag.accepted, b.mag.accepted),
+        ("height", a.height.accepted, b.height.accepted),
+    ] {
+        assert_eq!(x, y, "{what} samples accepted: {a:?} vs {b:?}");
+        assert!(y > 0, "{what}: {b:?}");
+    }
+    assert_eq!(b.imu.accepted, 1_500);
+    let (ea, eb) = (
+        standard.estimator().estimate().expect("aligned"),
+        batched.estimator().estimate().expect("aligned"),
+    );
+    // The same samples; only the yaw reaches the estimator by another f32 route (a
+    // quaternion there, the angle here).
+    assert!(
+        (ea.pos - eb.pos).amax() < 1e-5,
+        "{:?} vs {:?}",
+        ea.pos,
+        eb.pos
+    );
+    assert!(
+        (ea.vel - eb.vel).amax() < 1e-5,
+        "{:?} vs {:?}",
+        ea.vel,
+        eb.vel
+    );
+    assert!(
+        (ea.eta - eb.eta).amax() < 1e-5,
+        "{:?} vs {:?}",
+        ea.eta,
+        eb.eta
+    );
+    assert!(
+        (eb.pos - Vector3::new(1.0, -2.0, 3.0)).amax() < 0.01,
+        "{:?}",
+        eb.pos
+    );
+}
+
+#[test]
+fn an_smh_hil_sensors_without_samples_or_stamped_before_zero_changes_nothing_and_never_panics() {
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    let mut seq = 0u8;
+    let mut send = |node: &mut Node, m: SMH_HIL_SENSORS_DATA| {
+        node.receive_datagram(0, &frame(&mut seq, &MavMessage::SMH_HIL_SENSORS(m)), 0);
+    };
+    // No IMU sample: not a tick, nothing accepted.
+    let mut m = tick_as_batch(1);
+    m.count = 0;
+    send(&mut node, m.clone());
+    assert_eq!(node.take_hil_sensor_tick(), None);
+    assert_eq!(node.estimator().status().imu.accepted, 0);
+    // Five samples 4 ms apart ending at 10 ms: the first would be at -6 ms and is dropped, as
+    // are fixes older than the clock's zero; more than five counts is five.
+    m.count = 255;
+    m.period_us = 4_000;
+    m.mocap_age_us = 20_000;
+    send(&mut node, m);
+    assert_eq!(node.take_hil_sensor_tick(), Some(TICK_US));
+    let st = node.estimator().status();
+    assert_eq!(st.imu.accepted, 3, "{st:?}");
+    assert_eq!(st.pos.accepted + st.pos.refused, 0, "{st:?}");
+}

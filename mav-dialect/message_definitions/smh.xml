@@ -44,6 +44,18 @@
         <description>Rotor off (disarmed): the applied command is idle. Set in the hardware-in-the-loop reply (SMH_ACTUATORS answering SMH_HIL_STATE).</description>
       </entry>
     </enum>
+    <enum name="SMH_HIL_SENSORS_FLAGS" bitmask="true">
+      <description>The readings an SMH_HIL_SENSORS carries besides its IMU samples.</description>
+      <entry value="1" name="SMH_HIL_SENSORS_FLAGS_MOCAP">
+        <description>mocap_pos, mocap_yaw and their sigmas hold a motion-capture fix taken mocap_age_us before time_usec.</description>
+      </entry>
+      <entry value="2" name="SMH_HIL_SENSORS_FLAGS_MAG">
+        <description>mag holds a magnetometer sample taken mag_age_us before time_usec.</description>
+      </entry>
+      <entry value="4" name="SMH_HIL_SENSORS_FLAGS_BARO">
+        <description>pressure_alt holds a barometer sample taken baro_age_us before time_usec.</description>
+      </entry>
+    </enum>
     <enum name="SMH_DECOUPLING_MODE">
       <description>Decoupling used by the SMH controller.</description>
       <entry value="0" name="SMH_DECOUPLING_MODE_PAPER">
@@ -113,6 +125,26 @@
       <field type="float[3]" name="eta">Euler angles phi, theta, psi [rad] (paper frame, ZYX).</field>
       <field type="float[3]" name="eta_dot">Euler-angle rates [rad/s] (paper frame).</field>
       <field type="float[2]" name="servo">Measured moving-mass positions l_x, l_y [m]; NaN when not measured.</field>
+    </message>
+    <message id="52803" name="SMH_HIL_SENSORS">
+      <description>Hardware-in-the-loop on the vehicle's estimator: one controller tick's sensor samples in one frame, in place of the HIL_SENSORs (one per IMU sample, and one each for the magnetometer and the barometer) and the ATT_POS_MOCAP a PX4 simulator sends (497 B a tick with five IMU samples and a motion-capture fix, 138 B here: an emulated UART takes the bytes one at a time). The IMU samples are whole counts of the sensor's resolution, as a 16-bit IMU outputs them; the other readings are present as flags says, each stamped by its age. The last IMU sample, stamped time_usec, ends the tick as a HIL_SENSOR stamped on a tick boundary does; it is taken after the other readings. HIL_SENSOR, ATT_POS_MOCAP and HIL_GPS stay accepted.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time of the last IMU sample, the tick's time [us] (the vehicle's lockstep clock).</field>
+      <field type="float" name="gyro_lsb" units="rad/s">Angular rate of one gyro count [rad/s].</field>
+      <field type="float" name="accel_lsb" units="m/s/s">Specific force of one accelerometer count [m/s/s].</field>
+      <field type="float[3]" name="mocap_pos" units="m">Motion-capture position, local NED [m] (flag MOCAP).</field>
+      <field type="float" name="mocap_yaw" units="rad">Motion-capture yaw, NED (clockwise from North) [rad].</field>
+      <field type="float" name="mocap_pos_sigma" units="m">1-sigma of each motion-capture position axis [m].</field>
+      <field type="float" name="mocap_yaw_sigma" units="rad">1-sigma of the motion-capture yaw [rad].</field>
+      <field type="float[3]" name="mag" units="gauss">Magnetic field, body FRD [gauss] (flag MAG).</field>
+      <field type="float" name="pressure_alt" units="m">Altitude from the barometer [m], as HIL_SENSOR's pressure_alt (flag BARO).</field>
+      <field type="int16_t[15]" name="gyro">Gyro counts, body FRD x, y, z of each IMU sample, oldest first.</field>
+      <field type="int16_t[15]" name="accel">Accelerometer counts, body FRD x, y, z of each IMU sample, oldest first.</field>
+      <field type="uint16_t" name="period_us" units="us">Time between two IMU samples [us].</field>
+      <field type="uint16_t" name="mocap_age_us" units="us">How long before time_usec the motion-capture fix was taken [us].</field>
+      <field type="uint16_t" name="mag_age_us" units="us">How long before time_usec the magnetometer sample was taken [us].</field>
+      <field type="uint16_t" name="baro_age_us" units="us">How long before time_usec the barometer sample was taken [us].</field>
+      <field type="uint8_t" name="count">IMU samples in gyro and accel (1-5).</field>
+      <field type="uint8_t" name="flags" enum="SMH_HIL_SENSORS_FLAGS" display="bitmask">Readings present besides the IMU samples.</field>
     </message>
   </messages>
 </mavlink>

@@ -72,5 +72,8 @@ pub const SMH_ACTUATORS_ID: u32 = 52800;
 pub const SMH_CONTROLLER_ID: u32 = 52801;
 /// Message id of `SMH_HIL_STATE` (hardware-in-the-loop state, simulator -> vehicle).
 pub const SMH_HIL_STATE_ID: u32 = 52802;
+/// Message id of `SMH_HIL_SENSORS` (hardware-in-the-loop sensor samples of one tick,
+/// simulator -> vehicle).
+pub const SMH_HIL_SENSORS_ID: u32 = 52803;
 /// Command id of `MAV_CMD_SMH_FLY_TRAJECTORY` (in `COMMAND_LONG`/`COMMAND_INT`).
 pub const MAV_CMD_SMH_FLY_TRAJECTORY_ID: u16 = 31100;

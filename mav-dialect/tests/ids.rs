@@ -141,7 +141,8 @@ fn smh_defines_the_expected_ids() {
         [
             (52800, "SMH_ACTUATORS"),
             (52801, "SMH_CONTROLLER"),
-            (52802, "SMH_HIL_STATE")
+            (52802, "SMH_HIL_STATE"),
+            (52803, "SMH_HIL_SENSORS")
         ]
     );
     let cmds: Vec<_> = own.commands.iter().map(|(k, v)| (*k, v.as_str())).collect();
@@ -149,6 +150,7 @@ fn smh_defines_the_expected_ids() {
     assert_eq!(smh_dialect::SMH_ACTUATORS_ID, 52800);
     assert_eq!(smh_dialect::SMH_CONTROLLER_ID, 52801);
     assert_eq!(smh_dialect::SMH_HIL_STATE_ID, 52802);
+    assert_eq!(smh_dialect::SMH_HIL_SENSORS_ID, 52803);
     assert_eq!(smh_dialect::MAV_CMD_SMH_FLY_TRAJECTORY_ID, 31100);
 }
 

@@ -35,18 +35,17 @@
 //! fly the built-in helix) over any [`Vehicle`]: the same flight and code path in SITL
 //! ([`InProcess`](crate::vehicle::InProcess)) and in HIL.
 
+use crate::hil_sensors::{tick_messages, HilMessage, SensorEncoding};
 use crate::hil_signing::BridgeSigning;
 use crate::simulated::closed_loop::{StateSource, VehicleInput};
-use crate::simulated::sensors::Reading;
 use crate::vehicle::Vehicle;
-use nalgebra::Vector3;
 use smh_dialect::smh::*;
 use smh_dialect::{
     error::MessageReadError, MAVLinkMessageRaw, MavlinkReader, MavlinkVersion, MessageData,
 };
 use smh_firmware::link::Encoder;
 use smh_firmware::node::{ActuatorOutput, GeoOrigin};
-use smh_firmware::{frames, Command, SatFlags};
+use smh_firmware::{Command, SatFlags};
 use std::collections::{BTreeMap, VecDeque};
 use std::io::{ErrorKind, Read, Write};
 use std::net::TcpListener;
@@ -175,6 +174,10 @@ pub struct HilVehicle {
     source: StateSource,
     /// The geodetic origin the board uses (HIL_GPS carries latitude and longitude).
     origin: GeoOrigin,
+    /// How the sensor readings go on the line.
+    encoding: SensorEncoding,
+    /// Bytes of lockstep input written (states or sensor frames).
+    pub bytes_out: u64,
     /// The board's signing key, once a relayed SETUP_SIGNING set it: the bridge's own frames
     /// are signed with it.
     signing: BridgeSigning,
@@ -481,6 +484,8 @@ impl HilVehicle {
             last_stale_ms: None,
             source: StateSource::Truth,
             origin: GeoOrigin::default(),
+            encoding: SensorEncoding::default(),
+            bytes_out: 0,
             signing: BridgeSigning::new(BOARD_SYSID),
         }
     }
@@ -493,6 +498,11 @@ impl HilVehicle {
 
     pub fn set_reply_timeout(&mut self, t: Duration) {
         self.reply_timeout = t;
+    }
+
+    /// How the sensor readings go to a board on its estimator (default: batched).
+    pub fn set_sensor_encoding(&mut self, encoding: SensorEncoding) {
+        self.encoding = encoding;
     }
 
     /// What the board flies on: the truth (SMH_HIL_STATE, the default) or its estimator on the
@@ -528,21 +538,19 @@ impl HilVehicle {
                 put(&mut self.encoder, &msg);
             }
             StateSource::Estimated => {
-                let is_tick = |r: &Reading| matches!(r, Reading::Imu(s) if s.t_us == input.now_us);
-                let ordered = input
-                    .readings
-                    .iter()
-                    .filter(|r| !is_tick(r))
-                    .chain(input.readings.iter().filter(|r| is_tick(r)));
-                for r in ordered {
-                    match hil_message(r, &self.origin) {
-                        HilMessage::Sensor(m) => put(&mut self.encoder, &m),
-                        HilMessage::Mocap(m) => put(&mut self.encoder, &m),
-                        HilMessage::Gps(m) => put(&mut self.encoder, &m),
+                let messages =
+                    tick_messages(&input.readings, input.now_us, &self.origin, self.encoding);
+                for m in &messages {
+                    match m {
+                        HilMessage::Sensor(m) => put(&mut self.encoder, m),
+                        HilMessage::Mocap(m) => put(&mut self.encoder, m),
+                        HilMessage::Gps(m) => put(&mut self.encoder, m),
+                        HilMessage::Batch(m) => put(&mut self.encoder, m.as_ref()),
                     }
                 }
             }
         }
+        self.bytes_out += bytes.len() as u64;
         self.write(&bytes)
     }
 
@@ -713,6 +721,10 @@ impl Vehicle for HilVehicle {
         }
     }
 
+    fn lockstep_bytes(&self) -> Option<u64> {
+        Some(self.bytes_out)
+    }
+
     fn transmit(&mut self, out: &mut [u8]) -> usize {
         let mut n = 0;
         while let Some(f) = self.out.front() {
@@ -735,116 +747,6 @@ trait EncodeInto {
 impl<M: MessageData> EncodeInto for M {
     fn encode_into(&self, enc: &mut Encoder, out: &mut [u8]) -> usize {
         enc.encode(self, out).unwrap_or(0)
-    }
-}
-
-/// A sensor reading as the standard HIL message a PX4 simulator sends.
-enum HilMessage {
-    Sensor(HIL_SENSOR_DATA),
-    Mocap(ATT_POS_MOCAP_DATA),
-    Gps(HIL_GPS_DATA),
-}
-
-/// HIL_SENSOR_UPDATED_FLAGS bits: accelerometer and gyro (0-5), magnetometer (6-8),
-/// pressure altitude (11).
-const HIL_IMU_BITS: u32 = 0x3F;
-const HIL_MAG_BITS: u32 = 0x7 << 6;
-const HIL_BARO_BITS: u32 = 1 << 11;
-
-/// One reading in the vehicle's (NED, FRD) frames. Motion capture measures position and yaw
-/// here (the quaternion carries the yaw; roll and pitch zero, their variance NaN: unmeasured).
-fn hil_message(r: &Reading, origin: &GeoOrigin) -> HilMessage {
-    let v = |x: &Vector3<f64>| x.map(|c| c as f32);
-    let sensor = |t_us: u64, bits: u32| HIL_SENSOR_DATA {
-        time_usec: t_us,
-        fields_updated: HilSensorUpdatedFlags::from_bits_truncate(bits),
-        ..Default::default()
-    };
-    match r {
-        Reading::Imu(s) => {
-            let a = frames::frd_from_flu(&v(&s.accel));
-            let g = frames::frd_from_flu(&v(&s.gyro));
-            HilMessage::Sensor(HIL_SENSOR_DATA {
-                xacc: a.x,
-                yacc: a.y,
-                zacc: a.z,
-                xgyro: g.x,
-                ygyro: g.y,
-                zgyro: g.z,
-                ..sensor(s.t_us, HIL_IMU_BITS)
-            })
-        }
-        Reading::Mag { t_us, field } => {
-            let m = frames::frd_from_flu(&v(field));
-            HilMessage::Sensor(HIL_SENSOR_DATA {
-                xmag: m.x,
-                ymag: m.y,
-                zmag: m.z,
-                ..sensor(*t_us, HIL_MAG_BITS)
-            })
-        }
-        Reading::Baro { t_us, height, .. } => HilMessage::Sensor(HIL_SENSOR_DATA {
-            pressure_alt: (origin.alt_mm as f64 * 1e-3 + height) as f32,
-            ..sensor(*t_us, HIL_BARO_BITS)
-        }),
-        Reading::Mocap {
-            t_us,
-            pos,
-            yaw,
-            pos_sigma,
-            yaw_sigma,
-        } => {
-            let ned = frames::ned_from_paper(&v(pos));
-            let mut covariance = [0.0f32; 21];
-            let pv = (*pos_sigma * *pos_sigma) as f32;
-            covariance[0] = pv;
-            covariance[6] = pv;
-            covariance[11] = pv;
-            covariance[15] = f32::NAN;
-            covariance[18] = f32::NAN;
-            covariance[20] = (*yaw_sigma * *yaw_sigma) as f32;
-            HilMessage::Mocap(ATT_POS_MOCAP_DATA {
-                time_usec: *t_us,
-                q: frames::ned_quat_from_paper(&Vector3::new(0.0, 0.0, *yaw as f32)),
-                x: ned.x,
-                y: ned.y,
-                z: ned.z,
-                covariance,
-            })
-        }
-        Reading::Gps {
-            t_us,
-            pos,
-            vel,
-            h_sigma,
-            v_sigma,
-            ..
-        } => {
-            let ned = frames::ned_from_paper(&v(pos));
-            let (lat, lon) = origin.global_from_ned(ned.x, ned.y);
-            let vn = frames::ned_from_paper(&v(vel));
-            let cm = |x: f32| (x * 100.0).round().clamp(-32_000.0, 32_000.0) as i16;
-            HilMessage::Gps(HIL_GPS_DATA {
-                time_usec: *t_us,
-                fix_type: 3,
-                lat,
-                lon,
-                alt: origin
-                    .alt_mm
-                    .saturating_add((-ned.z * 1000.0).round() as i32),
-                // The 1-sigma errors [cm] (the field is a DOP * 100 elsewhere; the bridge and
-                // the firmware agree on this use).
-                eph: (h_sigma * 100.0).round().clamp(1.0, 65_534.0) as u16,
-                epv: (v_sigma * 100.0).round().clamp(1.0, 65_534.0) as u16,
-                vel: (vn.xy().norm() * 100.0).round().min(65_534.0) as u16,
-                vn: cm(vn.x),
-                ve: cm(vn.y),
-                vd: cm(vn.z),
-                cog: 65_535,
-                satellites_visible: 12,
-                ..Default::default()
-            })
-        }
     }
 }
 

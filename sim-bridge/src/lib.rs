@@ -8,6 +8,7 @@
 //!
 //! The dependencies go one way, in that order (`logtool` reads what `sitl` writes).
 pub mod hil;
+pub mod hil_sensors;
 pub mod hil_signing;
 pub mod logtool;
 pub mod runs;

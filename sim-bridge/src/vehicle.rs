@@ -46,6 +46,11 @@ pub trait Vehicle {
     fn counters(&self) -> Option<(NodeStats, ParserStats)> {
         None
     }
+    /// Bytes of lockstep input written to the flight controller (states or sensor frames),
+    /// when it is on a serial line (a HIL board).
+    fn lockstep_bytes(&self) -> Option<u64> {
+        None
+    }
     /// Injects a failure as the operator (`--fault`), whatever `SYS_FAILURE_EN` says; only a
     /// vehicle in this process can (a board takes MAV_CMD_INJECT_FAILURE over its link).
     fn inject_failure(&mut self, _injection: &Injection) -> Result<(), String> {

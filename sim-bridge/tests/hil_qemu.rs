@@ -6,6 +6,7 @@
 //! itself (tools/build-board.sh does the same) and FAILS when either is missing.
 
 use sim_bridge::hil::{HilBoard, HilVehicle};
+use sim_bridge::hil_sensors::SensorEncoding;
 use sim_bridge::runs::harness::{fly_helix, fly_helix_with};
 use sim_bridge::simulated::closed_loop::StateSource;
 use sim_bridge::simulated::sensors::SensorProfile;
@@ -158,6 +159,17 @@ fn helix_tracks_within_5_percent_of_sitl_and_the_board_meets_its_budgets(board: 
 }
 
 fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl(board: HilBoard) {
+    estimator_helix(board, SensorEncoding::Batched);
+}
+
+/// PX4's HIL messages (HIL_SENSOR per sample, ATT_POS_MOCAP) still fly the board: one board
+/// (the decoding is the firmware's, the same on both).
+#[test]
+fn on_px4s_hil_sensor_messages_the_stm32f405_flies_the_same_helix() {
+    estimator_helix(HilBoard::Stm32f405, SensorEncoding::Standard);
+}
+
+fn estimator_helix(board: HilBoard, encoding: SensorEncoding) {
     let _one = serial_test();
     let segment = 10.0;
     let sensors = Some((SensorProfile::mocap(), 1));
@@ -170,8 +182,13 @@ fn on_its_estimator_the_board_flies_the_helix_within_5_percent_of_sitl(board: Hi
     let s = fly_helix_with(&mut sitl, segment, sensors.clone()).expect("SITL flight");
     let mut hil = qemu(board);
     hil.set_state_source(StateSource::Estimated, GeoOrigin::default());
+    hil.set_sensor_encoding(encoding);
     let h = fly_helix_with(&mut hil, segment, sensors).unwrap_or_else(|e| panic!("HIL: {e}"));
-    eprintln!("SITL {s:?}\nHIL  {h:?}\nboard figures {:?}", hil.figures);
+    eprintln!(
+        "SITL {s:?}\nHIL ({encoding:?}) {h:?}, {:.0} B a tick\nboard figures {:?}",
+        hil.bytes_out as f64 / hil.round_trips.max(1) as f64,
+        hil.figures
+    );
     let total = |r: &[f64; 3]| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
     let (a, b) = (total(&h.rmse), total(&s.rmse));
     assert!((a - b).abs() <= 0.05 * b, "3-D RMSE: HIL {a} vs SITL {b}");

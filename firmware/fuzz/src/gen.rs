@@ -655,6 +655,22 @@ fn shape_sample(input: &mut Input, msg_id: u32, now_us: u64, mut p: Payload) -> 
                 input.pick(&[0x1FFF, 0x003F, 0x01FF, 0x0800, 0]),
             );
         }
+        id::SMH_HIL_SENSORS => {
+            // Mostly one tick of a 500 Hz IMU at rest; sometimes counts, periods, resolutions
+            // and ages at their edges (the raw payload's).
+            p.u64(off::TIME_USEC, sample_time(input, now_us));
+            if input.bool() {
+                p.f32(off::HILS_LSB, 1.065e-3);
+                p.f32(off::HILS_LSB + 4, 4.79e-3);
+                p.u16(off::HILS_PERIOD, 2_000);
+                // Each sample's accelerometer z: -2048 counts, -9.81 m/s^2 (FRD at rest).
+                for k in 0..5 {
+                    p.u16(off::HILS_GYRO + 30 + 6 * k + 4, (-2048i16) as u16);
+                }
+            }
+            p.u8(off::HILS_COUNT, input.pick(&[5, 5, 1, 0, 6, 255]));
+            p.u8(off::HILS_FLAGS, input.u8() & 0x0F);
+        }
         id::HIL_GPS => {
             let o = GeoOrigin::default();
             p.u64(off::TIME_USEC, sample_time(input, now_us));

@@ -91,6 +91,14 @@ pub mod off {
     pub const HIL_SENSOR_MAG: usize = 32;
     pub const HIL_SENSOR_ALT: usize = 52;
     pub const HIL_SENSOR_FIELDS: usize = 60;
+    /// SMH_HIL_SENSORS: time_usec, gyro_lsb, accel_lsb, mocap_pos[3], mocap_yaw, two sigmas,
+    /// mag[3], pressure_alt, gyro[15] and accel[15] (i16), period_us and three ages (u16),
+    /// count, flags.
+    pub const HILS_LSB: usize = 8;
+    pub const HILS_GYRO: usize = 56;
+    pub const HILS_PERIOD: usize = 116;
+    pub const HILS_COUNT: usize = 124;
+    pub const HILS_FLAGS: usize = 125;
     /// ATT_POS_MOCAP: time_usec, q[4], x, y, z, covariance[21].
     pub const MOCAP_Q: usize = 8;
     pub const MOCAP_POS: usize = 24;
@@ -138,6 +146,7 @@ pub mod id {
     pub const ATT_POS_MOCAP: u32 = ATT_POS_MOCAP_DATA::ID;
     pub const ODOMETRY: u32 = ODOMETRY_DATA::ID;
     pub const SMH_HIL_STATE: u32 = SMH_HIL_STATE_DATA::ID;
+    pub const SMH_HIL_SENSORS: u32 = SMH_HIL_SENSORS_DATA::ID;
 }
 
 /// How a frame goes on the wire.
@@ -594,6 +603,25 @@ mod tests {
             m[off::HIL_SENSOR_FIELDS..off::HIL_SENSOR_FIELDS + 2],
             [4, 8]
         );
+        let mut hils = SMH_HIL_SENSORS_DATA {
+            time_usec: 0x0102,
+            gyro_lsb: 1.5,
+            period_us: 0x0304,
+            count: 5,
+            flags: SmhHilSensorsFlags::from_bits_truncate(6),
+            ..Default::default()
+        };
+        hils.gyro[0] = 0x0506;
+        hils.accel[14] = 0x0708;
+        let m = ser(&hils);
+        assert_eq!(m.len(), 126);
+        assert_eq!(m[off::TIME_USEC..off::TIME_USEC + 2], [2, 1]);
+        assert_eq!(m[off::HILS_LSB..off::HILS_LSB + 4], 1.5f32.to_le_bytes());
+        assert_eq!(m[off::HILS_GYRO..off::HILS_GYRO + 2], [6, 5]);
+        assert_eq!(m[off::HILS_GYRO + 58..off::HILS_GYRO + 60], [8, 7]);
+        assert_eq!(m[off::HILS_PERIOD..off::HILS_PERIOD + 2], [4, 3]);
+        assert_eq!(m[off::HILS_COUNT], 5);
+        assert_eq!(m[off::HILS_FLAGS], 6);
         let m = ser(&ATT_POS_MOCAP_DATA {
             q: [1.5, 0.0, 0.0, 0.0],
             x: 2.5,

@@ -63,7 +63,8 @@ use smh_dialect::smh::{
     PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PING_DATA, RADIO_STATUS_DATA,
     REQUEST_DATA_STREAM_DATA, SETUP_SIGNING_DATA, SET_ATTITUDE_TARGET_DATA, SET_MODE_DATA,
     SET_POSITION_TARGET_GLOBAL_INT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, SMH_ACTUATORS_DATA,
-    SMH_HIL_STATE_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA, VISION_POSITION_ESTIMATE_DATA,
+    SMH_HIL_SENSORS_DATA, SMH_HIL_STATE_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA,
+    VISION_POSITION_ESTIMATE_DATA,
 };
 use smh_dialect::{calculate_crc, MavlinkVersion, MessageData};
 
@@ -100,7 +101,7 @@ macro_rules! spec {
 /// The message ids the node accepts on input, with CRC_EXTRA and length taken from the
 /// dialect. This is the only place that decides which ids are accepted; every other id is
 /// dropped (and counted) by the parser.
-pub const MESSAGES: [MsgSpec; 36] = [
+pub const MESSAGES: [MsgSpec; 37] = [
     spec!(HEARTBEAT_DATA),
     spec!(SYSTEM_TIME_DATA),
     spec!(PING_DATA),
@@ -127,6 +128,7 @@ pub const MESSAGES: [MsgSpec; 36] = [
     spec!(HIL_STATE_QUATERNION_DATA),
     spec!(SMH_ACTUATORS_DATA),
     spec!(SMH_HIL_STATE_DATA),
+    spec!(SMH_HIL_SENSORS_DATA),
     spec!(HIL_SENSOR_DATA),
     spec!(HIL_GPS_DATA),
     spec!(ATT_POS_MOCAP_DATA),

@@ -61,7 +61,8 @@ pub(super) fn route(msg_id: u32) -> Option<Route> {
         | HIL_GPS_DATA::ID
         | VISION_POSITION_ESTIMATE_DATA::ID
         | ODOMETRY_DATA::ID
-        | SMH_HIL_STATE_DATA::ID => Route::Sensors,
+        | SMH_HIL_STATE_DATA::ID
+        | SMH_HIL_SENSORS_DATA::ID => Route::Sensors,
         COMMAND_LONG_DATA::ID | COMMAND_INT_DATA::ID => Route::Commands,
         SET_POSITION_TARGET_LOCAL_NED_DATA::ID | SET_POSITION_TARGET_GLOBAL_INT_DATA::ID => {
             Route::Setpoint

@@ -6,6 +6,9 @@
 //! - HIL_SENSOR (107): the IMU (FRD body) and, when flagged, magnetometer and barometer.
 //! - ATT_POS_MOCAP (138): motion capture, NED position and attitude (the yaw is used).
 //! - HIL_GPS (113): GNSS position (through the geodetic origin) and NED velocity.
+//! - SMH_HIL_SENSORS (52803): one tick's IMU samples (16-bit counts) with at most one motion
+//!   capture, magnetometer and barometer sample, in one frame: what the HIL bridge sends a
+//!   board in place of the messages above (a quarter of their bytes).
 //! - ODOMETRY (331), VISION_POSITION_ESTIMATE (102): external vision from a companion, as
 //!   PX4's EKF2 takes it (position and yaw; ODOMETRY in MAV_FRAME_LOCAL_FRD or LOCAL_NED).
 //!
@@ -229,6 +232,13 @@ impl SensorInput {
                     }
                 }
             }
+            SMH_HIL_SENSORS_DATA::ID => {
+                if let Some(m) = f.decode::<SMH_HIL_SENSORS_DATA>() {
+                    if self.stamp_ok(m.time_usec, out) {
+                        return self.hil_sensors(&m, out, origin, failures);
+                    }
+                }
+            }
             ATT_POS_MOCAP_DATA::ID => {
                 if let Some(m) = f
                     .decode::<ATT_POS_MOCAP_DATA>()
@@ -416,6 +426,91 @@ impl SensorInput {
             );
         }
         if imu && t.is_multiple_of(TICK_US) {
+            self.hil_sensor_tick = Some(t);
+        }
+        needs_navigation
+    }
+
+    /// SMH_HIL_SENSORS: the IMU samples but the last, then the motion capture, magnetometer
+    /// and barometer, then the last IMU sample (the tick's), in the order the bridge sends the
+    /// standard messages. A sample stamped before the clock's zero is dropped; an IMU count or
+    /// resolution the estimator refuses (NaN) is refused there, like a HIL_SENSOR's. True when
+    /// the IMU switched the vehicle to the estimate without one.
+    fn hil_sensors(
+        &mut self,
+        m: &SMH_HIL_SENSORS_DATA,
+        out: &mut Outbox,
+        origin: &GeoOrigin,
+        failures: &mut Failures,
+    ) -> bool {
+        let t = m.time_usec;
+        let count = (m.count as usize).min(m.gyro.len() / 3);
+        if count == 0 {
+            return false;
+        }
+        let needs_navigation = self.start_estimating();
+        let imu = |i: usize| {
+            let axes = |c: &[i16; 15], lsb: f32| {
+                frames::flu_from_frd(&Vector3::new(
+                    c[3 * i] as f32 * lsb,
+                    c[3 * i + 1] as f32 * lsb,
+                    c[3 * i + 2] as f32 * lsb,
+                ))
+            };
+            let back = (count - 1 - i) as u64 * m.period_us as u64;
+            t.checked_sub(back).map(|t_us| {
+                Measurement::Imu(ImuSample {
+                    t_us,
+                    gyro: axes(&m.gyro, m.gyro_lsb),
+                    accel: axes(&m.accel, m.accel_lsb),
+                })
+            })
+        };
+        for i in 0..count - 1 {
+            if let Some(s) = imu(i) {
+                self.push(Sensor::Imu, &s, failures, out);
+            }
+        }
+        let flags = m.flags;
+        let aged = |age: u16| t.checked_sub(age as u64);
+        if flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MOCAP) {
+            if let Some(t_us) = aged(m.mocap_age_us) {
+                let mut cov = [0.0f32; 21];
+                cov[0] = m.mocap_pos_sigma * m.mocap_pos_sigma;
+                cov[20] = m.mocap_yaw_sigma * m.mocap_yaw_sigma;
+                let yaw = frames::paper_yaw_from_ned(m.mocap_yaw);
+                self.vision_fix(out, failures, t_us, m.mocap_pos, &cov, Some(yaw));
+            }
+        }
+        if flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MAG) {
+            if let Some(t_us) = aged(m.mag_age_us) {
+                let field = frames::flu_from_frd(&Vector3::from(m.mag));
+                self.push(
+                    Sensor::Mag,
+                    &Measurement::Mag(MagSample { t_us, field }),
+                    failures,
+                    out,
+                );
+            }
+        }
+        if flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BARO) {
+            if let Some(t_us) = aged(m.baro_age_us) {
+                self.push(
+                    Sensor::Baro,
+                    &Measurement::Height(HeightFix {
+                        t_us,
+                        z: m.pressure_alt - origin.alt_mm as f32 * 1e-3,
+                        sigma: BARO_SIGMA,
+                    }),
+                    failures,
+                    out,
+                );
+            }
+        }
+        if let Some(s) = imu(count - 1) {
+            self.push(Sensor::Imu, &s, failures, out);
+        }
+        if t.is_multiple_of(TICK_US) {
             self.hil_sensor_tick = Some(t);
         }
         needs_navigation

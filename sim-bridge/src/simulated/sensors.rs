@@ -97,6 +97,9 @@ pub struct ImuReading {
     pub gyro: Vector3<f64>,
     /// Specific force [m/s^2].
     pub accel: Vector3<f64>,
+    /// The gyro [rad/s] and accelerometer [m/s^2] steps the values are whole counts of
+    /// (`ImuParams::gyro_lsb`, `accel_lsb`; 0: not quantised).
+    pub lsb: [f64; 2],
 }
 
 /// What reaches the vehicle, with the time the sample was TAKEN.
@@ -1523,6 +1526,7 @@ impl SensorSuite {
                     t_us: t,
                     gyro: g,
                     accel: acc,
+                    lsb: [p.gyro_lsb, p.accel_lsb],
                 });
             }
         }
@@ -1535,6 +1539,7 @@ impl SensorSuite {
             t_us: t,
             gyro,
             accel,
+            lsb: [p.gyro_lsb, p.accel_lsb],
         })
     }
 

@@ -98,6 +98,9 @@ pub struct SitlReport {
     pub sys_status_errors_comm: u16,
     /// The node's counters at the end (in-process vehicle only).
     pub node: Option<NodeCounters>,
+    /// Lockstep input per tick written to a HIL board [bytes] (what sets its speed under
+    /// QEMU, whose UARTs take one byte at a time).
+    pub hil_bytes_per_tick: Option<f64>,
 }
 
 /// Per-stream scheduler figures over the session.
@@ -461,6 +464,10 @@ impl Instance<'_> {
         report.served_to_us = watch.last_us;
         report.streams = std::mem::take(&mut watch.streams);
         report.sys_status_errors_comm = watch.rx_errors;
+        report.hil_bytes_per_tick = self
+            .vehicle
+            .lockstep_bytes()
+            .map(|b| b as f64 / report.ticks.max(1) as f64);
         report.node = self
             .vehicle
             .counters()

@@ -5,6 +5,7 @@ use crate::sitl_args::SitlArgs;
 use crate::usage::usage_error;
 use clap::Args;
 use sim_bridge::hil::{HilBoard, HilTarget, HilVehicle};
+use sim_bridge::hil_sensors::SensorEncoding;
 use sim_bridge::simulated::closed_loop::StateSource;
 use sim_bridge::vehicle::Vehicle;
 use smh_firmware::node::GeoOrigin;
@@ -34,6 +35,10 @@ pub struct HilArgs {
     /// Wall-clock limit for the firmware's answer to one lockstep tick [ms].
     #[arg(long, value_name = "MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub reply_timeout: u64,
+    /// How the sensor readings go to a board on its estimator: one SMH_HIL_SENSORS a tick
+    /// (138 B), or PX4's HIL_SENSOR per sample and ATT_POS_MOCAP (497 B a tick).
+    #[arg(long, value_enum, default_value_t = SensorEncoding::Batched)]
+    pub hil_sensors: SensorEncoding,
     #[command(flatten)]
     pub session: SitlArgs,
 }
@@ -78,10 +83,12 @@ pub fn run_hil(args: HilArgs) -> ExitCode {
     if args.session.spacing.is_some() || !args.session.offset.is_empty() {
         return usage_error("--spacing/--offset place several sitl vehicles: not for hil");
     }
+    let encoding = args.hil_sensors;
     run_session(args.session, move |_, _, _| {
         HilVehicle::open(&target).map(|mut v| {
             v.set_reply_timeout(timeout);
             v.set_state_source(source, GeoOrigin::default());
+            v.set_sensor_encoding(encoding);
             Box::new(v) as Box<dyn Vehicle>
         })
     })
