@@ -167,26 +167,28 @@ bg python-sitl "${pytest[@]}" -n 2 tests/python
 bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
 wait_for python-sitl rust-tests build-boards
 
-# On the truth: with its estimator the board needs about 510 B of HIL_SENSOR/ATT_POS_MOCAP per
-# 10 ms tick, which QEMU's UART model takes 18-30 ms to deliver (one byte per main-loop
-# iteration), too slow for these wall-clock flows; sim-bridge/tests/hil_qemu.rs flies the board
-# on its estimator.
-# One board at a time: each QEMU busy-polls a core and the flows run at wall clock (both at
-# once, measured: 6 of 19 flows on each board missed their deadlines).
-stage python-hil-mps2 env SMH_VEHICLE=hil SMH_STATE=truth "${pytest[@]}" \
+# On the boards' defaults: the estimator, fed one SMH_HIL_SENSORS (138 B) a tick, which QEMU
+# runs at 1.3-1.9x real time (tools/hil-speed.sh), so the flows that time the vehicle with the
+# wall clock run too (at --speed 1 on HIL).
+# One board at a time: each QEMU keeps a core busy and the flows run at wall clock (both at
+# once, measured on the truth: 6 of 19 flows on each board missed their deadlines).
+stage python-hil-mps2 env SMH_VEHICLE=hil "${pytest[@]}" \
     tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py \
     tests/python/test_mission_mavsdk.py tests/python/test_mission_mavproxy.py
-stage python-hil-f405 env SMH_VEHICLE=hil SMH_BOARD=stm32f405 SMH_STATE=truth "${pytest[@]}" \
+stage python-hil-f405 env SMH_VEHICLE=hil SMH_BOARD=stm32f405 "${pytest[@]}" \
     tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py
 wait_for build-fuzz
 
 # The long runs are reports: tools/fuzz.sh --runs 10000000, tools/speed_report.py
-# --sweep-runs 200 --log-mb 100 (docs/robustness.md, docs/speed.md).
+# --sweep-runs 200 --log-mb 100, tools/hil-speed.sh 20 (docs/robustness.md, docs/speed.md,
+# docs/hil.md).
 fuzz_stage() {
     (cd firmware/fuzz && cargo test -q)
     bash tools/fuzz.sh --jobs 2 --time "${SMH_FUZZ_SMOKE_S:-15}"
 }
-bg rust-hil cargo nextest run --workspace --all-targets -E 'binary(hil_qemu)'
+# Then the smoke of tools/hil-speed.sh (2 s a run; the report is 20 s, docs/hil.md).
+bg rust-hil bash -c "cargo nextest run --workspace --all-targets -E 'binary(hil_qemu)' &&
+    bash tools/hil-speed.sh 2"
 bg fuzz nice -n 10 bash -c "$(declare -f fuzz_stage); fuzz_stage"
 bg report-smoke nice -n 10 "$py" tools/speed_report.py --no-build --runs 3 --sweep-runs 4 --log-mb 1
 wait_bg

@@ -3,10 +3,9 @@
 //!
 //! Each tick [`HilVehicle::tick`] writes the tick's input and reads until the board's reply.
 //! The input is, on the estimator (the default of `sim-bridge hil`), the sensor readings that
-//! arrived during the tick as the standard HIL messages (HIL_SENSOR for the IMU, magnetometer
-//! and barometer, ATT_POS_MOCAP, HIL_GPS; in the vehicle's NED/FRD frames through
-//! `smh_firmware::frames`), the IMU sample stamped on the tick last: it starts the board's
-//! tick. On the truth it is SMH_HIL_STATE (the true state, f32, paper frame; the very values
+//! arrived during the tick (one SMH_HIL_SENSORS, or PX4's HIL messages: [`crate::hil_sensors`]),
+//! the IMU sample stamped on the tick last: it starts the board's tick. On the truth it is
+//! SMH_HIL_STATE (the true state, f32, paper frame; the very values
 //! the in-process node gets in SITL). The reply is the
 //! SMH_ACTUATORS frame flagged `SMH_LIMIT_FLAGS_HIL_REPLY` with that tick's time. Every other
 //! frame the board sends (HEARTBEAT, telemetry, acks, its NAMED_VALUE_INT figures) is queued

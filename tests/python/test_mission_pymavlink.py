@@ -357,12 +357,11 @@ PLAN_A = [wp(3, 0, 3.0), wp(3, 3, 3.0, radius=0.5), wp(0, 3, 3.5, hold=1.0)]
 # --------------------------------------------------------------------------- transfers
 
 # Under `SMH_VEHICLE=hil` the board's timers run on its own clock, the simulation's (in lockstep
-# it is the only clock the board has; on a real board it is real time): at --speed 10 against a
-# QEMU that manages about 1.3x, 250 ms of vehicle time is about 0.19 s of wall time. The tests
-# that time the vehicle with the wall clock therefore run against SITL only.
-wall_clock_timing = pytest.mark.skipif(
-    os.environ.get("SMH_VEHICLE") == "hil",
-    reason="times the vehicle with the wall clock; the board's timers run on simulated time")
+# it is the only clock the board has; on a real board it is real time). The tests that time the
+# vehicle with the wall clock therefore run the session at real time there (`--speed 1`, which
+# the board keeps up with on its estimator: docs/hil.md), where its clock is the wall's; SITL
+# keeps its timers on the wall clock at any speed.
+WALL_CLOCK_SPEED = 1 if os.environ.get("SMH_VEHICLE") == "hil" else 10
 
 
 def test_upload_download_round_trip_mixed_items(sitl_factory):
@@ -461,9 +460,8 @@ def test_download_serves_any_order_and_repeats_and_refuses_out_of_range(sitl_fac
     assert_plan(conn, plan[:2])
 
 
-@wall_clock_timing
 def test_dropped_item_is_re_requested_every_250_ms(sitl_factory):
-    sitl, conn = sitl_conn(sitl_factory)
+    sitl, conn = sitl_conn(sitl_factory, speed=WALL_CLOCK_SPEED)
     plan = [wp(1, 0, 3.0), wp(2, 0, 3.0), wp(3, 0, 3.0)]
     conn.mav.mission_count_send(1, 1, 3, MISSION_T)
     stamps = []
@@ -506,9 +504,8 @@ def test_dropped_item_is_re_requested_every_250_ms(sitl_factory):
     assert_plan(conn, plan, opaque_id=ack.opaque_id)
 
 
-@wall_clock_timing
 def test_half_finished_upload_abandoned_after_5_s_old_plan_kept(sitl_factory):
-    sitl, conn = sitl_conn(sitl_factory)
+    sitl, conn = sitl_conn(sitl_factory, speed=WALL_CLOCK_SPEED)
     old = upload_ok(conn, PLAN_A).opaque_id
     new = [wp(9, 9, 5.0)] * 4
     conn.mav.mission_count_send(1, 1, 4, MISSION_T)
@@ -1072,7 +1069,6 @@ def test_geofence_mission_denied_setpoint_refused_breach_holds(sitl_factory):
 
 # --------------------------------------------------------------------------- link loss
 
-@wall_clock_timing
 def test_gcs_link_loss_failsafe_holds(sitl_factory):
     """Real time: COM_DL_LOSS_T is counted on the wall clock as well."""
     sitl, conn = sitl_conn(sitl_factory, speed=1)
