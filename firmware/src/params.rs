@@ -6,8 +6,9 @@
 
 use crate::control::{ControllerConfig, Decoupling, Gains, YawMode};
 use crate::flight::{
-    FenceAction, FlightParams, FollowAltitude, LinkLossAction, OffboardLossAction,
+    FenceAction, FlightParams, FollowAltitude, LinkLossAction, LowBatteryAction, OffboardLossAction,
 };
+use crate::node::battery::BatterySettings;
 use crate::outputs::{
     OutputFunction, OutputParams, CHANNELS, PULSE_MAX_US, PULSE_MIN_US, RATE_MAX_HZ, RATE_MIN_HZ,
 };
@@ -56,6 +57,8 @@ pub struct Settings {
     pub outputs: OutputParams,
     /// `SYS_FAILURE_EN`: MAV_CMD_INJECT_FAILURE is accepted (PX4 default 0: refused).
     pub failure_injection: bool,
+    /// `BAT1_*`, `BAT_*_THR`: the battery monitor ([`crate::node::battery`]).
+    pub battery: BatterySettings,
 }
 
 impl Default for Settings {
@@ -68,6 +71,7 @@ impl Default for Settings {
             telemetry: TelemetryRates::default(),
             outputs: OutputParams::default(),
             failure_injection: false,
+            battery: BatterySettings::default(),
         }
     }
 }
@@ -464,6 +468,40 @@ pub const PARAMS: &[ParamDef] = &[
     fd_deg!("FD_FAIL_P", fd_fail_pitch_deg),
     seconds!("FD_FAIL_R_TTRI", 0.02, 5.0, flight.fd_fail_roll_ttri_us),
     seconds!("FD_FAIL_P_TTRI", 0.02, 5.0, flight.fd_fail_pitch_ttri_us),
+    ParamDef {
+        name: "BAT1_N_CELLS",
+        kind: ParamKind::Int,
+        min: 1.0,
+        max: 14.0,
+        get: |s| s.battery.cells as f32,
+        set: |s, v| s.battery.cells = v as u32,
+    },
+    real!("BAT1_V_EMPTY", 2.5, 4.0, battery.v_empty),
+    real!("BAT1_V_CHARGED", 3.0, 4.5, battery.v_charged),
+    real!("BAT1_R_INTERNAL", 0.0, 0.2, battery.r_internal),
+    real!("BAT1_CAPACITY", -1.0, 100_000.0, battery.capacity_mah),
+    real!("BAT_LOW_THR", 0.12, 0.5, battery.low_thr),
+    real!("BAT_CRIT_THR", 0.05, 0.25, battery.crit_thr),
+    real!("BAT_EMERGEN_THR", 0.03, 0.1, battery.emergen_thr),
+    ParamDef {
+        name: "COM_LOW_BAT_ACT",
+        kind: ParamKind::Int,
+        // PX4: 0 warning, 2 land, 3 return at critical and land at emergency (1 is unused).
+        min: 0.0,
+        max: 3.0,
+        get: |s| match s.flight.low_battery_action {
+            LowBatteryAction::Warn => 0.0,
+            LowBatteryAction::Land => 2.0,
+            LowBatteryAction::ReturnThenLand => 3.0,
+        },
+        set: |s, v| {
+            s.flight.low_battery_action = match v as i32 {
+                2 => LowBatteryAction::Land,
+                3 => LowBatteryAction::ReturnThenLand,
+                _ => LowBatteryAction::Warn,
+            }
+        },
+    },
     ParamDef {
         name: "SYS_FAILURE_EN",
         kind: ParamKind::Int,

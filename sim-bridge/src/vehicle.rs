@@ -215,6 +215,10 @@ impl InProcess {
     /// One tick, without acting on a reboot request (see `Vehicle::tick`).
     pub fn step(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
         self.link_clock();
+        if let Some(b) = input.battery {
+            self.node
+                .push_battery(b.voltage_v as f32, b.current_a as f32);
+        }
         match self.source {
             StateSource::Truth => Ok(self.node.tick(input.now_us, &input.truth)),
             StateSource::Estimated => {

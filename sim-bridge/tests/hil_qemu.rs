@@ -320,6 +320,7 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
         state: StateSource::Truth,
         sensors: SensorProfile::mocap(),
         faults: Vec::new(),
+        battery: None,
     };
     let links = vec![LinkSpec::new(
         "gcs",

@@ -431,6 +431,7 @@ fn closed_loop_substep_runs_equal_stepping_the_reference_one_substep_at_a_time()
             disturbance: Some(step),
             sensors: None,
             model,
+            battery: None,
         })
         .unwrap();
         sim.start_flight();

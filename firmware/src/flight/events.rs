@@ -20,6 +20,17 @@ pub enum DisarmReason {
     FlightTermination,
 }
 
+/// PX4's battery warning levels, lowest first (BATTERY_STATUS.charge_state order: OK, LOW,
+/// CRITICAL, EMERGENCY).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord)]
+pub enum BatteryWarning {
+    #[default]
+    None,
+    Low,
+    Critical,
+    Emergency,
+}
+
 /// Something the node may report (STATUSTEXT).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FlightEvent {
@@ -52,6 +63,9 @@ pub enum FlightEvent {
     /// Roll or pitch beyond `FD_FAIL_R` / `FD_FAIL_P` for their trigger time in the air; the
     /// flight is terminated (its `Disarmed(FlightTermination)` comes right after).
     AttitudeFailure,
+    /// The battery reached a warning level (they only rise); the `COM_LOW_BAT_ACT` action
+    /// follows in the air.
+    Battery(BatteryWarning),
 }
 
 /// Events not yet handed out; when full the oldest is dropped.

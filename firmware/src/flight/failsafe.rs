@@ -4,9 +4,11 @@
 //! `FlightManager::check_failsafes`.
 
 use super::clock::{LinkClock, Stamp};
-use super::events::FlightEvent;
+use super::events::{BatteryWarning, FlightEvent};
 use super::geofence::GeofenceWatch;
-use super::params::{FenceAction, FlightParams, LinkLossAction, OffboardLossAction};
+use super::params::{
+    FenceAction, FlightParams, LinkLossAction, LowBatteryAction, OffboardLossAction,
+};
 use crate::trajectory::ReferenceSample;
 
 /// What the flight manager does when a failsafe trips (then the failsafe flag is set).
@@ -108,6 +110,9 @@ pub(super) struct Failsafes {
     pub link: LinkWatch,
     /// Whether the state estimate is usable (always, when the vehicle flies on the truth).
     nav_ok: bool,
+    /// The battery monitor's level, and the highest one reported.
+    battery: BatteryWarning,
+    battery_reported: BatteryWarning,
 }
 
 impl Failsafes {
@@ -118,6 +123,8 @@ impl Failsafes {
             geofence: GeofenceWatch::blank(),
             link: LinkWatch::blank(),
             nav_ok: true,
+            battery: BatteryWarning::None,
+            battery_reported: BatteryWarning::None,
         }
     }
 
@@ -127,6 +134,30 @@ impl Failsafes {
         self.geofence.reset();
         self.link = LinkWatch::blank();
         self.nav_ok = true;
+        self.battery = BatteryWarning::None;
+        self.battery_reported = BatteryWarning::None;
+    }
+
+    pub(super) fn set_battery(&mut self, level: BatteryWarning) {
+        self.battery = level;
+    }
+
+    /// The battery watch: a level above the last reported trips `COM_LOW_BAT_ACT` in the air
+    /// (low: a warning only; critical: land, or return; emergency: land).
+    pub(super) fn check_battery(&mut self, in_air: bool, p: &FlightParams) -> Option<Trip> {
+        if self.battery <= self.battery_reported {
+            return None;
+        }
+        self.battery_reported = self.battery;
+        let reaction = match (self.battery, p.low_battery_action) {
+            (BatteryWarning::None | BatteryWarning::Low, _) | (_, LowBatteryAction::Warn) => None,
+            (BatteryWarning::Critical, LowBatteryAction::ReturnThenLand) => Some(Reaction::Return),
+            (BatteryWarning::Critical | BatteryWarning::Emergency, _) => Some(Reaction::Land),
+        };
+        Some(Trip {
+            event: FlightEvent::Battery(self.battery),
+            reaction: reaction.filter(|_| in_air),
+        })
     }
 
     pub(super) fn nav_ok(&self) -> bool {

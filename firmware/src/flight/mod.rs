@@ -97,12 +97,13 @@ pub use follow::FollowTarget;
 pub use land::GroundHint;
 pub use mission::{MissionAction, MissionInput, MissionRefusal, MissionRun, MissionState};
 pub use modes::{
-    AttitudeSetpoint, BuiltIn, BuiltInKind, DisarmReason, FlightEvent, FlightManager, FlightMode,
-    FlightOutput, LandedState, OffboardSetpoint, Refusal,
+    AttitudeSetpoint, BatteryWarning, BuiltIn, BuiltInKind, DisarmReason, FlightEvent,
+    FlightManager, FlightMode, FlightOutput, LandedState, OffboardSetpoint, Refusal,
 };
 pub use orbit::{OrbitRequest, OrbitYaw};
 pub use params::{
-    FenceAction, FlightParams, FollowAltitude, FollowParams, LinkLossAction, OffboardLossAction,
+    FenceAction, FlightParams, FollowAltitude, FollowParams, LinkLossAction, LowBatteryAction,
+    OffboardLossAction,
 };
 pub use shaper::{Goal, Shaper, ShaperLimits};
 pub use sticks::{StickInput, StickLimits};

@@ -33,7 +33,7 @@ pub use super::builtin::{
     BuiltIn, BuiltInKind, MAX_TRAJECTORY_ACC, MAX_TRAJECTORY_US, TRAJECTORY_RETRY_WINDOW_US,
     TRAJECTORY_START_SPEED,
 };
-pub use super::events::{DisarmReason, FlightEvent};
+pub use super::events::{BatteryWarning, DisarmReason, FlightEvent};
 pub use super::geofence::FENCE_MARGIN_M;
 pub use super::mode::{FlightMode, LandedState};
 pub use super::offboard::{
@@ -341,6 +341,11 @@ impl FlightManager {
 
     /// The estimator's verdict, every tick: whether its estimate can be flown on. Losing it in
     /// the air lands (PX4's navigation failsafe with no position: descend); arming waits for it.
+    /// The battery monitor's warning level (see [`Failsafes::check_battery`]).
+    pub fn set_battery_warning(&mut self, level: BatteryWarning) {
+        self.failsafes.set_battery(level);
+    }
+
     pub fn set_navigation(&mut self, now_us: u64, ok: bool) {
         if !self.failsafes.set_nav(ok) {
             return;
@@ -1138,6 +1143,10 @@ impl FlightManager {
             self.failsafes
                 .check_link(now_us, on_ground, &self.link_clock, &self.params)
         {
+            self.trip(now_us, trip);
+        }
+        let in_air = self.armed() && !self.land.on_ground();
+        if let Some(trip) = self.failsafes.check_battery(in_air, &self.params) {
             self.trip(now_us, trip);
         }
         // Stick loss matters where the sticks fly the vehicle: POSCTL and STABILIZED in the

@@ -27,6 +27,19 @@ pub enum LinkLossAction {
     Land,
 }
 
+/// What the vehicle does as the battery runs down (PX4 `COM_LOW_BAT_ACT`); the low level is
+/// always a warning only.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LowBatteryAction {
+    /// 0: warn (PX4's default).
+    #[default]
+    Warn,
+    /// 2: land at the critical level.
+    Land,
+    /// 3: return at the critical level, land at the emergency level.
+    ReturnThenLand,
+}
+
 /// What the vehicle does on a (predicted) geofence breach (PX4 `GF_ACTION`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum FenceAction {
@@ -145,6 +158,8 @@ pub struct FlightParams {
     /// `NAV_ACC_RAD`: default acceptance radius of a waypoint [m]: how far a fly-through
     /// corner may be cut. PX4: 10 m (large outdoor vehicles); here 1 m.
     pub acceptance_radius_m: f32,
+    /// `COM_LOW_BAT_ACT`.
+    pub low_battery_action: LowBatteryAction,
     /// `NAV_DLL_ACT`: data-link loss action.
     pub link_loss_action: LinkLossAction,
     /// `COM_DL_LOSS_T`: GCS heartbeat timeout [us]. PX4 default 10 s.
@@ -193,6 +208,7 @@ impl Default for FlightParams {
             acceptance_radius_m: 1.0,
             link_loss_action: LinkLossAction::Off,
             link_loss_timeout_us: 10_000_000,
+            low_battery_action: LowBatteryAction::Warn,
             rc_loss_action: LinkLossAction::Return,
             rc_loss_timeout_us: 500_000,
             fence_action: FenceAction::Hold,

@@ -10,6 +10,24 @@ use crate::VehicleState;
 use nalgebra::{Vector2, Vector3};
 
 impl<const Q: usize> Node<Q> {
+    /// One power-module sample (pack voltage [V], current [A]) at the node's time, to the
+    /// battery monitor and its warning level to the flight manager; false when ignored (not
+    /// finite, or not after the last).
+    pub fn push_battery(&mut self, voltage: f32, current: f32) -> bool {
+        let ok = self
+            .battery
+            .push(self.now_us, voltage, current, &self.settings.battery);
+        if let Some(b) = self.battery.state() {
+            self.flight.set_battery_warning(b.warning);
+        }
+        ok
+    }
+
+    /// The battery monitor's state, once a power module has reported.
+    pub fn battery(&self) -> Option<&super::battery::BatteryState> {
+        self.battery.state()
+    }
+
     /// Feeds one sample of `sensor` to the estimator, as an injected failure of the sensor
     /// leaves it (`None`: the failed sensor delivered nothing); refusals (NaN, frozen, out of
     /// order) are counted by the estimator and reported at most once a second as a STATUSTEXT.

@@ -13,6 +13,7 @@
 
 // The dispatcher below uses these: each holds a protocol's state or a shared leaf item, and
 // none of them uses this file (no `super::Node`).
+pub mod battery;
 mod constants;
 pub mod failure;
 mod measurement;
@@ -90,6 +91,8 @@ pub struct Node<const Q: usize = 32> {
     failures: failure::Failures,
     /// PREFLIGHT_REBOOT_SHUTDOWN: whether the host can reboot the node, and a request for it.
     reboot: Reboot,
+    /// The flight battery, when a power module reports ([`battery`]).
+    battery: battery::BatteryMonitor,
 }
 
 /// What the node knows of rebooting: a host that can (SITL rebuilds the node) says so.
@@ -184,6 +187,7 @@ impl<const Q: usize> Node<Q> {
             sensors: sensors::SensorInput::new(),
             signing: const { signing::SigningLink::new() },
             failures: failure::Failures::new(),
+            battery: battery::BatteryMonitor::default(),
             reboot: Reboot {
                 supported: false,
                 requested: false,

@@ -1,7 +1,7 @@
 //! PX4's flight-mode numbering (docs/mavlink-wire.md section 1) and the texts the node reports
 //! flight events with.
 
-use crate::flight::{FenceAction, FlightEvent, FlightMode};
+use crate::flight::{BatteryWarning, FenceAction, FlightEvent, FlightMode};
 use smh_dialect::smh::MavSeverity;
 
 /// One PX4 mode: what this vehicle calls it, PX4's (main, sub) numbers
@@ -199,5 +199,26 @@ pub(super) fn event_text(e: &FlightEvent, mode: FlightMode) -> (MavSeverity, &'s
             MAV_SEVERITY_EMERGENCY,
             "Attitude failure detected: flight termination",
         ),
+        // PX4's commander words; the action as the mode after the event says.
+        FlightEvent::Battery(level) => match (level, mode) {
+            (BatteryWarning::Emergency, FlightMode::Land) => {
+                (MAV_SEVERITY_EMERGENCY, "Emergency battery level! Landing")
+            }
+            (BatteryWarning::Emergency, _) => {
+                (MAV_SEVERITY_EMERGENCY, "Emergency battery level! Land now")
+            }
+            (BatteryWarning::Critical, FlightMode::Rtl) => (
+                MAV_SEVERITY_CRITICAL,
+                "Critical battery level! Executing RTL",
+            ),
+            (BatteryWarning::Critical, FlightMode::Land) => {
+                (MAV_SEVERITY_CRITICAL, "Critical battery level! Landing")
+            }
+            (BatteryWarning::Critical, _) => (
+                MAV_SEVERITY_CRITICAL,
+                "Critical battery level! Landing advised",
+            ),
+            _ => (MAV_SEVERITY_WARNING, "Low battery level! Return advised"),
+        },
     }
 }

@@ -87,6 +87,8 @@ streams! {
     /// ODOMETRY (the state estimate for a companion, as PX4's onboard streams): off until
     /// asked for.
     Odometry => ODOMETRY_DATA, fixed 0.0;
+    /// BATTERY_STATUS, 1 Hz while a power module reports (PX4 sends it at 0.5-1 Hz).
+    BatteryStatus => BATTERY_STATUS_DATA, fixed 1.0;
 }
 
 impl Stream {

@@ -6,16 +6,22 @@ use super::modes::px4_custom_mode;
 use super::telemetry::Stream;
 use super::Node;
 use crate::control::clampf;
-use crate::flight::LandedState;
+use crate::flight::{BatteryWarning, LandedState};
 use crate::frames;
 use crate::link::Priority;
 use crate::trajectory::ReferenceSample;
+use nalgebra::ComplexField;
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
 use smh_dialect::MessageData;
 
 /// Standard gravity [m/s^2]: SCALED_IMU counts acceleration in thousandths of it.
 const STANDARD_GRAVITY: f32 = 9.806_65;
+
+/// Nearest whole number (no_std: through nalgebra's libm).
+fn round(x: f32) -> f32 {
+    ComplexField::round(x)
+}
 
 /// The message builders of the streams (and of the one-shot replies that share them).
 impl<const Q: usize> Node<Q> {
@@ -50,6 +56,7 @@ impl<const Q: usize> Node<Q> {
             ),
             Stream::Vibration => self.emit(prio, self.vibration()),
             Stream::Odometry => self.emit(prio, Some(self.odometry())),
+            Stream::BatteryStatus => self.emit(prio, self.battery_status()),
             Stream::EstimatorStatus => {
                 let m = self
                     .sensors
@@ -197,6 +204,43 @@ impl<const Q: usize> Node<Q> {
             ymag: milli(h.ymag),
             zmag: milli(h.zmag),
             temperature: 0,
+        })
+    }
+
+    /// BATTERY_STATUS as PX4 fills it without cell voltages: the pack voltage split evenly over
+    /// `BAT1_N_CELLS` cells (the rest UINT16_MAX), current in cA, consumed mAh, remaining
+    /// percent and seconds, the warning level as the charge state; none without a power module.
+    fn battery_status(&self) -> Option<BATTERY_STATUS_DATA> {
+        let b = self.battery.state()?;
+        let cells = self.settings.battery.cells.clamp(1, 10) as usize;
+        let per_cell = round(b.voltage_v / cells as f32 * 1000.0);
+        let mut voltages = [u16::MAX; 10];
+        for v in voltages.iter_mut().take(cells) {
+            *v = clampf(per_cell, 0.0, 65_534.0) as u16;
+        }
+        Some(BATTERY_STATUS_DATA {
+            current_consumed: round(b.consumed_mah) as i32,
+            energy_consumed: -1,
+            temperature: i16::MAX,
+            voltages,
+            current_battery: clampf(b.current_a * 100.0, -32_000.0, 32_000.0) as i16,
+            id: 0,
+            battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+            mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+            battery_remaining: round(b.remaining * 100.0) as i8,
+            time_remaining: b.time_remaining_s.map_or(0, |t| round(t) as i32),
+            fault_bitmask: MavBatteryFault::empty(),
+            charge_state: match b.warning {
+                BatteryWarning::None => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+                BatteryWarning::Low => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW,
+                BatteryWarning::Critical => {
+                    MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL
+                }
+                BatteryWarning::Emergency => {
+                    MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_EMERGENCY
+                }
+            },
+            ..Default::default()
         })
     }
 
@@ -493,13 +537,18 @@ impl<const Q: usize> Node<Q> {
 
     pub(super) fn sys_status(&self) -> SYS_STATUS_DATA {
         // GYRO|ACCEL|MAG|ABS_PRESSURE|GPS|AHRS|BATTERY|PREARM_CHECK (docs/mavlink-wire.md section
-        // 4): on the truth all healthy; on the estimate, health from the estimator's.
+        // 4): on the truth all healthy; on the estimate, health from the estimator's; the
+        // battery unhealthy from the critical level on.
         let sensors = MavSysStatusSensor::from_bits_truncate(0x1220_002F);
-        let health = if self.sensors.flies_estimated() {
+        let mut health = if self.sensors.flies_estimated() {
             self.estimator_health_bits(sensors)
         } else {
             sensors
         };
+        let battery = self.battery.state();
+        if battery.is_some_and(|b| b.warning >= BatteryWarning::Critical) {
+            health.remove(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY);
+        }
         let link = self.link_stats();
         let drops = link.drops();
         let total = link.frames_ok.saturating_add(drops).max(1);
@@ -508,9 +557,13 @@ impl<const Q: usize> Node<Q> {
             onboard_control_sensors_enabled: sensors,
             onboard_control_sensors_health: health,
             load: 100,
-            voltage_battery: 16_000,
-            current_battery: -1,
-            battery_remaining: 100,
+            // Unknown (UINT16_MAX, -1, -1) without a power module.
+            voltage_battery: battery.map_or(u16::MAX, |b| {
+                clampf(b.voltage_v * 1000.0, 0.0, 65_534.0) as u16
+            }),
+            current_battery: battery
+                .map_or(-1, |b| clampf(b.current_a * 100.0, -1.0, 32_000.0) as i16),
+            battery_remaining: battery.map_or(-1, |b| round(b.remaining * 100.0) as i8),
             // Percent * 100 of the frames received that were dropped.
             drop_rate_comm: ((drops as u64 * 10_000) / total as u64).min(10_000) as u16,
             errors_comm: drops.min(u16::MAX as u32) as u16,

@@ -405,6 +405,7 @@ pub fn fly(flight: &Flight, mut on_tick: impl FnMut(&TickRecord)) -> FlightStats
         tick_us: period_us,
         disturbance: flight.disturbance,
         model: flight.model,
+        battery: None,
         // Fault times count from the flight's t = 0, after the alignment.
         sensors: flight.sensors.as_ref().map(|(p, seed)| {
             let mut p = p.clone();

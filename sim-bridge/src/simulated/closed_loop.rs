@@ -8,6 +8,7 @@
 //! ground contact if the loop has ground, and lets the sensors observe the truth after every
 //! substep. The vehicle clock is `now_us`, an integer count of microseconds.
 
+use crate::simulated::battery::{Battery, BatteryParams, BatteryReading};
 use crate::simulated::ground::apply_ground;
 use crate::simulated::plant::{
     make_plant_with, Actuation, Disturbance, DisturbanceStep, Plant, PlantKind, PlantModel,
@@ -64,6 +65,9 @@ pub struct LoopConfig {
     pub sensors: Option<(SensorProfile, u64)>,
     /// The simulated vehicle's physics.
     pub model: PlantModel,
+    /// The flight battery (SITL and HIL sessions); `None`: thrust as commanded, no battery
+    /// (the paper's model: scenarios, the scripted flights).
+    pub battery: Option<BatteryParams>,
 }
 
 impl LoopConfig {
@@ -83,6 +87,7 @@ impl LoopConfig {
             disturbance: None,
             sensors,
             model: PlantModel::nominal(),
+            battery: None,
         }
     }
 }
@@ -96,6 +101,8 @@ pub struct VehicleInput {
     pub truth: VehicleState,
     /// Sensor readings that arrived since the last tick, in arrival order.
     pub readings: Vec<Reading>,
+    /// The power module's voltage and current now, with a battery.
+    pub battery: Option<BatteryReading>,
 }
 
 /// Whether a sensor profile fits the loop: valid, and the IMU period a whole number of plant
@@ -126,6 +133,7 @@ impl VehicleInput {
             now_us,
             truth,
             readings: Vec::new(),
+            battery: None,
         }
     }
 }
@@ -145,6 +153,7 @@ pub struct ClosedLoop {
     sensors: Option<SensorSuite>,
     /// World acceleration of the last substep, for the accelerometer [m/s^2].
     accel: Vector3<f64>,
+    battery: Option<Battery>,
 }
 
 impl ClosedLoop {
@@ -191,6 +200,7 @@ impl ClosedLoop {
             disturbance: cfg.disturbance,
             sensors,
             accel: Vector3::zeros(),
+            battery: cfg.battery.as_ref().map(Battery::new),
         })
     }
 
@@ -242,6 +252,7 @@ impl ClosedLoop {
             now_us: self.now_us,
             truth: truth.to_vehicle_state(self.plant.measures_servo()),
             readings,
+            battery: self.battery.as_ref().map(Battery::reading),
         }
     }
 
@@ -255,8 +266,21 @@ impl ClosedLoop {
         Actuation::from_command(cmd, &self.params, self.thrust_max)
     }
 
-    /// Holds `applied` for one tick: the plant's substeps, ground contact, the sensors.
-    pub fn advance(&mut self, applied: &Actuation) {
+    pub fn battery(&self) -> Option<&Battery> {
+        self.battery.as_ref()
+    }
+
+    /// Holds the vehicle's command for one tick: the plant's substeps, ground contact, the
+    /// sensors. With a battery the rotors give the command's thrust times the battery's
+    /// factor, and the battery supplies their power for the tick.
+    pub fn advance(&mut self, commanded: &Actuation) {
+        let mut held = *commanded;
+        if let Some(b) = self.battery.as_mut() {
+            held.thrust *= b.thrust_factor();
+            let power = b.power_for(held.thrust, self.params.hover_thrust());
+            b.step(power, self.tick_us as f64 * 1e-6);
+        }
+        let applied = &held;
         let step = self.disturbance;
         let t0 = self.flight_start_us as f64 * 1e-6;
         let started = move |t: f64| step.is_some_and(|d| t - t0 >= d.start_s);
@@ -316,6 +340,9 @@ impl ClosedLoop {
     /// One tick with the plant held at its state (the vehicle on a stand or on the ground
     /// before the flight): time passes, the sensors observe it at rest.
     pub fn hold(&mut self) {
+        if let Some(b) = self.battery.as_mut() {
+            b.step(b.power_for(0.0, 1.0), self.tick_us as f64 * 1e-6);
+        }
         let state = self.plant.state();
         let h_us = self.tick_us / self.substeps;
         self.accel = Vector3::zeros();

@@ -1,5 +1,6 @@
 //! The simulated vehicle: the plants, the ground, the sensors and the closed loop that ties
 //! them to a flight controller, all on the controller's tick.
+pub mod battery;
 pub mod closed_loop;
 pub mod ground;
 pub mod plant;

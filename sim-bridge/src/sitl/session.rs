@@ -23,6 +23,7 @@ use super::pacing::{Pacer, SimClock, Speed};
 use super::tlog::TlogWriter;
 use crate::runs::report::{CsvLog, RunLog};
 use crate::runs::scenario::TickRecord;
+use crate::simulated::battery::BatteryParams;
 use crate::simulated::closed_loop::{ClosedLoop, LoopConfig, StateSource};
 use crate::simulated::plant::{Actuation, PlantKind, TrueState};
 use crate::simulated::sensors::SensorProfile;
@@ -65,6 +66,8 @@ pub struct SitlOptions {
     pub sensors: SensorProfile,
     /// Failures injected at simulated times (`--fault`), every vehicle of the session.
     pub faults: Vec<FaultEvent>,
+    /// The flight battery of every vehicle (`--battery`); `None` with `--battery none`.
+    pub battery: Option<BatteryParams>,
 }
 
 /// What a session did, for the exit report and the benchmarks.
@@ -318,6 +321,7 @@ impl Instance<'_> {
             sensors: (opts.state == StateSource::Estimated)
                 .then(|| (opts.sensors.clone(), m.sensor_seed)),
             model: crate::simulated::plant::PlantModel::nominal(),
+            battery: opts.battery.clone(),
         })?;
         let (tlog, csv) = match &m.log_dir {
             Some(dir) => {

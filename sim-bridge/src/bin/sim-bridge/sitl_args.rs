@@ -3,6 +3,7 @@
 
 use crate::flight_args::SensingArgs;
 use clap::Args;
+use sim_bridge::simulated::battery::BatteryParams;
 use sim_bridge::simulated::closed_loop::StateSource;
 use sim_bridge::simulated::plant::PlantKind;
 use sim_bridge::sitl::links::{self, LinkSpec};
@@ -20,6 +21,11 @@ pub struct SitlArgs {
     /// Simulation speed: N times real time (e.g. 1, 10, 0.5) or `max`.
     #[arg(long, default_value = "1")]
     pub speed: Speed,
+    /// The simulated flight battery, KEY=VALUE (repeatable) over a 3S 2,200 mAh LiPo: cells,
+    /// capacity_mah, r_internal_ohm, hover_power_w, avionics_w, initial_pct, min_pct (the
+    /// charge it stops draining at, PX4's SIM_BAT_MIN_PCT); `none` for no battery.
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub battery: Vec<String>,
     /// GCS link, replacing the default 18570 -> 127.0.0.1:14550. Forms: BIND_PORT:HOST:PORT,
     /// BIND_PORT (learned peers only), BIND_ADDR:PORT,REMOTE_ADDR:PORT.
     #[arg(long, value_name = "SPEC")]
@@ -277,6 +283,7 @@ pub fn plan_session(args: &SitlArgs) -> Result<(Vec<InstancePlan>, SitlOptions),
         duration_s: args.duration,
         plant_dt_s: 0.001,
         faults: args.faults.clone(),
+        battery: BatteryParams::from_args(&args.battery).map_err(|e| format!("--battery: {e}"))?,
     };
     Ok((plans, opts))
 }

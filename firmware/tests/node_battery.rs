@@ -1,0 +1,173 @@
+//! The battery monitor through the node: BATTERY_STATUS and SYS_STATUS from the power
+//! module's samples, PX4's warning levels and `COM_LOW_BAT_ACT` in the air.
+
+mod common;
+
+use common::{texts, Gcs};
+use smh_dialect::smh::*;
+use smh_firmware::flight::FlightMode;
+use smh_firmware::params::Settings;
+
+/// A 3S pack at `cell` volts per cell, resting (0.2 A), for `ticks` ticks.
+fn feed(g: &mut Gcs, cell: f32, current: f32, ticks: usize) {
+    for _ in 0..ticks {
+        assert!(g.node.push_battery(3.0 * cell, current));
+        g.tick();
+    }
+}
+
+fn battery_status(g: &Gcs) -> Vec<BATTERY_STATUS_DATA> {
+    g.messages(|m| match m {
+        MavMessage::BATTERY_STATUS(b) => Some(b.clone()),
+        _ => None,
+    })
+}
+
+#[test]
+fn without_a_power_module_the_battery_is_unknown_and_battery_status_is_not_sent() {
+    let mut g = Gcs::new();
+    g.ticks(300);
+    assert!(battery_status(&g).is_empty());
+    let s = g
+        .messages(|m| match m {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .pop()
+        .expect("SYS_STATUS");
+    assert_eq!(
+        (s.voltage_battery, s.current_battery, s.battery_remaining),
+        (u16::MAX, -1, -1)
+    );
+}
+
+#[test]
+fn battery_status_and_sys_status_carry_the_pack_as_px4_fills_them() {
+    let mut g = Gcs::new();
+    // 3.825 V a cell at rest: half way between BAT1_V_EMPTY 3.6 and BAT1_V_CHARGED 4.05.
+    feed(&mut g, 3.825, 0.0, 300);
+    let b = battery_status(&g).pop().expect("BATTERY_STATUS at 1 Hz");
+    assert_eq!(b.voltages[..4], [3825, 3825, 3825, u16::MAX]);
+    assert_eq!((b.battery_remaining, b.current_battery), (50, 0));
+    assert_eq!(
+        b.charge_state,
+        MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK
+    );
+    assert_eq!(b.fault_bitmask, MavBatteryFault::empty());
+    assert_eq!(b.mavtype, MavBatteryType::MAV_BATTERY_TYPE_LIPO);
+    let n = battery_status(&g).len();
+    assert!((2..=4).contains(&n), "{n} in 3 s");
+    let s = g
+        .messages(|m| match m {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .pop()
+        .unwrap();
+    assert_eq!((s.voltage_battery, s.battery_remaining), (11_475, 50));
+    assert!(s
+        .onboard_control_sensors_health
+        .contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY));
+    // A sample that is not a number is refused and changes nothing.
+    assert!(!g.node.push_battery(f32::NAN, 1.0));
+    assert_eq!(g.node.battery().unwrap().remaining, 0.5);
+}
+
+#[test]
+fn with_the_capacity_set_the_charge_drawn_counts_and_the_time_left_follows_the_current() {
+    let mut s = Settings::default();
+    s.battery.capacity_mah = 1000.0;
+    let mut g = Gcs::with(s);
+    // 10 A for 36 s draws 100 mAh: 90 % left by charge (the full-pack voltage says 100 %).
+    feed(&mut g, 4.2, 10.0, 3600);
+    let b = g.node.battery().unwrap();
+    assert!((b.consumed_mah - 100.0).abs() < 0.5, "{b:?}");
+    assert!((b.remaining - 0.9).abs() < 0.005, "{b:?}");
+    let t = b.time_remaining_s.expect("known capacity");
+    // 900 mAh at 10 A: 324 s.
+    assert!((t - 324.0).abs() < 3.0, "{b:?}");
+}
+
+/// Per-cell voltage under `current` that the monitor reads as `remaining` (PX4's defaults:
+/// 3.6-4.05 V, 5 mOhm a cell of load compensation).
+fn cell_for(remaining: f32, current: f32) -> f32 {
+    3.6 + 0.45 * remaining - current * 0.005
+}
+
+fn count(g: &Gcs, text: &str) -> usize {
+    texts(g).iter().filter(|t| t.as_str() == text).count()
+}
+
+#[test]
+fn low_warns_critical_returns_emergency_lands_with_com_low_bat_act_3() {
+    let mut s = Settings::default();
+    s.flight.low_battery_action = smh_firmware::flight::LowBatteryAction::ReturnThenLand;
+    let mut g = Gcs::airborne_with(s);
+    let flying = g.node.flight().mode();
+    feed(&mut g, cell_for(0.5, 12.0), 12.0, 300);
+    assert_eq!(g.node.flight().mode(), flying);
+    feed(&mut g, cell_for(0.10, 12.0), 12.0, 600);
+    assert_eq!(
+        count(&g, "Low battery level! Return advised"),
+        1,
+        "{:?}",
+        texts(&g)
+    );
+    assert_eq!(g.node.flight().mode(), flying, "low is a warning only");
+    feed(&mut g, cell_for(0.06, 12.0), 12.0, 600);
+    assert_eq!(
+        count(&g, "Critical battery level! Executing RTL"),
+        1,
+        "{:?}",
+        texts(&g)
+    );
+    assert_eq!(g.node.flight().mode(), FlightMode::Rtl);
+    let b = battery_status(&g).pop().unwrap();
+    assert_eq!(
+        b.charge_state,
+        MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL
+    );
+    feed(&mut g, cell_for(0.02, 12.0), 12.0, 300);
+    assert_eq!(
+        count(&g, "Emergency battery level! Landing"),
+        1,
+        "{:?}",
+        texts(&g)
+    );
+    assert_eq!(g.node.flight().mode(), FlightMode::Land);
+    // The level never falls back (a resting pack recovers its voltage): no new event.
+    feed(&mut g, 4.2, 0.0, 300);
+    assert_eq!(
+        g.node.battery().unwrap().warning,
+        smh_firmware::flight::BatteryWarning::Emergency
+    );
+    assert_eq!(count(&g, "Emergency battery level! Landing"), 1);
+}
+
+#[test]
+fn with_the_default_action_the_levels_are_reported_and_the_flight_goes_on() {
+    let mut g = Gcs::airborne();
+    let flying = g.node.flight().mode();
+    feed(&mut g, cell_for(0.5, 12.0), 12.0, 100);
+    feed(&mut g, cell_for(0.02, 12.0), 12.0, 900);
+    let t = texts(&g);
+    assert!(
+        t.iter().any(|t| t == "Low battery level! Return advised"),
+        "{t:?}"
+    );
+    assert!(
+        t.iter().any(|t| t == "Emergency battery level! Land now"),
+        "{t:?}"
+    );
+    assert_eq!(g.node.flight().mode(), flying);
+    let s = g
+        .messages(|m| match m {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .pop()
+        .unwrap();
+    assert!(!s
+        .onboard_control_sensors_health
+        .contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY));
+}
