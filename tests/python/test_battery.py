@@ -4,7 +4,8 @@ COM_LOW_BAT_ACT acts as PX4's.
 
 - test_mavsdk_reads_the_battery: MAVSDK's Telemetry battery stream on a fresh pack: about
   12.6 V, 100 %, LiPo, its id.
-- test_a_draining_pack_warns_returns_then_lands: an 80 mAh pack (minutes become seconds) with
+- test_a_draining_pack_warns_returns_then_lands: an 80 mAh pack (minutes become seconds) drained
+  to empty (min_pct=0; PX4's SIM_BAT_MIN_PCT default, 50, is this simulator's too) with
   COM_LOW_BAT_ACT = 3 in the hover: BATTERY_STATUS falls, "Low battery level! Return advised",
   "Critical battery level! Executing RTL" (AUTO.RTL), "Emergency battery level! Landing"
   (AUTO.LAND); the charge state only rises; the current follows the rotors (about 12 A in the
@@ -24,7 +25,7 @@ HOLD = (4, 3)
 
 
 def test_a_draining_pack_warns_returns_then_lands(sitl_factory):
-    sitl = sitl_factory(speed=5, extra=["--battery", "capacity_mah=80"])
+    sitl = sitl_factory(speed=5, extra=["--battery", "capacity_mah=80", "--battery", "min_pct=0"])
     conn = sitl.connect()
     assert wait_heartbeat(conn, 10.0) is not None
     set_int_param(conn, "COM_LOW_BAT_ACT", 3)

@@ -40,7 +40,7 @@ pub struct BatteryParams {
     /// State of charge at the start (0..1).
     pub initial_soc: f64,
     /// The pack does not drain below this state of charge (0..1): PX4's SIM_BAT_MIN_PCT, so a
-    /// long SITL session keeps a usable battery. Default 0: it drains to empty.
+    /// long SITL session keeps a usable battery. Default 0.5, as PX4's.
     pub min_soc: f64,
 }
 
@@ -53,7 +53,7 @@ impl Default for BatteryParams {
             hover_power_w: 141.0,
             avionics_w: 2.0,
             initial_soc: 1.0,
-            min_soc: 0.0,
+            min_soc: 0.5,
         }
     }
 }
@@ -215,7 +215,10 @@ mod tests {
 
     #[test]
     fn hovering_drains_the_pack_in_about_11_minutes_and_the_thrust_falls_with_the_voltage() {
-        let mut b = Battery::new(&BatteryParams::default());
+        let mut b = Battery::new(&BatteryParams {
+            min_soc: 0.0,
+            ..Default::default()
+        });
         let mut t = 0.0;
         let mut factor_at_half = 0.0;
         while b.soc() > 0.0 && t < 3600.0 {

@@ -23,7 +23,7 @@ pub struct SitlArgs {
     pub speed: Speed,
     /// The simulated flight battery, KEY=VALUE (repeatable) over a 3S 2,200 mAh LiPo: cells,
     /// capacity_mah, r_internal_ohm, hover_power_w, avionics_w, initial_pct, min_pct (the
-    /// charge it stops draining at, PX4's SIM_BAT_MIN_PCT); `none` for no battery.
+    /// charge it stops draining at, PX4's SIM_BAT_MIN_PCT: 50); `none` for no battery.
     #[arg(long, value_name = "KEY=VALUE")]
     pub battery: Vec<String>,
     /// GCS link, replacing the default 18570 -> 127.0.0.1:14550. Forms: BIND_PORT:HOST:PORT,
