@@ -167,7 +167,7 @@ bg python-sitl "${pytest[@]}" -n 2 tests/python
 bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
 wait_for python-sitl rust-tests build-boards
 
-# On the boards' defaults: the estimator, fed one SMH_HIL_SENSORS (138 B) a tick, which QEMU
+# On the boards' defaults: the estimator, fed one SMH_HIL_SENSORS (146 B) a tick, which QEMU
 # runs at 1.3-1.9x real time (tools/hil-speed.sh), so the flows that time the vehicle with the
 # wall clock run too (at --speed 1 on HIL).
 # One board at a time: each QEMU keeps a core busy and the flows run at wall clock (both at

@@ -25,6 +25,7 @@ pub mod node;
 pub mod outputs;
 pub mod params;
 pub mod storage;
+pub mod ulog;
 
 pub use control::{
     AttitudeDemand, Command, Controller, ControllerConfig, Decoupling, Gains, IkYaw, Limits,

@@ -171,3 +171,30 @@ fn with_the_default_action_the_levels_are_reported_and_the_flight_goes_on() {
         .onboard_control_sensors_health
         .contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY));
 }
+
+#[test]
+fn a_board_takes_the_power_module_from_smh_hil_sensors() {
+    let mut g = Gcs::new();
+    let mut m = SMH_HIL_SENSORS_DATA {
+        time_usec: 20_000,
+        gyro_lsb: 1e-3,
+        accel_lsb: 4.8e-3,
+        period_us: 2_000,
+        count: 5,
+        battery_voltage: 12.3,
+        battery_current: 11.5,
+        flags: SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BATTERY,
+        ..Default::default()
+    };
+    for i in 0..5 {
+        m.accel[3 * i + 2] = -2048;
+    }
+    g.send(&MavMessage::SMH_HIL_SENSORS(m.clone()));
+    let b = g.node.battery().expect("the batch's power module");
+    assert_eq!((b.voltage_v, b.current_a), (12.3, 11.5));
+    // Without the flag the fields are not a sample.
+    let mut g = Gcs::new();
+    m.flags = SmhHilSensorsFlags::empty();
+    g.send(&MavMessage::SMH_HIL_SENSORS(m));
+    assert!(g.node.battery().is_none());
+}

@@ -55,6 +55,9 @@
       <entry value="4" name="SMH_HIL_SENSORS_FLAGS_BARO">
         <description>pressure_alt holds a barometer sample taken baro_age_us before time_usec.</description>
       </entry>
+      <entry value="8" name="SMH_HIL_SENSORS_FLAGS_BATTERY">
+        <description>battery_voltage and battery_current hold the power module's sample at time_usec.</description>
+      </entry>
     </enum>
     <enum name="SMH_DECOUPLING_MODE">
       <description>Decoupling used by the SMH controller.</description>
@@ -127,7 +130,7 @@
       <field type="float[2]" name="servo">Measured moving-mass positions l_x, l_y [m]; NaN when not measured.</field>
     </message>
     <message id="52803" name="SMH_HIL_SENSORS">
-      <description>Hardware-in-the-loop on the vehicle's estimator: one controller tick's sensor samples in one frame, in place of the HIL_SENSORs (one per IMU sample, and one each for the magnetometer and the barometer) and the ATT_POS_MOCAP a PX4 simulator sends (497 B a tick with five IMU samples and a motion-capture fix, 138 B here: an emulated UART takes the bytes one at a time). The IMU samples are whole counts of the sensor's resolution, as a 16-bit IMU outputs them; the other readings are present as flags says, each stamped by its age. The last IMU sample, stamped time_usec, ends the tick as a HIL_SENSOR stamped on a tick boundary does; it is taken after the other readings. HIL_SENSOR, ATT_POS_MOCAP and HIL_GPS stay accepted.</description>
+      <description>Hardware-in-the-loop on the vehicle's estimator: one controller tick's sensor samples in one frame, in place of the HIL_SENSORs (one per IMU sample, and one each for the magnetometer and the barometer) and the ATT_POS_MOCAP a PX4 simulator sends (497 B a tick with five IMU samples and a motion-capture fix, 146 B here: an emulated UART takes the bytes one at a time). The IMU samples are whole counts of the sensor's resolution, as a 16-bit IMU outputs them; the other readings (motion capture, magnetometer, barometer, the power module) are present as flags says, each stamped by its age (the power module's is time_usec). The last IMU sample, stamped time_usec, ends the tick as a HIL_SENSOR stamped on a tick boundary does; it is taken after the other readings. HIL_SENSOR, ATT_POS_MOCAP and HIL_GPS stay accepted.</description>
       <field type="uint64_t" name="time_usec" units="us">Time of the last IMU sample, the tick's time [us] (the vehicle's lockstep clock).</field>
       <field type="float" name="gyro_lsb" units="rad/s">Angular rate of one gyro count [rad/s].</field>
       <field type="float" name="accel_lsb" units="m/s/s">Specific force of one accelerometer count [m/s/s].</field>
@@ -137,6 +140,8 @@
       <field type="float" name="mocap_yaw_sigma" units="rad">1-sigma of the motion-capture yaw [rad].</field>
       <field type="float[3]" name="mag" units="gauss">Magnetic field, body FRD [gauss] (flag MAG).</field>
       <field type="float" name="pressure_alt" units="m">Altitude from the barometer [m], as HIL_SENSOR's pressure_alt (flag BARO).</field>
+      <field type="float" name="battery_voltage" units="V">Flight battery voltage [V] (flag BATTERY).</field>
+      <field type="float" name="battery_current" units="A">Flight battery current [A], positive discharging (flag BATTERY).</field>
       <field type="int16_t[15]" name="gyro">Gyro counts, body FRD x, y, z of each IMU sample, oldest first.</field>
       <field type="int16_t[15]" name="accel">Accelerometer counts, body FRD x, y, z of each IMU sample, oldest first.</field>
       <field type="uint16_t" name="period_us" units="us">Time between two IMU samples [us].</field>

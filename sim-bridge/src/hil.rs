@@ -537,8 +537,13 @@ impl HilVehicle {
                 put(&mut self.encoder, &msg);
             }
             StateSource::Estimated => {
-                let messages =
-                    tick_messages(&input.readings, input.now_us, &self.origin, self.encoding);
+                let messages = tick_messages(
+                    &input.readings,
+                    input.now_us,
+                    &self.origin,
+                    self.encoding,
+                    input.battery,
+                );
                 for m in &messages {
                     match m {
                         HilMessage::Sensor(m) => put(&mut self.encoder, m),

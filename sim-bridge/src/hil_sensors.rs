@@ -6,15 +6,16 @@
 //!   magnetometer or barometer sample, ATT_POS_MOCAP, HIL_GPS; 497 B a tick with the default
 //!   motion-capture profile (five IMU HIL_SENSORs of 73 B, the motion capture 132 B with its
 //!   covariance).
-//! - **Batched** (the default): one SMH_HIL_SENSORS per tick, 138 B, with the IMU samples as
-//!   the sensor's 16-bit counts and at most one motion capture, magnetometer and barometer
-//!   sample; anything it cannot carry (GNSS, a second sample of a kind, an IMU sample that is
+//! - **Batched** (the default): one SMH_HIL_SENSORS per tick, 146 B, with the IMU samples as
+//!   the sensor's 16-bit counts, at most one motion capture, magnetometer and barometer
+//!   sample, and the power module's voltage and current (the standard messages have none); anything it cannot carry (GNSS, a second sample of a kind, an IMU sample that is
 //!   not a whole count) goes as the standard messages. QEMU's UARTs hand the firmware one byte
 //!   at a time, each a round trip between QEMU's threads, so the bytes per tick set the
 //!   board's speed (docs/hil.md has the figures).
 //!
 //! Either way the IMU sample stamped on the tick goes last: it starts the board's tick.
 
+use crate::simulated::battery::BatteryReading;
 use crate::simulated::sensors::Reading;
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
@@ -40,9 +41,16 @@ pub fn tick_messages(
     now_us: u64,
     origin: &GeoOrigin,
     encoding: SensorEncoding,
+    battery: Option<BatteryReading>,
 ) -> Vec<HilMessage> {
     if encoding == SensorEncoding::Batched {
-        if let Some((batch, rest)) = batch(readings, now_us, origin) {
+        if let Some((mut batch, rest)) = batch(readings, now_us, origin) {
+            // PX4's HIL messages have no power module: only the batch carries it.
+            if let Some(b) = battery {
+                batch.battery_voltage = b.voltage_v as f32;
+                batch.battery_current = b.current_a as f32;
+                batch.flags |= SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BATTERY;
+            }
             let mut out: Vec<HilMessage> =
                 rest.into_iter().map(|r| hil_message(r, origin)).collect();
             out.push(HilMessage::Batch(Box::new(batch)));
@@ -334,19 +342,29 @@ mod tests {
     }
 
     #[test]
-    fn a_default_tick_is_one_138_byte_frame_carrying_every_sample() {
+    fn a_default_tick_is_one_146_byte_frame_carrying_every_sample() {
         let origin = GeoOrigin::default();
-        let msgs = tick_messages(&tick_readings(), TICK, &origin, SensorEncoding::Batched);
+        let msgs = tick_messages(
+            &tick_readings(),
+            TICK,
+            &origin,
+            SensorEncoding::Batched,
+            Some(BatteryReading {
+                voltage_v: 12.25,
+                current_a: 11.5,
+            }),
+        );
         let b = only_batch(&msgs);
         let mut out = [0u8; 300];
-        assert_eq!(Encoder::new(250, 1).encode(b, &mut out), Some(138));
+        assert_eq!(Encoder::new(250, 1).encode(b, &mut out), Some(146));
+        assert_eq!((b.battery_voltage, b.battery_current), (12.25, 11.5));
         assert_eq!((b.time_usec, b.count, b.period_us), (TICK, 5, 2_000));
         // FRD counts: y and z flipped from FLU.
         assert_eq!(b.gyro[..3], [3, 7, 0]);
         assert_eq!(b.gyro[12..], [7, 7, 0]);
         assert_eq!(b.accel[12..], [1, 2, -2052]);
         assert_eq!((b.gyro_lsb, b.accel_lsb), (LSB[0] as f32, LSB[1] as f32));
-        assert_eq!(b.flags.bits(), 7);
+        assert_eq!(b.flags.bits(), 15);
         assert_eq!(
             (b.mocap_age_us, b.mag_age_us, b.baro_age_us),
             (8_000, 4_000, 6_000)
@@ -356,7 +374,13 @@ mod tests {
         assert_eq!(b.mag, [0.21, 0.0, 0.42]);
         assert_eq!(b.pressure_alt, (origin.alt_mm as f64 * 1e-3 + 2.5) as f32);
         // The standard encoding of the same tick: eight messages, 490 B, the tick's IMU last.
-        let std = tick_messages(&tick_readings(), TICK, &origin, SensorEncoding::Standard);
+        let std = tick_messages(
+            &tick_readings(),
+            TICK,
+            &origin,
+            SensorEncoding::Standard,
+            None,
+        );
         let sizes: Vec<usize> = std
             .iter()
             .map(|m| match m {
@@ -393,7 +417,13 @@ mod tests {
             v_sigma: 0.8,
             vel_sigma: 0.1,
         });
-        let msgs = tick_messages(&r, TICK, &GeoOrigin::default(), SensorEncoding::Batched);
+        let msgs = tick_messages(
+            &r,
+            TICK,
+            &GeoOrigin::default(),
+            SensorEncoding::Batched,
+            None,
+        );
         assert_eq!(msgs.len(), 3);
         // The first fix to arrive in the batch (3 ms old), the other two before it.
         assert!(matches!(&msgs[0], HilMessage::Mocap(m) if m.time_usec == TICK - 8_000));
@@ -405,7 +435,7 @@ mod tests {
     fn imu_samples_that_are_not_whole_counts_within_16_bits_go_as_hil_sensor() {
         let origin = GeoOrigin::default();
         let standard = |r: &[Reading]| {
-            let m = tick_messages(r, TICK, &origin, SensorEncoding::Batched);
+            let m = tick_messages(r, TICK, &origin, SensorEncoding::Batched, None);
             !m.iter().any(|m| matches!(m, HilMessage::Batch(_)))
         };
         assert!(!standard(&tick_readings()));
@@ -434,11 +464,12 @@ mod tests {
             TICK + 10_000,
             &origin,
             SensorEncoding::Batched,
+            None,
         );
         assert!(!m.iter().any(|m| matches!(m, HilMessage::Batch(_))));
         // Fewer samples than five (a lost IMU sample) still fit, evenly spaced up to the tick.
         let r: Vec<_> = tick_readings().into_iter().skip(2).collect();
-        let b = tick_messages(&r, TICK, &origin, SensorEncoding::Batched);
+        let b = tick_messages(&r, TICK, &origin, SensorEncoding::Batched, None);
         assert_eq!(
             b.iter()
                 .filter(|m| matches!(m, HilMessage::Batch(b) if b.count == 3))

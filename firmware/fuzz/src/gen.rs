@@ -669,7 +669,11 @@ fn shape_sample(input: &mut Input, msg_id: u32, now_us: u64, mut p: Payload) -> 
                 }
             }
             p.u8(off::HILS_COUNT, input.pick(&[5, 5, 1, 0, 6, 255]));
-            p.u8(off::HILS_FLAGS, input.u8() & 0x0F);
+            if input.bool() {
+                p.f32(off::HILS_BATTERY, input.f32_in(-1.0, 30.0));
+                p.f32(off::HILS_BATTERY + 4, input.f32_in(-5.0, 60.0));
+            }
+            p.u8(off::HILS_FLAGS, input.u8() & 0x1F);
         }
         id::HIL_GPS => {
             let o = GeoOrigin::default();

@@ -92,13 +92,14 @@ pub mod off {
     pub const HIL_SENSOR_ALT: usize = 52;
     pub const HIL_SENSOR_FIELDS: usize = 60;
     /// SMH_HIL_SENSORS: time_usec, gyro_lsb, accel_lsb, mocap_pos[3], mocap_yaw, two sigmas,
-    /// mag[3], pressure_alt, gyro[15] and accel[15] (i16), period_us and three ages (u16),
-    /// count, flags.
+    /// mag[3], pressure_alt, battery voltage and current, gyro[15] and accel[15] (i16),
+    /// period_us and three ages (u16), count, flags.
     pub const HILS_LSB: usize = 8;
-    pub const HILS_GYRO: usize = 56;
-    pub const HILS_PERIOD: usize = 116;
-    pub const HILS_COUNT: usize = 124;
-    pub const HILS_FLAGS: usize = 125;
+    pub const HILS_BATTERY: usize = 56;
+    pub const HILS_GYRO: usize = 64;
+    pub const HILS_PERIOD: usize = 124;
+    pub const HILS_COUNT: usize = 132;
+    pub const HILS_FLAGS: usize = 133;
     /// ATT_POS_MOCAP: time_usec, q[4], x, y, z, covariance[21].
     pub const MOCAP_Q: usize = 8;
     pub const MOCAP_POS: usize = 24;
@@ -613,8 +614,13 @@ mod tests {
         };
         hils.gyro[0] = 0x0506;
         hils.accel[14] = 0x0708;
+        hils.battery_voltage = 2.5;
         let m = ser(&hils);
-        assert_eq!(m.len(), 126);
+        assert_eq!(m.len(), 134);
+        assert_eq!(
+            m[off::HILS_BATTERY..off::HILS_BATTERY + 4],
+            2.5f32.to_le_bytes()
+        );
         assert_eq!(m[off::TIME_USEC..off::TIME_USEC + 2], [2, 1]);
         assert_eq!(m[off::HILS_LSB..off::HILS_LSB + 4], 1.5f32.to_le_bytes());
         assert_eq!(m[off::HILS_GYRO..off::HILS_GYRO + 2], [6, 5]);

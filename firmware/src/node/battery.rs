@@ -135,3 +135,19 @@ impl BatteryMonitor {
         true
     }
 }
+
+/// One power-module sample to `battery`, its warning level to `flight` (the node's fields, apart
+/// so a frame handler can feed them while it holds the outbox).
+pub(super) fn feed(
+    battery: &mut BatteryMonitor,
+    flight: &mut crate::flight::FlightManager,
+    settings: &BatterySettings,
+    now_us: u64,
+    (voltage, current): (f32, f32),
+) -> bool {
+    let ok = battery.push(now_us, voltage, current, settings);
+    if let Some(b) = battery.state() {
+        flight.set_battery_warning(b.warning);
+    }
+    ok
+}

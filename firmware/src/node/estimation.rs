@@ -14,13 +14,13 @@ impl<const Q: usize> Node<Q> {
     /// battery monitor and its warning level to the flight manager; false when ignored (not
     /// finite, or not after the last).
     pub fn push_battery(&mut self, voltage: f32, current: f32) -> bool {
-        let ok = self
-            .battery
-            .push(self.now_us, voltage, current, &self.settings.battery);
-        if let Some(b) = self.battery.state() {
-            self.flight.set_battery_warning(b.warning);
-        }
-        ok
+        super::battery::feed(
+            &mut self.battery,
+            &mut self.flight,
+            &self.settings.battery,
+            self.now_us,
+            (voltage, current),
+        )
     }
 
     /// The battery monitor's state, once a power module has reported.

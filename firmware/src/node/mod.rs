@@ -334,6 +334,15 @@ impl<const Q: usize> Node<Q> {
                 {
                     self.flight.require_navigation();
                 }
+                if let Some(sample) = self.sensors.battery.take() {
+                    battery::feed(
+                        &mut self.battery,
+                        &mut self.flight,
+                        &self.settings.battery,
+                        out.now_us,
+                        sample,
+                    );
+                }
             }
             Some(Route::Commands) => self.handle_command_frame(f),
             Some(Route::FollowTarget) => self.handle_follow_target(f),

@@ -7,8 +7,8 @@
 //! - ATT_POS_MOCAP (138): motion capture, NED position and attitude (the yaw is used).
 //! - HIL_GPS (113): GNSS position (through the geodetic origin) and NED velocity.
 //! - SMH_HIL_SENSORS (52803): one tick's IMU samples (16-bit counts) with at most one motion
-//!   capture, magnetometer and barometer sample, in one frame: what the HIL bridge sends a
-//!   board in place of the messages above (a quarter of their bytes).
+//!   capture, magnetometer and barometer sample and the power module's, in one frame: what the
+//!   HIL bridge sends a board in place of the messages above (under a third of their bytes).
 //! - ODOMETRY (331), VISION_POSITION_ESTIMATE (102): external vision from a companion, as
 //!   PX4's EKF2 takes it (position and yaw; ODOMETRY in MAV_FRAME_LOCAL_FRD or LOCAL_NED).
 //!
@@ -78,6 +78,8 @@ pub(super) struct SensorInput {
     pub(super) last: LastSamples,
     /// The accelerometer's vibration levels, for VIBRATION.
     pub(super) vibration: Vibration,
+    /// A power-module sample (V, A) an SMH_HIL_SENSORS carried, for the battery monitor.
+    pub(super) battery: Option<(f32, f32)>,
 }
 
 /// Vibration levels of the accelerometer as ArduPilot computes them for VIBRATION: per axis,
@@ -170,6 +172,7 @@ impl SensorInput {
                 mean_square: Vector3::new(0.0, 0.0, 0.0),
                 last_t_us: None,
             },
+            battery: None,
         }
     }
 
@@ -506,6 +509,9 @@ impl SensorInput {
                     out,
                 );
             }
+        }
+        if flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BATTERY) {
+            self.battery = Some((m.battery_voltage, m.battery_current));
         }
         if let Some(s) = imu(count - 1) {
             self.push(Sensor::Imu, &s, failures, out);

@@ -15,6 +15,7 @@
 //!   without a change to this file.
 
 use crate::simulated::closed_loop::VehicleInput;
+use crate::sitl::flight_log::FlightLog;
 use crate::vehicle::{InProcess, Vehicle};
 use smh_firmware::link::ParserStats;
 use smh_firmware::node::{ActuatorOutput, Node, NodeStats};
@@ -324,21 +325,33 @@ pub struct PersistentVehicle {
     vehicle: InProcess,
     data: DataDir,
     contacted: bool,
+    /// The vehicle's ULog per flight under `log/` ([`FlightLog`]).
+    flight_log: FlightLog,
+    /// The last flight-log error printed (once, not every tick).
+    log_error: Option<String>,
 }
 
 impl PersistentVehicle {
     /// Loads `data` into the vehicle's node (see [`DataDir::load_into`]).
     pub fn load(mut vehicle: InProcess, mut data: DataDir, verbose: bool) -> PersistentVehicle {
         data.load_into(&mut vehicle.node, verbose);
+        let flight_log = FlightLog::new(data.store.dir());
         PersistentVehicle {
             vehicle,
             data,
             contacted: false,
+            flight_log,
+            log_error: None,
         }
     }
 
     pub fn node(&self) -> &Node {
         &self.vehicle.node
+    }
+
+    /// The flight logs closed so far.
+    pub fn flight_logs(&self) -> &[std::path::PathBuf] {
+        &self.flight_log.written
     }
 
     pub fn node_mut(&mut self) -> &mut Node {
@@ -363,6 +376,12 @@ impl Vehicle for PersistentVehicle {
     fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
         let out = self.vehicle.tick(input);
         self.data.poll(&self.vehicle.node);
+        if let Err(e) = self.flight_log.update(&self.vehicle.node) {
+            if self.log_error.as_ref() != Some(&e) {
+                eprintln!("{e}");
+                self.log_error = Some(e);
+            }
+        }
         out
     }
 
@@ -373,6 +392,7 @@ impl Vehicle for PersistentVehicle {
             // its parameters across `reboot`).
             self.vehicle.node.prepare_shutdown();
             self.data.save_changed(&self.vehicle.node);
+            let _ = self.flight_log.close();
             self.vehicle.reboot();
             self.data.load_into(&mut self.vehicle.node, false);
             self.contacted = false;

@@ -36,7 +36,7 @@ pub struct HilArgs {
     #[arg(long, value_name = "MS", default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub reply_timeout: u64,
     /// How the sensor readings go to a board on its estimator: one SMH_HIL_SENSORS a tick
-    /// (138 B), or PX4's HIL_SENSOR per sample and ATT_POS_MOCAP (497 B a tick).
+    /// (146 B), or PX4's HIL_SENSOR per sample and ATT_POS_MOCAP (497 B a tick).
     #[arg(long, value_enum, default_value_t = SensorEncoding::Batched)]
     pub hil_sensors: SensorEncoding,
     #[command(flatten)]

@@ -1,0 +1,267 @@
+//! What the vehicle logs: PX4's uORB topics where the same quantity exists (named and laid
+//! out as PX4's, a subset of their fields, so Flight Review's and PlotJuggler's plots of those
+//! fields work), and the SMH's own at the control rate. Rates as PX4's default logger profile
+//! (`logged_topics.cpp`): attitude 20 Hz, local position and its setpoint 10 Hz, status and
+//! battery 5 Hz.
+//!
+//! Frames: PX4's, so NED and FRD, converted by [`crate::frames`]; the SMH topics keep the
+//! paper's z-up frame, as SMH_CONTROLLER does.
+
+use super::{Sink, Writer};
+use crate::flight::{BatteryWarning, FlightMode};
+use crate::frames;
+use crate::node::Node;
+
+/// A logged topic: its subscription id, format and logging period.
+pub struct Topic {
+    pub id: u16,
+    pub name: &'static str,
+    /// The 'F' definition, `name:fields`.
+    pub format: &'static str,
+    pub period_us: u64,
+}
+
+pub const TOPICS: [Topic; 7] = [
+    Topic {
+        id: 0,
+        name: "vehicle_attitude",
+        format: "vehicle_attitude:uint64_t timestamp;uint64_t timestamp_sample;float[4] q",
+        period_us: 50_000,
+    },
+    Topic {
+        id: 1,
+        name: "vehicle_local_position",
+        format: "vehicle_local_position:uint64_t timestamp;uint64_t timestamp_sample;\
+                 bool xy_valid;bool z_valid;bool v_xy_valid;bool v_z_valid;\
+                 float x;float y;float z;float vx;float vy;float vz;float heading",
+        period_us: 100_000,
+    },
+    Topic {
+        id: 2,
+        name: "vehicle_local_position_setpoint",
+        format: "vehicle_local_position_setpoint:uint64_t timestamp;float x;float y;float z;\
+                 float yaw;float yawspeed;float vx;float vy;float vz;float[3] acceleration",
+        period_us: 100_000,
+    },
+    Topic {
+        id: 3,
+        name: "vehicle_status",
+        format: "vehicle_status:uint64_t timestamp;uint8_t arming_state;uint8_t nav_state;\
+                 bool failsafe",
+        period_us: 200_000,
+    },
+    Topic {
+        id: 4,
+        name: "battery_status",
+        format: "battery_status:uint64_t timestamp;bool connected;float voltage_v;\
+                 float current_a;float discharged_mah;float remaining;float time_remaining_s;\
+                 uint8_t cell_count;uint8_t warning",
+        period_us: 200_000,
+    },
+    Topic {
+        id: 5,
+        name: "smh_swash",
+        format: "smh_swash:uint64_t timestamp;float l_x;float l_y;float stroke_limit;\
+                 float thrust;float m_psi;uint8_t sat_flags",
+        period_us: 10_000,
+    },
+    Topic {
+        id: 6,
+        name: "smh_controller",
+        format: "smh_controller:uint64_t timestamp;float[6] zeta;float[6] error;\
+                 float[3] attitude_ref;float[3] reference_pos",
+        period_us: 10_000,
+    },
+];
+
+/// PX4's `vehicle_status.nav_state` of a mode (NAVIGATION_STATE_*).
+pub fn nav_state(m: FlightMode) -> u8 {
+    match m {
+        FlightMode::Hold => 4,
+        FlightMode::Takeoff => 17,
+        FlightMode::Land => 18,
+        FlightMode::Offboard => 14,
+        FlightMode::Rtl => 5,
+        // The built-in trajectories run as an auto mode.
+        FlightMode::Trajectory | FlightMode::Mission => 3,
+        FlightMode::Posctl => 2,
+        FlightMode::Orbit => 21,
+        FlightMode::FollowMe => 19,
+        FlightMode::Stabilized => 15,
+        FlightMode::Altctl => 1,
+        FlightMode::Acro => 10,
+    }
+}
+
+/// Little-endian fields in order.
+struct Fields {
+    buf: [u8; 160],
+    n: usize,
+}
+
+impl Fields {
+    fn new(t_us: u64) -> Self {
+        let mut f = Fields {
+            buf: [0; 160],
+            n: 0,
+        };
+        f.put(&t_us.to_le_bytes());
+        f
+    }
+    fn put(&mut self, b: &[u8]) -> &mut Self {
+        self.buf[self.n..self.n + b.len()].copy_from_slice(b);
+        self.n += b.len();
+        self
+    }
+    fn f32s(&mut self, v: &[f32]) -> &mut Self {
+        for x in v {
+            self.put(&x.to_le_bytes());
+        }
+        self
+    }
+    fn bytes(&self) -> &[u8] {
+        &self.buf[..self.n]
+    }
+}
+
+/// Writes the topics of a vehicle: the definitions once, then each topic when its period has
+/// passed. The caller owns the clock and the sink (a file on the host, a flash ring on a board).
+pub struct Logger {
+    next_us: [u64; TOPICS.len()],
+}
+
+impl Default for Logger {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Logger {
+    pub const fn new() -> Self {
+        Logger {
+            next_us: [0; TOPICS.len()],
+        }
+    }
+
+    /// The definitions: information (`sys_name`, `ver_sw`, `sys_uuid`, the UTC time of the
+    /// start), the formats, every parameter, the subscriptions.
+    pub fn start<S: Sink, const Q: usize>(
+        &mut self,
+        w: &mut Writer<S>,
+        node: &Node<Q>,
+        utc_us: u64,
+    ) {
+        w.info_str("sys_name", "SMH");
+        w.info_str("ver_hw", "SMH_SITL");
+        w.info_str("ver_sw", env!("CARGO_PKG_VERSION"));
+        w.info(
+            "uint32_t ver_sw_release",
+            &crate::node::FLIGHT_SW_VERSION.to_le_bytes(),
+        );
+        let mut uuid = [b'0'; 8];
+        let id = node.sysid();
+        uuid[6] = b'0' + id / 10 % 10;
+        uuid[7] = b'0' + id % 10;
+        w.info_str("sys_uuid", core::str::from_utf8(&uuid).unwrap_or("0"));
+        w.info("uint64_t time_ref_utc", &utc_us.to_le_bytes());
+        for t in &TOPICS {
+            w.format(t.format);
+        }
+        for p in crate::params::PARAMS {
+            let v = (p.get)(node.settings());
+            match p.kind {
+                crate::params::ParamKind::Int => w.param_i32(p.name, v as i32),
+                crate::params::ParamKind::Real => w.param_f32(p.name, v),
+            };
+        }
+        for t in &TOPICS {
+            w.add_logged(t.id, 0, t.name);
+        }
+        self.next_us = [node.now_us(); TOPICS.len()];
+    }
+
+    /// The topics due at the node's time.
+    pub fn tick<S: Sink, const Q: usize>(&mut self, w: &mut Writer<S>, node: &Node<Q>) {
+        let now = node.now_us();
+        for (i, t) in TOPICS.iter().enumerate() {
+            if now < self.next_us[i] {
+                continue;
+            }
+            self.next_us[i] = now.max(self.next_us[i].saturating_add(t.period_us));
+            if let Some(f) = sample(t.id, node) {
+                w.data(t.id, now, f.bytes());
+            }
+        }
+    }
+}
+
+fn sample<const Q: usize>(id: u16, node: &Node<Q>) -> Option<Fields> {
+    let now = node.now_us();
+    let s = node.last_state();
+    let mut f = Fields::new(now);
+    match id {
+        0 => {
+            f.put(&now.to_le_bytes())
+                .f32s(&frames::ned_quat_from_paper(&s.eta));
+        }
+        1 => {
+            let p = frames::ned_from_paper(&s.pos);
+            let v = frames::ned_from_paper(&s.vel);
+            f.put(&now.to_le_bytes())
+                .put(&[1, 1, 1, 1])
+                .f32s(&[p.x, p.y, p.z, v.x, v.y, v.z])
+                .f32s(&[frames::ned_yaw_from_paper(s.eta.z)]);
+        }
+        2 => {
+            let r = node.last_flight_output()?.reference;
+            let p = frames::ned_from_paper(&r.pos);
+            let v = frames::ned_from_paper(&r.vel);
+            let a = frames::ned_from_paper(&r.acc);
+            f.f32s(&[p.x, p.y, p.z])
+                .f32s(&[
+                    frames::ned_yaw_from_paper(r.yaw),
+                    frames::ned_yaw_rate_from_paper(r.yaw_rate),
+                ])
+                .f32s(&[v.x, v.y, v.z, a.x, a.y, a.z]);
+        }
+        3 => {
+            let flight = node.flight();
+            // PX4 ARMING_STATE_DISARMED 1, ARMED 2.
+            let arming = if flight.armed() { 2 } else { 1 };
+            let failsafe = node.last_flight_output().is_some_and(|o| o.failsafe);
+            f.put(&[arming, nav_state(flight.mode()), failsafe as u8]);
+        }
+        4 => {
+            let b = node.battery()?;
+            f.put(&[1])
+                .f32s(&[b.voltage_v, b.current_a, b.consumed_mah, b.remaining])
+                .f32s(&[b.time_remaining_s.unwrap_or(f32::NAN)])
+                .put(&[
+                    node.settings().battery.cells.min(255) as u8,
+                    match b.warning {
+                        BatteryWarning::None => 0,
+                        BatteryWarning::Low => 1,
+                        BatteryWarning::Critical => 2,
+                        BatteryWarning::Emergency => 3,
+                    },
+                ]);
+        }
+        5 => {
+            let t = node.last_tick()?;
+            let c = &t.command;
+            f.f32s(&[c.l_x, c.l_y, node.settings().controller.params.stroke])
+                .f32s(&[c.thrust, c.m_psi])
+                .put(&[t.flags.0]);
+        }
+        6 => {
+            let t = node.last_tick()?;
+            let r = node.last_flight_output()?.reference;
+            f.f32s(&t.zeta)
+                .f32s(&t.error)
+                .f32s(&[t.attitude_ref.x, t.attitude_ref.y, t.attitude_ref.z])
+                .f32s(&[r.pos.x, r.pos.y, r.pos.z]);
+        }
+        _ => return None,
+    }
+    Some(f)
+}

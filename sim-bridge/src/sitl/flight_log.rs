@@ -1,0 +1,177 @@
+//! The vehicle's own flight log in SITL: a ULog file per flight (PX4's SDLOG_MODE 0, from arm
+//! to disarm) under the data directory, `log/YYYY-MM-DD/HH_MM_SS.ulg` in UTC, written by the
+//! firmware's ULog writer and logger (`smh_firmware::ulog`) from the node itself. The file is
+//! closed on disarm, on a reboot and when the session ends (Ctrl-C included).
+
+use smh_firmware::node::Node;
+use smh_firmware::ulog::topics::Logger;
+use smh_firmware::ulog::{Sink, Writer};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// A buffered file as a ULog sink; the first I/O error is kept and everything after refused.
+pub struct FileSink {
+    file: BufWriter<File>,
+    pub error: Option<std::io::Error>,
+}
+
+impl Sink for FileSink {
+    fn write(&mut self, bytes: &[u8]) -> bool {
+        if self.error.is_some() {
+            return false;
+        }
+        match self.file.write_all(bytes) {
+            Ok(()) => true,
+            Err(e) => {
+                self.error = Some(e);
+                false
+            }
+        }
+    }
+}
+
+struct OpenLog {
+    writer: Writer<FileSink>,
+    logger: Logger,
+    path: PathBuf,
+}
+
+/// Opens a log on arming, writes the topics every tick, closes it on disarming.
+pub struct FlightLog {
+    dir: PathBuf,
+    open: Option<OpenLog>,
+    /// Logs written (closed) this session, for the report and the tests.
+    pub written: Vec<PathBuf>,
+}
+
+/// `(year, month, day)` of the civil (proleptic Gregorian) date `days` after 1970-01-01.
+pub fn civil_from_days(days: i64) -> (i64, u32, u32) {
+    // Eras of 400 years from 0000-03-01 (leap day last in each year counted from March).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    (year, month, day)
+}
+
+/// `log/YYYY-MM-DD/HH_MM_SS.ulg` for the UTC time `unix_s`.
+pub fn log_path(unix_s: u64) -> PathBuf {
+    let (y, mo, d) = civil_from_days((unix_s / 86_400) as i64);
+    let s = unix_s % 86_400;
+    PathBuf::from("log")
+        .join(format!("{y:04}-{mo:02}-{d:02}"))
+        .join(format!(
+            "{:02}_{:02}_{:02}.ulg",
+            s / 3600,
+            s / 60 % 60,
+            s % 60
+        ))
+}
+
+impl FlightLog {
+    /// Logs under `data_dir/log/`.
+    pub fn new(data_dir: &Path) -> Self {
+        FlightLog {
+            dir: data_dir.to_path_buf(),
+            open: None,
+            written: Vec::new(),
+        }
+    }
+
+    pub fn is_open(&self) -> bool {
+        self.open.is_some()
+    }
+
+    /// After a node tick: opens, writes to or closes the log as the vehicle's arming says.
+    pub fn update(&mut self, node: &Node) -> Result<(), String> {
+        let armed = node.flight().armed();
+        if armed && self.open.is_none() {
+            self.start(node)?;
+        }
+        if let Some(log) = self.open.as_mut() {
+            log.logger.tick(&mut log.writer, node);
+        }
+        if !armed && self.open.is_some() {
+            self.close()?;
+        }
+        Ok(())
+    }
+
+    fn start(&mut self, node: &Node) -> Result<(), String> {
+        let now = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap_or_default();
+        let mut path = self.dir.join(log_path(now.as_secs()));
+        // A second flight within the same second: HH_MM_SS.1.ulg, ...
+        let mut k = 1;
+        while path.exists() {
+            path.set_extension(format!("{k}.ulg"));
+            k += 1;
+        }
+        let what = |e: std::io::Error| format!("flight log {}: {e}", path.display());
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(what)?;
+        }
+        let file = File::create(&path).map_err(what)?;
+        let sink = FileSink {
+            file: BufWriter::new(file),
+            error: None,
+        };
+        let mut writer = Writer::start(sink, node.now_us());
+        let mut logger = Logger::new();
+        logger.start(&mut writer, node, now.as_micros() as u64);
+        self.open = Some(OpenLog {
+            writer,
+            logger,
+            path,
+        });
+        Ok(())
+    }
+
+    /// Closes the open log (flushed), if any.
+    pub fn close(&mut self) -> Result<(), String> {
+        let Some(log) = self.open.take() else {
+            return Ok(());
+        };
+        let mut sink = log.writer.into_sink();
+        let flushed = sink.file.flush();
+        self.written.push(log.path.clone());
+        match (sink.error, flushed) {
+            (Some(e), _) | (None, Err(e)) => Err(format!("flight log {}: {e}", log.path.display())),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl Drop for FlightLog {
+    fn drop(&mut self) {
+        let _ = self.close();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn civil_dates_and_log_names() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+        assert_eq!(civil_from_days(-1), (1969, 12, 31));
+        // 2026-12-24 07:05:09 UTC.
+        let t = 1_798_095_909;
+        assert_eq!(
+            log_path(t),
+            PathBuf::from("log/2026-12-24/07_05_09.ulg"),
+            "{:?}",
+            civil_from_days(t as i64 / 86_400)
+        );
+    }
+}
