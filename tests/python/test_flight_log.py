@@ -7,8 +7,13 @@ library behind Flight Review and `ulog_info`, `ulog_params`, `ulog2csv`) reads i
   vehicle_local_position_setpoint, battery_status) and the SMH's (smh_swash, smh_controller)
   at their rates, the take-off in vehicle_local_position.z (NED), the swash positions within
   +-L, every parameter with its value, the information PX4 writes (sys_name, ver_sw, time).
+- test_logs_download_over_mavlink_byte_exact_and_erase: two short flights; LOG_REQUEST_LIST
+  lists both with their sizes and UTC times, LOG_REQUEST_DATA downloads one byte for byte
+  (pymavlink), MAVSDK's LogFiles lists and downloads the other byte for byte, LOG_ERASE is
+  refused while armed and then removes every log.
 """
 
+import asyncio
 import contextlib
 import datetime
 import io
@@ -18,8 +23,7 @@ import time
 
 import pytest
 
-from conftest import (arm, command_ok, recv_until, takeoff, wait_heartbeat, wait_param)
-from test_failure_injection import set_int_param
+from conftest import arm, command_ok, recv_until, takeoff, wait_heartbeat
 
 pyulog = pytest.importorskip("pyulog")
 
@@ -86,3 +90,108 @@ def test_a_flight_writes_one_ulog_pyulog_reads(sitl_factory, tmp_path):
     status = topics["vehicle_status"].data
     assert status["arming_state"][0] == 2 and 17 in set(status["nav_state"]), status
     print(f"bytes per flight-second: {size / duration:.0f}")
+
+
+def short_flights(conn, n):
+    """`n` flights of about a second on the ground: arm, wait, disarm (a ULog each)."""
+    for _ in range(n):
+        arm(conn)
+        time.sleep(0.4)
+        command_ok(conn, 400, (0,))
+        off = recv_until(conn, "HEARTBEAT", 5.0,
+                         lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
+        assert off is not None, "not disarmed"
+        # One flight a second at most gets its own HH_MM_SS name; 1.1 s apart they differ.
+        time.sleep(1.1)
+
+
+def download(conn, entry):
+    """The log `entry` over LOG_REQUEST_DATA, reassembled from LOG_DATA by offset."""
+    conn.mav.log_request_data_send(1, 1, entry.id, 0, 0xFFFFFFFF)
+    got = {}
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and sum(len(v) for v in got.values()) < entry.size:
+        m = recv_until(conn, "LOG_DATA", 2.0, lambda m: m.id == entry.id)
+        if m is None:
+            break
+        got[m.ofs] = bytes(m.data[:m.count])
+    conn.mav.log_request_end_send(1, 1)
+    return b"".join(got[k] for k in sorted(got))
+
+
+def entries(conn):
+    conn.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+    first = recv_until(conn, "LOG_ENTRY", 5.0)
+    assert first is not None, "no LOG_ENTRY"
+    out = [first]
+    while len(out) < first.num_logs:
+        m = recv_until(conn, "LOG_ENTRY", 2.0)
+        assert m is not None, f"{len(out)} of {first.num_logs} LOG_ENTRY"
+        out.append(m)
+    return out if first.num_logs else []
+
+
+def test_logs_download_over_mavlink_byte_exact_and_erase(sitl_factory, tmp_path):
+    """pymavlink's LOG_* and MAVSDK's LogFiles: the entries with their sizes and UTC dates, a
+    download identical to the file on disk, LOG_ERASE refused while armed, then erasing all."""
+    data = tmp_path / "data"
+    sitl = sitl_factory(speed=5, extra=["--data-dir", str(data)])
+    conn = sitl.connect(link="gcs")
+    assert wait_heartbeat(conn, 10.0) is not None
+    assert entries(conn) == [], "logs on a fresh data directory"
+    short_flights(conn, 2)
+    files = sorted(data.glob("log/*/*.ulg"))
+    assert len(files) == 2, files
+    listed = entries(conn)
+    assert [e.id for e in listed] == [0, 1] and all(e.num_logs == 2 for e in listed), listed
+    for e, f in zip(listed, files):
+        assert e.size == f.stat().st_size, (e, f)
+        stamp = datetime.datetime.strptime(f"{f.parent.name} {f.name[:8]}", "%Y-%m-%d %H_%M_%S")
+        assert e.time_utc == int(stamp.replace(tzinfo=datetime.timezone.utc).timestamp()), e
+    t0 = time.monotonic()
+    got = download(conn, listed[1])
+    took = time.monotonic() - t0
+    assert got == files[1].read_bytes(), f"{len(got)} of {listed[1].size} bytes, or different"
+    print(f"pymavlink: {len(got)} B in {took:.2f} s")
+
+    # MAVSDK's LogFiles on the API link.
+    mav_entries, mav_bytes = asyncio.run(asyncio.wait_for(
+        mavsdk_download(sitl.api_mavsdk_url, tmp_path / "mavsdk.ulg"), 60))
+    print("MAVSDK entries:", [(e.id, e.date, e.size_bytes) for e in mav_entries])
+    assert [e.size_bytes for e in mav_entries] == [f.stat().st_size for f in files]
+    assert mav_bytes == files[0].read_bytes(), "MAVSDK's download differs from the file"
+
+    # Armed: LOG_ERASE is refused; disarmed it removes every log.
+    arm(conn)
+    conn.mav.log_erase_send(1, 1)
+    t = recv_until(conn, "STATUSTEXT", 3.0, lambda m: "erase refused" in m.text)
+    assert t is not None, "no refusal of LOG_ERASE while armed"
+    command_ok(conn, 400, (0,))
+    recv_until(conn, "HEARTBEAT", 5.0, lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
+    time.sleep(0.5)
+    assert len(list(data.glob("log/*/*.ulg"))) == 3, "the armed erase removed logs"
+    conn.mav.log_erase_send(1, 1)
+    time.sleep(1.0)
+    assert list(data.glob("log/*/*.ulg")) == []
+    assert entries(conn) == []
+
+
+mavsdk = pytest.importorskip("mavsdk")
+
+
+async def mavsdk_download(url, path):
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.log_files import LogFilesAsync
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        await sdk.add_any_connection(url)
+        system = await sdk.first_autopilot(timeout_s=15.0)
+        assert system is not None
+        logs = LogFilesAsync(system)
+        got = await logs.get_entries()
+        # (NEXT, progress)... then (SUCCESS, ...); an error raises.
+        async for _result, _progress in logs.download_log_file(got[0], str(path)):
+            pass
+        return got, path.read_bytes()
+    finally:
+        del sdk

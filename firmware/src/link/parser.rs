@@ -57,6 +57,7 @@
 use smh_dialect::smh::{
     ATT_POS_MOCAP_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA,
     FOLLOW_TARGET_DATA, HEARTBEAT_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA,
+    LOG_ERASE_DATA, LOG_REQUEST_DATA_DATA, LOG_REQUEST_END_DATA, LOG_REQUEST_LIST_DATA,
     MANUAL_CONTROL_DATA, MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA,
     MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_INT_DATA,
     MISSION_REQUEST_LIST_DATA, MISSION_SET_CURRENT_DATA, ODOMETRY_DATA, PARAM_REQUEST_LIST_DATA,
@@ -101,7 +102,7 @@ macro_rules! spec {
 /// The message ids the node accepts on input, with CRC_EXTRA and length taken from the
 /// dialect. This is the only place that decides which ids are accepted; every other id is
 /// dropped (and counted) by the parser.
-pub const MESSAGES: [MsgSpec; 37] = [
+pub const MESSAGES: [MsgSpec; 41] = [
     spec!(HEARTBEAT_DATA),
     spec!(SYSTEM_TIME_DATA),
     spec!(PING_DATA),
@@ -139,6 +140,10 @@ pub const MESSAGES: [MsgSpec; 37] = [
     spec!(FOLLOW_TARGET_DATA),
     spec!(SET_POSITION_TARGET_GLOBAL_INT_DATA),
     spec!(SET_ATTITUDE_TARGET_DATA),
+    spec!(LOG_REQUEST_LIST_DATA),
+    spec!(LOG_REQUEST_DATA_DATA),
+    spec!(LOG_ERASE_DATA),
+    spec!(LOG_REQUEST_END_DATA),
 ];
 
 /// Looks a message id up in [`MESSAGES`].

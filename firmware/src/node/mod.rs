@@ -16,6 +16,8 @@
 pub mod battery;
 mod constants;
 pub mod failure;
+mod log_transfer;
+mod logs;
 mod measurement;
 mod modes;
 mod outbox;
@@ -55,6 +57,7 @@ pub use crate::frames::GeoOrigin;
 /// stage (which must not depend on the node).
 pub use crate::outputs::ActuatorOutput;
 pub use constants::{COMP_ID, FLIGHT_SW_VERSION, FORCE_MAGIC, MAX_LINKS, TICK_US};
+pub use log_transfer::{LogEntry, LogRequest, LOG_DATA_LEN};
 pub use modes::{
     mode_from_px4, px4_custom_mode, px4_mode_name, px4_mode_numbers, Px4Mode, PX4_MODES,
 };
@@ -93,6 +96,8 @@ pub struct Node<const Q: usize = 32> {
     reboot: Reboot,
     /// The flight battery, when a power module reports ([`battery`]).
     battery: battery::BatteryMonitor,
+    /// Log-download requests for the host ([`log_transfer`]).
+    logs: log_transfer::LogRequests,
 }
 
 /// What the node knows of rebooting: a host that can (SITL rebuilds the node) says so.
@@ -188,6 +193,7 @@ impl<const Q: usize> Node<Q> {
             signing: const { signing::SigningLink::new() },
             failures: failure::Failures::new(),
             battery: battery::BatteryMonitor::default(),
+            logs: log_transfer::LogRequests::new(),
             reboot: Reboot {
                 supported: false,
                 requested: false,
@@ -375,6 +381,7 @@ impl<const Q: usize> Node<Q> {
                     .handle_attitude(f, &mut out, &mut self.flight, limits)
             }
             Some(Route::SetMode) => self.handle_set_mode(f),
+            Some(Route::Logs) => self.logs.handle(f, &mut out, self.flight.armed()),
             Some(Route::Ping) => route::reply_ping(f, &mut out),
             Some(Route::Timesync) => route::reply_timesync(f, &mut out),
             // A ground station's heartbeat (type GCS, byte 4) feeds the link-loss failsafe.

@@ -31,6 +31,8 @@ pub(super) enum Route {
     Sticks,
     /// FOLLOW_TARGET, the follow-me target ([`super::goto`]).
     FollowTarget,
+    /// LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE: log download ([`super::log_transfer`]).
+    Logs,
     SetMode,
     Ping,
     Timesync,
@@ -64,6 +66,10 @@ pub(super) fn route(msg_id: u32) -> Option<Route> {
         | SMH_HIL_STATE_DATA::ID
         | SMH_HIL_SENSORS_DATA::ID => Route::Sensors,
         COMMAND_LONG_DATA::ID | COMMAND_INT_DATA::ID => Route::Commands,
+        LOG_REQUEST_LIST_DATA::ID
+        | LOG_REQUEST_DATA_DATA::ID
+        | LOG_ERASE_DATA::ID
+        | LOG_REQUEST_END_DATA::ID => Route::Logs,
         SET_POSITION_TARGET_LOCAL_NED_DATA::ID | SET_POSITION_TARGET_GLOBAL_INT_DATA::ID => {
             Route::Setpoint
         }

@@ -89,6 +89,11 @@ impl FlightLog {
         self.open.is_some()
     }
 
+    /// The log being written, if any.
+    pub fn open_path(&self) -> Option<&Path> {
+        self.open.as_ref().map(|l| l.path.as_path())
+    }
+
     /// After a node tick: opens, writes to or closes the log as the vehicle's arming says.
     pub fn update(&mut self, node: &Node) -> Result<(), String> {
         let armed = node.flight().armed();

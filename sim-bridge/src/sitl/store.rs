@@ -16,6 +16,7 @@
 
 use crate::simulated::closed_loop::VehicleInput;
 use crate::sitl::flight_log::FlightLog;
+use crate::sitl::log_server::LogServer;
 use crate::vehicle::{InProcess, Vehicle};
 use smh_firmware::link::ParserStats;
 use smh_firmware::node::{ActuatorOutput, Node, NodeStats};
@@ -329,6 +330,8 @@ pub struct PersistentVehicle {
     flight_log: FlightLog,
     /// The last flight-log error printed (once, not every tick).
     log_error: Option<String>,
+    /// Log download over MAVLink from `log/` ([`LogServer`]).
+    log_server: LogServer,
 }
 
 impl PersistentVehicle {
@@ -336,12 +339,14 @@ impl PersistentVehicle {
     pub fn load(mut vehicle: InProcess, mut data: DataDir, verbose: bool) -> PersistentVehicle {
         data.load_into(&mut vehicle.node, verbose);
         let flight_log = FlightLog::new(data.store.dir());
+        let log_server = LogServer::new(data.store.dir());
         PersistentVehicle {
             vehicle,
             data,
             contacted: false,
             flight_log,
             log_error: None,
+            log_server,
         }
     }
 
@@ -382,6 +387,8 @@ impl Vehicle for PersistentVehicle {
                 self.log_error = Some(e);
             }
         }
+        self.log_server
+            .serve(&mut self.vehicle.node, self.flight_log.open_path());
         out
     }
 
