@@ -106,36 +106,56 @@ def short_flights(conn, n):
 
 
 def download(conn, entry):
-    """The log `entry` over LOG_REQUEST_DATA, reassembled from LOG_DATA by offset."""
-    conn.mav.log_request_data_send(1, 1, entry.id, 0, 0xFFFFFFFF)
+    """The log `entry` over LOG_REQUEST_DATA, reassembled by offset. Datagrams the client's
+    socket dropped (the vehicle streams up to 24 a tick) are asked for again, range by range,
+    as MAVProxy's log module and MAVSDK do; returns the bytes and the re-requests made."""
     got = {}
+    wanted = [(0, entry.size)]
+    rerequests = -1
     deadline = time.monotonic() + 30.0
-    while time.monotonic() < deadline and sum(len(v) for v in got.values()) < entry.size:
-        m = recv_until(conn, "LOG_DATA", 2.0, lambda m: m.id == entry.id)
-        if m is None:
-            break
-        got[m.ofs] = bytes(m.data[:m.count])
+    while wanted and time.monotonic() < deadline:
+        rerequests += 1
+        for ofs, count in wanted:
+            conn.mav.log_request_data_send(1, 1, entry.id, ofs, count)
+        while (m := recv_until(conn, "LOG_DATA", 0.5, lambda m: m.id == entry.id)) is not None:
+            if m.count:
+                got[m.ofs] = bytes(m.data[:m.count])
+        wanted, at = [], 0
+        for ofs in sorted(got):
+            if ofs > at:
+                wanted.append((at, ofs - at))
+            at = max(at, ofs + len(got[ofs]))
+        if at < entry.size:
+            wanted.append((at, entry.size - at))
     conn.mav.log_request_end_send(1, 1)
-    return b"".join(got[k] for k in sorted(got))
+    return b"".join(got[k] for k in sorted(got)), rerequests
 
 
 def entries(conn):
-    conn.mav.log_request_list_send(1, 1, 0, 0xFFFF)
-    first = recv_until(conn, "LOG_ENTRY", 5.0)
-    assert first is not None, "no LOG_ENTRY"
-    out = [first]
-    while len(out) < first.num_logs:
-        m = recv_until(conn, "LOG_ENTRY", 2.0)
-        assert m is not None, f"{len(out)} of {first.num_logs} LOG_ENTRY"
-        out.append(m)
-    return out if first.num_logs else []
+    """Every LOG_ENTRY, asking again after 1.5 s of silence (up to five times), as MAVSDK and
+    MAVProxy retry: under load a client drains a backlog of telemetry before the reply."""
+    for _ in range(5):
+        conn.mav.log_request_list_send(1, 1, 0, 0xFFFF)
+        first = recv_until(conn, "LOG_ENTRY", 1.5)
+        if first is None:
+            continue
+        out = {first.id: first}
+        while len(out) < first.num_logs:
+            m = recv_until(conn, "LOG_ENTRY", 1.5)
+            if m is None:
+                break
+            out[m.id] = m
+        if len(out) >= first.num_logs:
+            return [out[k] for k in sorted(out)] if first.num_logs else []
+    raise AssertionError("no complete LOG_ENTRY list after five requests")
 
 
 def test_logs_download_over_mavlink_byte_exact_and_erase(sitl_factory, tmp_path):
     """pymavlink's LOG_* and MAVSDK's LogFiles: the entries with their sizes and UTC dates, a
     download identical to the file on disk, LOG_ERASE refused while armed, then erasing all."""
     data = tmp_path / "data"
-    sitl = sitl_factory(speed=5, extra=["--data-dir", str(data)])
+    # Real time: at --speed 5 a loaded machine's client falls seconds behind the telemetry.
+    sitl = sitl_factory(speed=1, extra=["--data-dir", str(data)])
     conn = sitl.connect(link="gcs")
     assert wait_heartbeat(conn, 10.0) is not None
     assert entries(conn) == [], "logs on a fresh data directory"
@@ -149,10 +169,10 @@ def test_logs_download_over_mavlink_byte_exact_and_erase(sitl_factory, tmp_path)
         stamp = datetime.datetime.strptime(f"{f.parent.name} {f.name[:8]}", "%Y-%m-%d %H_%M_%S")
         assert e.time_utc == int(stamp.replace(tzinfo=datetime.timezone.utc).timestamp()), e
     t0 = time.monotonic()
-    got = download(conn, listed[1])
+    got, rerequests = download(conn, listed[1])
     took = time.monotonic() - t0
     assert got == files[1].read_bytes(), f"{len(got)} of {listed[1].size} bytes, or different"
-    print(f"pymavlink: {len(got)} B in {took:.2f} s")
+    print(f"pymavlink: {len(got)} B in {took:.2f} s, {rerequests} rounds of re-requests")
 
     # MAVSDK's LogFiles on the API link.
     mav_entries, mav_bytes = asyncio.run(asyncio.wait_for(
