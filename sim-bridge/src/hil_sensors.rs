@@ -110,9 +110,16 @@ fn batch<'a>(
         m.gyro[3 * i..3 * i + 3].copy_from_slice(&g);
         m.accel[3 * i..3 * i + 3].copy_from_slice(&a);
     }
-    let age = |t_us: u64| now_us.checked_sub(t_us).and_then(|a| u16::try_from(a).ok());
     let mut rest = Vec::new();
     let mut flags = SmhHilSensorsFlags::empty();
+    // The age of a reading of kind `flag`, claiming the batch's slot for it; `None` when the
+    // slot is taken or the reading is too old (or stamped ahead) for a u16 age.
+    let mut slot = |flag: SmhHilSensorsFlags, t_us: u64| {
+        let age = now_us.checked_sub(t_us).and_then(|a| u16::try_from(a).ok());
+        let age = age.filter(|_| !flags.contains(flag))?;
+        flags |= flag;
+        Some(age)
+    };
     for r in readings {
         match *r {
             Reading::Imu(_) => {}
@@ -122,37 +129,44 @@ fn batch<'a>(
                 yaw,
                 pos_sigma,
                 yaw_sigma,
-            } if !flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MOCAP)
-                && age(t_us).is_some() =>
-            {
-                flags |= SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MOCAP;
-                m.mocap_age_us = age(t_us)?;
-                m.mocap_pos = frames::ned_from_paper(&pos.map(|c| c as f32)).into();
-                m.mocap_yaw = frames::ned_yaw_from_paper(yaw as f32);
-                m.mocap_pos_sigma = pos_sigma as f32;
-                m.mocap_yaw_sigma = yaw_sigma as f32;
+            } => match slot(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MOCAP, t_us) {
+                Some(age) => {
+                    m.mocap_age_us = age;
+                    m.mocap_pos = frames::ned_from_paper(&pos.map(|c| c as f32)).into();
+                    m.mocap_yaw = frames::ned_yaw_from_paper(yaw as f32);
+                    m.mocap_pos_sigma = pos_sigma as f32;
+                    m.mocap_yaw_sigma = yaw_sigma as f32;
+                }
+                None => rest.push(r),
+            },
+            Reading::Mag { t_us, field } => {
+                match slot(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MAG, t_us) {
+                    Some(age) => {
+                        m.mag_age_us = age;
+                        m.mag = frames::frd_from_flu(&field.map(|c| c as f32)).into();
+                    }
+                    None => rest.push(r),
+                }
             }
-            Reading::Mag { t_us, field }
-                if !flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MAG)
-                    && age(t_us).is_some() =>
-            {
-                flags |= SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_MAG;
-                m.mag_age_us = age(t_us)?;
-                m.mag = frames::frd_from_flu(&field.map(|c| c as f32)).into();
+            Reading::Baro { t_us, height, .. } => {
+                match slot(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BARO, t_us) {
+                    Some(age) => {
+                        m.baro_age_us = age;
+                        m.pressure_alt = pressure_alt(origin, height);
+                    }
+                    None => rest.push(r),
+                }
             }
-            Reading::Baro { t_us, height, .. }
-                if !flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BARO)
-                    && age(t_us).is_some() =>
-            {
-                flags |= SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BARO;
-                m.baro_age_us = age(t_us)?;
-                m.pressure_alt = (origin.alt_mm as f64 * 1e-3 + height) as f32;
-            }
-            _ => rest.push(r),
+            Reading::Gps { .. } => rest.push(r),
         }
     }
     m.flags = flags;
     Some((m, rest))
+}
+
+/// HIL_SENSOR's pressure altitude [m] (AMSL) of a barometric height above `origin`.
+fn pressure_alt(origin: &GeoOrigin, height: f64) -> f32 {
+    (origin.alt_mm as f64 * 1e-3 + height) as f32
 }
 
 /// A vector of whole multiples of `lsb` as its 16-bit counts (`None` if any is not one).
@@ -221,7 +235,7 @@ pub fn hil_message(r: &Reading, origin: &GeoOrigin) -> HilMessage {
             })
         }
         Reading::Baro { t_us, height, .. } => HilMessage::Sensor(HIL_SENSOR_DATA {
-            pressure_alt: (origin.alt_mm as f64 * 1e-3 + height) as f32,
+            pressure_alt: pressure_alt(origin, *height),
             ..sensor(*t_us, HIL_BARO_BITS)
         }),
         Reading::Mocap {

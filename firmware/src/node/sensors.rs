@@ -417,21 +417,33 @@ impl SensorInput {
             );
         }
         if updated & (1 << 11) != 0 {
-            self.push(
-                Sensor::Baro,
-                &Measurement::Height(HeightFix {
-                    t_us: t,
-                    z: m.pressure_alt - origin.alt_mm as f32 * 1e-3,
-                    sigma: BARO_SIGMA,
-                }),
-                failures,
-                out,
-            );
+            self.baro(t, m.pressure_alt, origin, failures, out);
         }
         if imu && t.is_multiple_of(TICK_US) {
             self.hil_sensor_tick = Some(t);
         }
         needs_navigation
+    }
+
+    /// A barometer sample: HIL_SENSOR's pressure altitude (AMSL) as a height above `origin`.
+    fn baro(
+        &mut self,
+        t_us: u64,
+        pressure_alt: f32,
+        origin: &GeoOrigin,
+        failures: &mut Failures,
+        out: &mut Outbox,
+    ) {
+        self.push(
+            Sensor::Baro,
+            &Measurement::Height(HeightFix {
+                t_us,
+                z: pressure_alt - origin.alt_mm as f32 * 1e-3,
+                sigma: BARO_SIGMA,
+            }),
+            failures,
+            out,
+        );
     }
 
     /// SMH_HIL_SENSORS: the IMU samples but the last, then the motion capture, magnetometer
@@ -498,16 +510,7 @@ impl SensorInput {
         }
         if flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BARO) {
             if let Some(t_us) = aged(m.baro_age_us) {
-                self.push(
-                    Sensor::Baro,
-                    &Measurement::Height(HeightFix {
-                        t_us,
-                        z: m.pressure_alt - origin.alt_mm as f32 * 1e-3,
-                        sigma: BARO_SIGMA,
-                    }),
-                    failures,
-                    out,
-                );
+                self.baro(t_us, m.pressure_alt, origin, failures, out);
             }
         }
         if flags.contains(SmhHilSensorsFlags::SMH_HIL_SENSORS_FLAGS_BATTERY) {

@@ -75,6 +75,40 @@ pub fn log_path(unix_s: u64) -> PathBuf {
         ))
 }
 
+/// Unix days of the civil date (the inverse of [`civil_from_days`]).
+fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y.rem_euclid(400);
+    let mp = (m as i64 + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d as i64 - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// The UTC time [s] of a log named by [`log_path`], `log/YYYY-MM-DD/HH_MM_SS[.k].ulg` (0 if
+/// the name is not one).
+pub fn log_time_utc(path: &Path) -> u32 {
+    let day = path
+        .parent()
+        .and_then(|p| p.file_name())
+        .and_then(|n| n.to_str());
+    let time = path.file_name().and_then(|n| n.to_str());
+    let (Some(day), Some(time)) = (day, time) else {
+        return 0;
+    };
+    let num = |s: &str| s.parse::<i64>().ok();
+    let d: Vec<_> = day.split('-').map(num).collect();
+    let t: Vec<_> = time.get(..8).unwrap_or("").split('_').map(num).collect();
+    match (d.as_slice(), t.as_slice()) {
+        ([Some(y), Some(mo), Some(dd)], [Some(h), Some(mi), Some(s)]) => {
+            let days = days_from_civil(*y, *mo as u32, *dd as u32);
+            u32::try_from(days * 86_400 + h * 3600 + mi * 60 + s).unwrap_or(0)
+        }
+        _ => 0,
+    }
+}
+
 impl FlightLog {
     /// Logs under `data_dir/log/`.
     pub fn new(data_dir: &Path) -> Self {
@@ -178,5 +212,13 @@ mod tests {
             "{:?}",
             civil_from_days(t as i64 / 86_400)
         );
+    }
+
+    #[test]
+    fn a_log_name_gives_back_its_utc_time() {
+        for t in [0u64, 951_782_400, 1_798_095_909] {
+            assert_eq!(log_time_utc(&log_path(t)) as u64, t);
+        }
+        assert_eq!(log_time_utc(Path::new("log/junk/x.ulg")), 0);
     }
 }

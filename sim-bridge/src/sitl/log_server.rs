@@ -3,6 +3,7 @@
 //! from the file name, served to the requests the node queues
 //! (`smh_firmware::node::LogRequest`) as fast as the node's queue takes them.
 
+use crate::sitl::flight_log::log_time_utc;
 use smh_firmware::node::{LogEntry, LogRequest, Node, LOG_DATA_LEN};
 use std::path::{Path, PathBuf};
 
@@ -13,10 +14,9 @@ struct Stored {
     time_utc: u32,
 }
 
-/// A LOG_DATA transfer in progress.
+/// A LOG_DATA transfer in progress (of the log in [`LogServer::loaded`]).
 struct Transfer {
     id: u16,
-    data: Vec<u8>,
     ofs: u32,
     end: u32,
 }
@@ -26,39 +26,9 @@ pub struct LogServer {
     /// LOG_ENTRY replies still to send (the queue takes a few a tick).
     entries: Vec<(LogEntry, u16)>,
     transfer: Option<Transfer>,
-}
-
-/// Unix days of the civil date (the inverse of `flight_log::civil_from_days`).
-fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y.rem_euclid(400);
-    let mp = (m as i64 + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + d as i64 - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
-}
-
-/// The UTC time of `log/YYYY-MM-DD/HH_MM_SS[.k].ulg` (0 if the name is not one).
-fn time_of(path: &Path) -> u32 {
-    let day = path
-        .parent()
-        .and_then(|p| p.file_name())
-        .and_then(|n| n.to_str());
-    let time = path.file_name().and_then(|n| n.to_str());
-    let (Some(day), Some(time)) = (day, time) else {
-        return 0;
-    };
-    let num = |s: &str| s.parse::<i64>().ok();
-    let d: Vec<_> = day.split('-').map(num).collect();
-    let t: Vec<_> = time.get(..8).unwrap_or("").split('_').map(num).collect();
-    match (d.as_slice(), t.as_slice()) {
-        ([Some(y), Some(mo), Some(dd)], [Some(h), Some(mi), Some(s)]) => {
-            let days = days_from_civil(*y, *mo as u32, *dd as u32);
-            u32::try_from(days * 86_400 + h * 3600 + mi * 60 + s).unwrap_or(0)
-        }
-        _ => 0,
-    }
+    /// The log last read, kept for the next request: clients download in chunks (MAVSDK asks
+    /// 46 kB at a time), and a log read per request would be read size / 46 kB times.
+    loaded: Option<(PathBuf, Vec<u8>)>,
 }
 
 impl LogServer {
@@ -67,6 +37,7 @@ impl LogServer {
             dir: data_dir.join("log"),
             entries: Vec::new(),
             transfer: None,
+            loaded: None,
         }
     }
 
@@ -87,7 +58,7 @@ impl LogServer {
             .take(u16::MAX as usize)
             .filter_map(|path| {
                 let size = u32::try_from(std::fs::metadata(&path).ok()?.len()).ok()?;
-                let time_utc = time_of(&path);
+                let time_utc = log_time_utc(&path);
                 Some(Stored {
                     path,
                     size,
@@ -114,7 +85,8 @@ impl LogServer {
             };
             let from = t.ofs as usize;
             let to = (from + LOG_DATA_LEN).min(t.end as usize);
-            let chunk = t.data.get(from..to).unwrap_or(&[]);
+            let data = self.loaded.as_ref().map_or(&[][..], |(_, d)| d.as_slice());
+            let chunk = data.get(from..to).unwrap_or(&[]);
             node.send_log_data(t.id, t.ofs, chunk);
             room -= 1;
             t.ofs = to as u32;
@@ -122,6 +94,15 @@ impl LogServer {
                 self.transfer = None;
             }
         }
+    }
+
+    /// The bytes of log `id` (read once, then kept while it stays the log asked for).
+    fn load(&mut self, id: u16, open: Option<&Path>) -> Option<&[u8]> {
+        let path = self.logs(open).into_iter().nth(id as usize)?.path;
+        if self.loaded.as_ref().is_none_or(|(p, _)| *p != path) {
+            self.loaded = Some((path.clone(), std::fs::read(&path).ok()?));
+        }
+        self.loaded.as_ref().map(|(_, d)| d.as_slice())
     }
 
     fn request(&mut self, r: LogRequest, open: Option<&Path>) {
@@ -153,34 +134,24 @@ impl LogServer {
                 }
             }
             LogRequest::Data { id, ofs, count } => {
-                let logs = self.logs(open);
-                let data = logs
-                    .get(id as usize)
-                    .and_then(|l| std::fs::read(&l.path).ok());
-                self.transfer = match data {
+                let size = self.load(id, open).map(|d| d.len() as u32);
+                self.transfer = Some(match size {
                     // A log that is not there: one empty LOG_DATA (count 0, as at the end of a
-                    // log; an offset past the end gets the same below).
-                    None => Some(Transfer {
-                        id,
-                        data: Vec::new(),
-                        ofs,
-                        end: ofs,
-                    }),
-                    Some(data) => {
-                        let size = data.len() as u32;
+                    // log; an offset past the end gets the same).
+                    None => Transfer { id, ofs, end: ofs },
+                    Some(size) => {
                         let start = ofs.min(size);
-                        let end = start.saturating_add(count).min(size);
-                        Some(Transfer {
+                        Transfer {
                             id,
-                            data,
                             ofs: start,
-                            end,
-                        })
+                            end: start.saturating_add(count).min(size),
+                        }
                     }
-                };
+                });
             }
             LogRequest::Erase => {
                 self.transfer = None;
+                self.loaded = None;
                 for l in self.logs(open) {
                     let _ = std::fs::remove_file(&l.path);
                 }
@@ -189,19 +160,5 @@ impl LogServer {
                 self.transfer = None;
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::sitl::flight_log::log_path;
-
-    #[test]
-    fn a_log_name_gives_back_its_utc_time() {
-        for t in [0u64, 951_782_400, 1_798_095_909] {
-            assert_eq!(time_of(&log_path(t)) as u64, t);
-        }
-        assert_eq!(time_of(Path::new("log/junk/x.ulg")), 0);
     }
 }
