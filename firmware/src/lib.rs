@@ -12,6 +12,7 @@
 
 pub mod flight;
 pub mod frames;
+pub mod ftp;
 pub mod link;
 /// The control core and the mission service are crates of their own, so a board can build the
 /// per-tick maths for speed and the rest for size.

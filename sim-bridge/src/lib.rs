@@ -7,6 +7,7 @@
 //! - [`logtool`]: the flight-log tools (tlog stats, dump, plot).
 //!
 //! The dependencies go one way, in that order (`logtool` reads what `sitl` writes).
+pub mod ftp_files;
 pub mod hil;
 pub mod hil_sensors;
 pub mod hil_signing;

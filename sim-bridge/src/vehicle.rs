@@ -2,10 +2,12 @@
 //! (HIL, `crate::hil`). Either way it is the firmware's node: MAVLink bytes in and out, one
 //! lockstep tick per 10 ms of simulated time.
 
+use crate::ftp_files::DirFiles;
 use crate::simulated::closed_loop::{StateSource, VehicleInput};
 use crate::simulated::sensors::Reading;
 use nalgebra::Vector3;
 use smh_firmware::estimator::Estimator;
+use smh_firmware::ftp::NoFiles;
 use smh_firmware::link::ParserStats;
 use smh_firmware::node::failure::{InjectError, Injection, Sensor, TYPE_NAMES, UNIT_NAMES};
 use smh_firmware::node::sensors::Measurement;
@@ -161,6 +163,8 @@ pub struct InProcess {
     /// An accepted PREFLIGHT_REBOOT_SHUTDOWN: the node is rebuilt once its queue (the ACK,
     /// "Rebooting") has gone out.
     pending_reboot: bool,
+    /// The MAVLink FTP root (the data directory); none: an empty, read-only root.
+    files: Option<DirFiles>,
 }
 
 impl InProcess {
@@ -182,6 +186,7 @@ impl InProcess {
             source,
             measurements: Vec::new(),
             boot: (sysid, origin, settings),
+            files: None,
             pending_reboot: false,
         }
     }
@@ -212,8 +217,22 @@ impl InProcess {
         due
     }
 
+    /// MAVLink FTP serves `root` from now on.
+    pub fn serve_files(&mut self, root: &std::path::Path) {
+        self.files = Some(DirFiles::new(root));
+    }
+
     /// One tick, without acting on a reboot request (see `Vehicle::tick`).
     pub fn step(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
+        let out = self.step_node(input);
+        match self.files.as_mut() {
+            Some(files) => self.node.serve_ftp(files),
+            None => self.node.serve_ftp(&mut NoFiles),
+        }
+        out
+    }
+
+    fn step_node(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
         self.link_clock();
         if let Some(b) = input.battery {
             self.node

@@ -15,8 +15,11 @@
 //! - [`mission()`]: the mission / fence / rally protocol from two partners, and flying it;
 //! - [`params()`]: the parameter protocol, with the settings' invariants after every step;
 //! - [`signing()`]: a keyed node fed frames with CRC and signature fixed up, tampered,
-//!   replayed, wrongly keyed, stale or unsigned, and key changes; outgoing signatures checked.
+//!   replayed, wrongly keyed, stale or unsigned, and key changes; outgoing signatures checked;
+//! - [`ftp()`]: MAVLink FTP requests with hostile paths against a model store; no path the
+//!   store sees can leave the root, every reply is well-formed.
 
+pub mod ftp;
 pub mod gen;
 pub mod input;
 pub mod mission;
@@ -27,6 +30,7 @@ pub mod signing;
 pub mod sim;
 pub mod wire;
 
+pub use ftp::ftp;
 pub use mission::mission;
 pub use node::{node, node_frames};
 pub use params::params;
@@ -44,6 +48,7 @@ pub const TARGETS: &[(&str, Body)] = &[
     ("mission", mission),
     ("params", params),
     ("signing", signing),
+    ("ftp", ftp),
 ];
 
 /// The target called `name`.

@@ -141,7 +141,7 @@ macro_rules! replay_tests {
     )*};
 }
 
-replay_tests!(parser, node, node_frames, mission, params, signing);
+replay_tests!(parser, node, node_frames, mission, params, signing, ftp);
 
 /// A `replay_tests!` entry for every target.
 #[test]
@@ -153,6 +153,7 @@ fn every_target_is_replayed() {
         "mission",
         "params",
         "signing",
+        "ftp",
     ];
     for (n, _) in TARGETS {
         assert!(listed.contains(n), "add {n} to replay_tests!");

@@ -16,8 +16,8 @@
 pub mod battery;
 mod constants;
 pub mod failure;
+mod file_transfer;
 mod log_transfer;
-mod logs;
 mod measurement;
 mod modes;
 mod outbox;
@@ -33,8 +33,10 @@ pub mod telemetry;
 // These only add `impl Node` methods (they use `Node`; this file uses nothing of them).
 mod commands;
 mod estimation;
+mod files;
 mod goto;
 mod host_signing;
+mod logs;
 mod mission;
 mod storage;
 mod telemetry_msgs;
@@ -98,6 +100,8 @@ pub struct Node<const Q: usize = 32> {
     battery: battery::BatteryMonitor,
     /// Log-download requests for the host ([`log_transfer`]).
     logs: log_transfer::LogRequests,
+    /// MAVLink FTP requests for the host and the server's state ([`file_transfer`]).
+    ftp: file_transfer::FileTransfer,
 }
 
 /// What the node knows of rebooting: a host that can (SITL rebuilds the node) says so.
@@ -194,6 +198,7 @@ impl<const Q: usize> Node<Q> {
             failures: failure::Failures::new(),
             battery: battery::BatteryMonitor::default(),
             logs: log_transfer::LogRequests::new(),
+            ftp: file_transfer::FileTransfer::new(),
             reboot: Reboot {
                 supported: false,
                 requested: false,
@@ -382,13 +387,14 @@ impl<const Q: usize> Node<Q> {
             }
             Some(Route::SetMode) => self.handle_set_mode(f),
             Some(Route::Logs) => self.logs.handle(f, &mut out, self.flight.armed()),
+            Some(Route::Ftp) => self.ftp.handle(f, &mut out),
             Some(Route::Ping) => route::reply_ping(f, &mut out),
             Some(Route::Timesync) => route::reply_timesync(f, &mut out),
             // A ground station's heartbeat (type GCS, byte 4) feeds the link-loss failsafe.
             Some(Route::Heartbeat) if f.payload[4] == MavType::MAV_TYPE_GCS as u8 => {
                 self.flight.gcs_heartbeat(self.now_us);
             }
-            // REQUEST_DATA_STREAM, MANUAL_CONTROL, FTP, ...: ignored, as PX4.
+            // REQUEST_DATA_STREAM, ...: ignored, as PX4.
             Some(Route::Heartbeat | Route::Ignored | Route::Signing) | None => {}
         }
     }

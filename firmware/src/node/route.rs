@@ -33,6 +33,8 @@ pub(super) enum Route {
     FollowTarget,
     /// LOG_REQUEST_LIST / _DATA / _END, LOG_ERASE: log download ([`super::log_transfer`]).
     Logs,
+    /// FILE_TRANSFER_PROTOCOL (MAVLink FTP).
+    Ftp,
     SetMode,
     Ping,
     Timesync,
@@ -70,6 +72,7 @@ pub(super) fn route(msg_id: u32) -> Option<Route> {
         | LOG_REQUEST_DATA_DATA::ID
         | LOG_ERASE_DATA::ID
         | LOG_REQUEST_END_DATA::ID => Route::Logs,
+        FILE_TRANSFER_PROTOCOL_DATA::ID => Route::Ftp,
         SET_POSITION_TARGET_LOCAL_NED_DATA::ID | SET_POSITION_TARGET_GLOBAL_INT_DATA::ID => {
             Route::Setpoint
         }
@@ -82,7 +85,6 @@ pub(super) fn route(msg_id: u32) -> Option<Route> {
         HEARTBEAT_DATA::ID => Route::Heartbeat,
         SYSTEM_TIME_DATA::ID
         | REQUEST_DATA_STREAM_DATA::ID
-        | FILE_TRANSFER_PROTOCOL_DATA::ID
         | HIL_STATE_QUATERNION_DATA::ID
         | SMH_ACTUATORS_DATA::ID
         | RADIO_STATUS_DATA::ID => Route::Ignored,

@@ -16,4 +16,6 @@ pub struct NodeStats {
     pub blocked_by_failure: u32,
     /// HIL messages refused for a time stamp too far ahead of or behind the node's clock.
     pub stamps_refused: u32,
+    /// MAVLink FTP paths refused because they could leave the root ([`crate::ftp`]).
+    pub ftp_paths_refused: u32,
 }

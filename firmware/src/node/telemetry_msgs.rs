@@ -647,7 +647,8 @@ impl<const Q: usize> Node<Q> {
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_FTP,
             // "SMH" in the top bytes, then the system id: unique per vehicle of a fleet.
             uid: 0x534D_4800_0000_0000 | self.sysid() as u64,
             flight_sw_version: FLIGHT_SW_VERSION,

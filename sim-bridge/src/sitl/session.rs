@@ -152,6 +152,8 @@ pub struct NodeCounters {
     pub blocked_by_failure: u32,
     /// HIL messages refused for their time stamp.
     pub stamps_refused: u32,
+    /// MAVLink FTP paths refused for leaving the root.
+    pub ftp_paths_refused: u32,
     pub parser_frames_ok: u32,
     pub parser_crc_errors: u32,
     pub parser_unknown_id: u32,
@@ -174,6 +176,7 @@ impl NodeCounters {
             tx_dropped: node.tx_dropped,
             blocked_by_failure: node.blocked_by_failure,
             stamps_refused: node.stamps_refused,
+            ftp_paths_refused: node.ftp_paths_refused,
             parser_frames_ok: parser.frames_ok,
             parser_crc_errors: parser.crc_errors,
             parser_unknown_id: parser.unknown_id,

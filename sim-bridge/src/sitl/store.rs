@@ -338,6 +338,7 @@ impl PersistentVehicle {
     /// Loads `data` into the vehicle's node (see [`DataDir::load_into`]).
     pub fn load(mut vehicle: InProcess, mut data: DataDir, verbose: bool) -> PersistentVehicle {
         data.load_into(&mut vehicle.node, verbose);
+        vehicle.serve_files(data.store.dir());
         let flight_log = FlightLog::new(data.store.dir());
         let log_server = LogServer::new(data.store.dir());
         PersistentVehicle {

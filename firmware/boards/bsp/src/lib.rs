@@ -168,6 +168,13 @@ fn node_tick(node: &mut BoardNode, t: u64, state: Option<&VehicleState>) -> Actu
     }
 }
 
+/// MAVLink FTP over a root with nothing in it: the board has no file system, and a client's
+/// listing ends at once instead of timing out.
+#[inline(never)]
+fn serve_ftp(node: &mut BoardNode) {
+    node.serve_ftp(&mut smh_firmware::ftp::NoFiles);
+}
+
 /// Drains the node's queue onto the link, and a copy signed for it onto the telemetry link.
 fn flush(board: &mut impl Board, node: &mut BoardNode, tx: &mut [u8]) {
     // Room for the frames of `tx` with a 13-byte signature each.
@@ -318,6 +325,7 @@ pub fn run(board: &mut impl Board) -> ! {
             0
         };
         poll_links(board, node, next);
+        serve_ftp(node);
         // A lockstep tick: SMH_HIL_STATE (the truth) or the IMU sample that ends the tick
         // (HIL_SENSOR stamped on a tick boundary: the estimator flies).
         let tick = match node.take_hil_state() {
