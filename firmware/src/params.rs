@@ -12,6 +12,7 @@ use crate::node::battery::BatterySettings;
 use crate::outputs::{
     OutputFunction, OutputParams, CHANNELS, PULSE_MAX_US, PULSE_MIN_US, RATE_MAX_HZ, RATE_MIN_HZ,
 };
+use crate::ulog::policy::{LogMode, LogSettings};
 
 /// MAV_PARAM_TYPE values used on the wire.
 pub const MAV_PARAM_TYPE_INT32: u8 = 6;
@@ -59,6 +60,8 @@ pub struct Settings {
     pub failure_injection: bool,
     /// `BAT1_*`, `BAT_*_THR`: the battery monitor ([`crate::node::battery`]).
     pub battery: BatterySettings,
+    /// `SDLOG_MODE`, `SDLOG_DIRS_MAX`: the flight log ([`crate::ulog::policy`]).
+    pub logging: LogSettings,
 }
 
 impl Default for Settings {
@@ -72,6 +75,7 @@ impl Default for Settings {
             outputs: OutputParams::default(),
             failure_injection: false,
             battery: BatterySettings::default(),
+            logging: LogSettings::default(),
         }
     }
 }
@@ -503,6 +507,28 @@ pub const PARAMS: &[ParamDef] = &[
         },
     },
     ParamDef {
+        name: "SDLOG_MODE",
+        kind: ParamKind::Int,
+        // -1 off, 0 arm to disarm, 1 boot to disarm, 2 boot to shutdown, 4 first arm to
+        // shutdown (3, an RC switch, is refused in `set`).
+        min: -1.0,
+        max: 4.0,
+        get: |s| s.logging.mode.param() as f32,
+        set: |s, v| {
+            if let Some(m) = LogMode::from_param(v as i32) {
+                s.logging.mode = m;
+            }
+        },
+    },
+    ParamDef {
+        name: "SDLOG_DIRS_MAX",
+        kind: ParamKind::Int,
+        min: 0.0,
+        max: 1000.0,
+        get: |s| s.logging.dirs_max as f32,
+        set: |s, v| s.logging.dirs_max = v as u16,
+    },
+    ParamDef {
         name: "SYS_FAILURE_EN",
         kind: ParamKind::Int,
         min: 0.0,
@@ -562,6 +588,10 @@ impl Settings {
         }
         if def.name == "GF_ACTION" && value == 4.0 {
             // Flight termination: this vehicle has no parachute to deploy.
+            return Err(ParamError::OutOfRange);
+        }
+        if def.name == "SDLOG_MODE" && LogMode::from_param(value as i32).is_none() {
+            // 3 (log while an AUX1 switch is on): no RC switches here.
             return Err(ParamError::OutOfRange);
         }
         if def.name.starts_with("PWM_MAIN_FUNC") && OutputFunction::from_px4(value as i32).is_none()

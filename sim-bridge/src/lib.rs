@@ -15,4 +15,6 @@ pub mod logtool;
 pub mod runs;
 pub mod simulated;
 pub mod sitl;
+pub mod ulog_reader;
+pub mod ulog_tool;
 pub mod vehicle;

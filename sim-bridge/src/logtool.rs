@@ -956,6 +956,29 @@ pub struct FlightSeries {
     pub inputs: Vec<(f64, [f64; 4])>,
     /// SMH_ACTUATORS commanded (T1, l_x, l_y, M_psi).
     pub inputs_cmd: Vec<(f64, [f64; 4])>,
+    /// What the lines came from (a tlog's messages, a ULog's topics).
+    pub labels: PlotLabels,
+}
+
+/// The legend's names of a [`FlightSeries`]'s sources and its time axis.
+#[derive(Clone, Copy, Debug)]
+pub struct PlotLabels {
+    pub position: &'static str,
+    pub attitude: &'static str,
+    pub attitude_ref: &'static str,
+    pub time: &'static str,
+}
+
+impl Default for PlotLabels {
+    /// A tlog's.
+    fn default() -> Self {
+        PlotLabels {
+            position: "LOCAL_POSITION_NED",
+            attitude: "ATTITUDE",
+            attitude_ref: "SMH_CONTROLLER reference",
+            time: "t [s] (vehicle time_boot_ms)",
+        }
+    }
 }
 
 /// Bits of POSITION_TARGET_*'s type_mask that ignore x, y, z.
@@ -1110,7 +1133,7 @@ pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
     let (top, body) = root.split_vertically(40);
     top.titled(title, ("sans-serif", 22))?;
     let panels = body.split_evenly((4, 3));
-    let t_desc = "t [s] (vehicle time_boot_ms)";
+    let t_desc = s.labels.time;
     let col =
         |v: &[(f64, [f64; 3])], i: usize, k: f64| finite(v.iter().map(|(t, a)| (*t, a[i] * k)));
     let col4 = |v: &[(f64, [f64; 4])], i: usize| finite(v.iter().map(|(t, a)| (*t, a[i])));
@@ -1121,7 +1144,7 @@ pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
             name,
             t_desc,
             &[
-                ("LOCAL_POSITION_NED", BLUE, col(&s.pos, i, 1.0)),
+                (s.labels.position, BLUE, col(&s.pos, i, 1.0)),
                 (sp_label, RED, col(&s.setpoint, i, 1.0)),
             ],
         )?;
@@ -1133,8 +1156,8 @@ pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
             name,
             t_desc,
             &[
-                ("ATTITUDE", BLUE, col(&s.eta, i, deg)),
-                ("SMH_CONTROLLER reference", RED, col(&s.eta_ref, i, deg)),
+                (s.labels.attitude, BLUE, col(&s.eta, i, deg)),
+                (s.labels.attitude_ref, RED, col(&s.eta_ref, i, deg)),
             ],
         )?;
     }
@@ -1158,7 +1181,7 @@ pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
         "top view: y [m] against x [m]",
         "x [m]",
         &[
-            ("LOCAL_POSITION_NED", BLUE, xy(&s.pos)),
+            (s.labels.position, BLUE, xy(&s.pos)),
             (sp_label, RED, xy(&s.setpoint)),
         ],
     )?;

@@ -80,7 +80,15 @@ fn sitl_flight(dir: &Path) -> Vec<Vec<u8>> {
         .unwrap()
         .port();
     let mut child = Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-        .args(["sitl", "--speed", "max", "--duration", "5", "--quiet"])
+        .args([
+            "sitl",
+            "--speed",
+            "max",
+            "--duration",
+            "5",
+            "--quiet",
+            "--no-data-dir",
+        ])
         .args(["--state", "truth", "--log"])
         .arg(dir)
         .args(["--gcs", &format!("0:127.0.0.1:{me}")])

@@ -78,6 +78,8 @@ impl Group {
         let child = common::SimChild::spawn(
             Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
                 .args(["sitl", "--quiet", "--instances", &n.to_string()])
+                // Nothing kept between test runs, unless the test names a data directory.
+                .args((!extra.contains(&"--data-dir")).then_some("--no-data-dir"))
                 .args(["--gcs", &format!("{gcs_bind}:127.0.0.1:{}", port(&gcs))])
                 .args(["--api", &format!("{api_bind}:127.0.0.1:{}", port(&api[0]))])
                 .args(extra)

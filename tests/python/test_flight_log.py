@@ -7,6 +7,10 @@ library behind Flight Review and `ulog_info`, `ulog_params`, `ulog2csv`) reads i
   vehicle_local_position_setpoint, battery_status) and the SMH's (smh_swash, smh_controller)
   at their rates, the take-off in vehicle_local_position.z (NED), the swash positions within
   +-L, every parameter with its value, the information PX4 writes (sys_name, ver_sw, time).
+- test_the_main_command_logs_out_of_the_box: no --data-dir, as the README's main command:
+  the flight's ULog is under ./sitl-data/log/, with the STATUSTEXTs ("Armed", "Disarmed") as
+  logged strings at their levels; SDLOG_MODE 2 then logs from the moment it is set through a
+  disarm until the session ends, and SDLOG_MODE -1 logs nothing.
 - test_logs_download_over_mavlink_byte_exact_and_erase: two short flights; LOG_REQUEST_LIST
   lists both with their sizes and UTC times, LOG_REQUEST_DATA downloads one byte for byte
   (pymavlink), MAVSDK's LogFiles lists and downloads the other byte for byte, LOG_ERASE is
@@ -90,6 +94,69 @@ def test_a_flight_writes_one_ulog_pyulog_reads(sitl_factory, tmp_path):
     status = topics["vehicle_status"].data
     assert status["arming_state"][0] == 2 and 17 in set(status["nav_state"]), status
     print(f"bytes per flight-second: {size / duration:.0f}")
+    log_tools_read_the_ulog_as_pyulog(logs[0], ulog, tmp_path)
+
+
+def log_tools_read_the_ulog_as_pyulog(path, ulog, tmp_path):
+    """`sim-bridge log stats / dump / plot` on the ULog: the same topics, samples and values
+    as pyulog's."""
+    import json
+    import subprocess
+    from conftest import sim_bridge_binary
+    run = lambda *a: subprocess.run([str(sim_bridge_binary()), "log", *a], capture_output=True,
+                                    text=True, timeout=60, check=True).stdout
+    st = json.loads(run("stats", "--json", str(path)))
+    ours = {t["name"]: t["samples"] for t in st["topics"]}
+    assert ours == {d.name: len(d.data["timestamp"]) for d in ulog.data_list}, ours
+    assert st["parameters"] == len(ulog.initial_parameters) and st["dropouts"] == 0
+    assert st["logged_strings"].get("INFO", 0) == sum(
+        m.log_level_str() == "INFO" for m in ulog.logged_messages)
+    assert st["info"]["sys_name"] == "SMH" and st["info"]["time_ref_utc"] == ulog.msg_info_dict["time_ref_utc"]
+    rows = [json.loads(line) for line in run("dump", "--types", "vehicle_local_position",
+                                             "--format", "json", str(path)).splitlines()]
+    lp = ulog.get_dataset("vehicle_local_position").data
+    assert [r["timestamp"] for r in rows] == list(lp["timestamp"])
+    assert all(r["z"] == pytest.approx(float(z), abs=1e-6) for r, z in zip(rows, lp["z"]))
+    svg = tmp_path / "ulog.svg"
+    run("plot", str(path), "--out", str(svg))
+    assert svg.stat().st_size > 10_000 and "vehicle_local_position" in svg.read_text()
+
+
+def read_ulog(path):
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+        ulog = pyulog.ULog(str(path))
+    assert said.getvalue() == "", f"pyulog: {said.getvalue()}"
+    return ulog
+
+
+def test_the_main_command_logs_out_of_the_box(sitl_factory):
+    from test_failure_injection import set_int_param
+    sitl = sitl_factory(speed=2)
+    conn = sitl.connect(link="gcs")
+    assert wait_heartbeat(conn, 10.0) is not None
+    data = sitl.workdir / "sitl-data"
+    short_flights(conn, 1)
+    first = sorted(data.glob("log/*/*.ulg"))
+    assert len(first) == 1, f"no log in the default data directory: {first}"
+    texts = [(m.log_level_str(), m.message) for m in read_ulog(first[0]).logged_messages]
+    assert ("INFO", "Armed") in texts and ("INFO", "Disarmed") in texts, texts
+
+    # SDLOG_MODE 2 (boot to shutdown): a log opens now and a disarm does not close it.
+    set_int_param(conn, "SDLOG_MODE", 2)
+    time.sleep(0.5)
+    short_flights(conn, 1)
+    set_int_param(conn, "SDLOG_MODE", -1)
+    time.sleep(0.5)
+    short_flights(conn, 1)
+    assert sitl.stop() == 0, sitl.stderr()[-2000:]
+    logs = sorted(data.glob("log/*/*.ulg"))
+    assert len(logs) == 2, f"SDLOG_MODE 2 should give one log, -1 none: {logs}"
+    second = read_ulog([p for p in logs if p != first[0]][0])
+    status = second.get_dataset("vehicle_status").data
+    states = list(status["arming_state"])
+    assert states[0] == 1 and 2 in states and states[-1] == 1, "disarmed, armed, disarmed"
+    assert second.initial_parameters["SDLOG_MODE"] == 2
 
 
 def short_flights(conn, n):

@@ -1,6 +1,7 @@
 //! The node's log-download interface for its host ([`super::log_transfer`]).
 
 use super::log_transfer::{data_msg, entry_msg, LogEntry, LogRequest};
+use super::outbox::SentText;
 use super::Node;
 
 /// Queue slots a log transfer leaves free for the telemetry and the replies.
@@ -10,6 +11,12 @@ impl<const Q: usize> Node<Q> {
     /// The oldest log request not yet served (see [`super::log_transfer`]).
     pub fn take_log_request(&mut self) -> Option<LogRequest> {
         self.logs.take()
+    }
+
+    /// The oldest STATUSTEXT sent and not taken yet (the last 8 are kept), for the flight
+    /// log's logged strings.
+    pub fn take_sent_text(&mut self) -> Option<SentText> {
+        self.out.texts.pop_front()
     }
 
     /// Frames a log transfer may queue now.

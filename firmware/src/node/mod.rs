@@ -63,7 +63,7 @@ pub use log_transfer::{LogEntry, LogRequest, LOG_DATA_LEN};
 pub use modes::{
     mode_from_px4, px4_custom_mode, px4_mode_name, px4_mode_numbers, Px4Mode, PX4_MODES,
 };
-pub use outbox::{named_value_int_msg, status_text_msg};
+pub use outbox::{named_value_int_msg, status_text_msg, SentText};
 pub(crate) use params::param_table;
 pub use stats::NodeStats;
 
@@ -171,6 +171,7 @@ impl<const Q: usize> Node<Q> {
                 encoder: Encoder::new(sysid, COMP_ID),
                 queue: const { OutQueue::new() },
                 stats: NodeStats::default(),
+                texts: heapless::Deque::new(),
             },
             now_us: 0,
             link_now_us: None,

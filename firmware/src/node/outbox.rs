@@ -4,6 +4,7 @@
 use super::constants::COMP_ID;
 use super::stats::NodeStats;
 use crate::link::{Encoder, OutQueue, Priority, PushOutcome, MAX_FRAME_LEN};
+use heapless::Deque;
 use smh_dialect::smh::{MavSeverity, NAMED_VALUE_INT_DATA, STATUSTEXT_DATA};
 use smh_dialect::MessageData;
 
@@ -12,7 +13,34 @@ pub(super) struct Outgoing<const Q: usize> {
     pub(super) encoder: Encoder,
     pub(super) queue: OutQueue<Q>,
     pub(super) stats: NodeStats,
+    /// The STATUSTEXTs sent, for a flight log's logged strings.
+    pub(super) texts: SentTexts,
 }
+
+/// A STATUSTEXT the node sent, with its time: a ULog logged string.
+#[derive(Clone, Copy, Debug)]
+pub struct SentText {
+    pub t_us: u64,
+    /// MAV_SEVERITY (0 emergency .. 7 debug, the syslog levels ULog uses too).
+    pub severity: u8,
+    len: u8,
+    text: [u8; 50],
+}
+
+impl SentText {
+    pub fn text(&self) -> &str {
+        let b = &self.text[..self.len as usize];
+        // Texts are built from &str and cut at 50 bytes: keep the valid UTF-8 prefix.
+        match core::str::from_utf8(b) {
+            Ok(s) => s,
+            Err(e) => core::str::from_utf8(&b[..e.valid_up_to()]).unwrap_or(""),
+        }
+    }
+}
+
+/// The last STATUSTEXTs sent (the oldest dropped when nobody takes them: a board that does not
+/// log).
+pub(super) type SentTexts = Deque<SentText, 8>;
 
 impl<const Q: usize> Outgoing<Q> {
     /// Our system id (1..=254) as the encoder stamps it.
@@ -27,6 +55,7 @@ impl<const Q: usize> Outgoing<Q> {
             encoder: &mut self.encoder,
             queue: &mut self.queue,
             stats: &mut self.stats,
+            texts: &mut self.texts,
             now_us,
         }
     }
@@ -60,6 +89,7 @@ pub(crate) struct Outbox<'a> {
     encoder: &'a mut Encoder,
     queue: &'a mut dyn FrameSink,
     pub(super) stats: &'a mut NodeStats,
+    texts: &'a mut SentTexts,
     /// The node's (flight) clock [us].
     pub(super) now_us: u64,
 }
@@ -101,7 +131,18 @@ impl Outbox<'_> {
 
     /// STATUSTEXT with `text` cut to 50 bytes.
     pub(super) fn status_text(&mut self, severity: MavSeverity, text: &str) {
-        self.push(&status_text_msg(severity, text.as_bytes()));
+        let msg = status_text_msg(severity, text.as_bytes());
+        self.push(&msg);
+        if self.texts.is_full() {
+            self.texts.pop_front();
+        }
+        let n = text.len().min(50);
+        let _ = self.texts.push_back(SentText {
+            t_us: self.now_us,
+            severity: severity as u8,
+            len: n as u8,
+            text: msg.text.into(),
+        });
     }
 
     /// A message addressed to this vehicle (or broadcast) and to its autopilot (or all);

@@ -6,6 +6,7 @@
 //! it, and the next message that fits is preceded by a dropout message ('O') with the time lost,
 //! as PX4's logger reports its own buffer overruns. [`topics`] is what the vehicle logs.
 
+pub mod policy;
 pub mod topics;
 
 /// Where the bytes go (a file, a RAM ring, a flash region).

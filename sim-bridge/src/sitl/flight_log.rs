@@ -1,9 +1,12 @@
-//! The vehicle's own flight log in SITL: a ULog file per flight (PX4's SDLOG_MODE 0, from arm
-//! to disarm) under the data directory, `log/YYYY-MM-DD/HH_MM_SS.ulg` in UTC, written by the
-//! firmware's ULog writer and logger (`smh_firmware::ulog`) from the node itself. The file is
-//! closed on disarm, on a reboot and when the session ends (Ctrl-C included).
+//! The vehicle's own flight log in SITL: ULog files under the data directory,
+//! `log/YYYY-MM-DD/HH_MM_SS.ulg` in UTC, written by the firmware's ULog writer and logger
+//! (`smh_firmware::ulog`) from the node itself, when the vehicle's SDLOG_MODE says (PX4's
+//! default: a log per flight, from arm to disarm), with the STATUSTEXTs as logged strings. The
+//! file is closed on disarm (as the mode says), on a reboot and when the session ends (Ctrl-C
+//! included). SDLOG_DIRS_MAX bounds the date directories kept.
 
 use smh_firmware::node::Node;
+use smh_firmware::ulog::policy::LogPolicy;
 use smh_firmware::ulog::topics::Logger;
 use smh_firmware::ulog::{Sink, Writer};
 use std::fs::File;
@@ -42,6 +45,8 @@ struct OpenLog {
 pub struct FlightLog {
     dir: PathBuf,
     open: Option<OpenLog>,
+    /// What SDLOG_MODE needs to know of the vehicle since boot.
+    policy: LogPolicy,
     /// Logs written (closed) this session, for the report and the tests.
     pub written: Vec<PathBuf>,
 }
@@ -115,6 +120,7 @@ impl FlightLog {
         FlightLog {
             dir: data_dir.to_path_buf(),
             open: None,
+            policy: LogPolicy::default(),
             written: Vec::new(),
         }
     }
@@ -128,17 +134,51 @@ impl FlightLog {
         self.open.as_ref().map(|l| l.path.as_path())
     }
 
-    /// After a node tick: opens, writes to or closes the log as the vehicle's arming says.
-    pub fn update(&mut self, node: &Node) -> Result<(), String> {
-        let armed = node.flight().armed();
-        if armed && self.open.is_none() {
+    /// After a node tick: opens, writes to or closes the log as SDLOG_MODE and the vehicle's
+    /// arming say; the STATUSTEXTs sent since the last tick go in as logged strings.
+    pub fn update(&mut self, node: &mut Node) -> Result<(), String> {
+        let mode = node.settings().logging.mode;
+        let wanted = self.policy.wanted(mode, node.flight().armed());
+        if wanted && self.open.is_none() {
             self.start(node)?;
+        }
+        while let Some(t) = node.take_sent_text() {
+            if let Some(log) = self.open.as_mut() {
+                log.writer.logged_string(t.severity, t.t_us, t.text());
+            }
         }
         if let Some(log) = self.open.as_mut() {
             log.logger.tick(&mut log.writer, node);
         }
-        if !armed && self.open.is_some() {
+        if !wanted && self.open.is_some() {
             self.close()?;
+        }
+        Ok(())
+    }
+
+    /// A reboot: the mode starts again from boot.
+    pub fn rebooted(&mut self) {
+        self.policy = LogPolicy::default();
+    }
+
+    /// Removes the oldest date directories under `log/` so that at most `max` remain with
+    /// `keep` (the new log's); 0: none removed.
+    fn prune(&self, max: u16, keep: &Path) -> Result<(), String> {
+        if max == 0 {
+            return Ok(());
+        }
+        let mut dirs: Vec<PathBuf> = std::fs::read_dir(self.dir.join("log"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir() && p.as_path() != keep)
+            .collect();
+        dirs.sort();
+        let excess = (dirs.len() + 1).saturating_sub(max as usize);
+        for d in dirs.iter().take(excess) {
+            std::fs::remove_dir_all(d)
+                .map_err(|e| format!("SDLOG_DIRS_MAX: {}: {e}", d.display()))?;
         }
         Ok(())
     }
@@ -156,6 +196,7 @@ impl FlightLog {
         }
         let what = |e: std::io::Error| format!("flight log {}: {e}", path.display());
         if let Some(parent) = path.parent() {
+            self.prune(node.settings().logging.dirs_max, parent)?;
             std::fs::create_dir_all(parent).map_err(what)?;
         }
         let file = File::create(&path).map_err(what)?;
@@ -212,6 +253,35 @@ mod tests {
             "{:?}",
             civil_from_days(t as i64 / 86_400)
         );
+    }
+
+    #[test]
+    fn sdlog_dirs_max_keeps_the_newest_date_directories() {
+        let dir = std::env::temp_dir().join(format!("smh-dirs-max-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        for d in ["2026-12-20", "2026-12-21", "2026-12-22"] {
+            std::fs::create_dir_all(dir.join("log").join(d)).unwrap();
+            std::fs::write(dir.join("log").join(d).join("10_00_00.ulg"), b"x").unwrap();
+        }
+        let log = FlightLog::new(&dir);
+        let left = || {
+            let mut v: Vec<String> = std::fs::read_dir(dir.join("log"))
+                .unwrap()
+                .map(|e| e.unwrap().file_name().into_string().unwrap())
+                .collect();
+            v.sort();
+            v
+        };
+        let new = dir.join("log/2026-12-24");
+        log.prune(0, &new).unwrap();
+        assert_eq!(left().len(), 3, "0 keeps everything");
+        log.prune(2, &new).unwrap();
+        assert_eq!(left(), ["2026-12-22"], "the newest, beside the new log's");
+        // Today's directory, already there, is not removed for today's log.
+        std::fs::create_dir_all(&new).unwrap();
+        log.prune(1, &new).unwrap();
+        assert_eq!(left(), ["2026-12-24"]);
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -19,6 +19,7 @@ use crate::sitl::flight_log::FlightLog;
 use crate::sitl::log_server::LogServer;
 use crate::vehicle::{InProcess, Vehicle};
 use smh_firmware::link::ParserStats;
+use smh_firmware::node::failure::Injection;
 use smh_firmware::node::{ActuatorOutput, Node, NodeStats};
 use smh_firmware::params::{Settings, PARAMS};
 use smh_firmware::storage::{RecordKind, Storage, StorageError, MAX_RECORD_LEN};
@@ -382,7 +383,7 @@ impl Vehicle for PersistentVehicle {
     fn tick(&mut self, input: &VehicleInput) -> Result<ActuatorOutput, String> {
         let out = self.vehicle.tick(input);
         self.data.poll(&self.vehicle.node);
-        if let Err(e) = self.flight_log.update(&self.vehicle.node) {
+        if let Err(e) = self.flight_log.update(&mut self.vehicle.node) {
             if self.log_error.as_ref() != Some(&e) {
                 eprintln!("{e}");
                 self.log_error = Some(e);
@@ -401,6 +402,7 @@ impl Vehicle for PersistentVehicle {
             self.vehicle.node.prepare_shutdown();
             self.data.save_changed(&self.vehicle.node);
             let _ = self.flight_log.close();
+            self.flight_log.rebooted();
             self.vehicle.reboot();
             self.data.load_into(&mut self.vehicle.node, false);
             self.contacted = false;
@@ -422,6 +424,10 @@ impl Vehicle for PersistentVehicle {
 
     fn estimate(&self) -> Option<VehicleState> {
         self.vehicle.estimate()
+    }
+
+    fn inject_failure(&mut self, injection: &Injection) -> Result<(), String> {
+        self.vehicle.inject_failure(injection)
     }
 }
 

@@ -5,8 +5,9 @@ use sim_bridge::logtool::{
     dump, flight_series, parse_types, plot_flight, read_file, stats, stats_text, vehicle_sysid,
     DumpFormat,
 };
+use sim_bridge::{ulog_reader, ulog_tool};
 use std::io::{self, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
@@ -18,24 +19,29 @@ pub struct LogArgs {
 #[derive(clap::Subcommand, Debug)]
 pub enum LogCommand {
     /// Messages per type and their rates, frames, sequence losses and gaps per component,
-    /// damaged records.
+    /// damaged records; of a ULog: its topics and their rates, information, parameters,
+    /// logged strings, dropouts.
     Stats {
-        /// The tlog (8-byte big-endian timestamp [us] before every MAVLink 1/2 frame).
+        /// The tlog (8-byte big-endian timestamp [us] before every MAVLink 1/2 frame) or the
+        /// ULog (.ulg, told by its header).
         file: PathBuf,
         /// One JSON object instead of the table.
         #[arg(long)]
         json: bool,
     },
-    /// The decoded messages with timestamp, sysid, compid and fields.
+    /// The decoded messages with timestamp, sysid, compid and fields (of a ULog: every
+    /// sample with its timestamp and topic, in time order).
     Dump {
         file: PathBuf,
-        /// Only these message types (comma-separated names, e.g. HEARTBEAT,ATTITUDE).
+        /// Only these message types (comma-separated names, e.g. HEARTBEAT,ATTITUDE); of a
+        /// ULog, these topics (e.g. vehicle_local_position,smh_swash).
         #[arg(long, value_delimiter = ',', value_name = "T,...")]
         types: Option<Vec<String>>,
         #[arg(long, value_enum, default_value = "text")]
         format: DumpFormat,
     },
-    /// The paper-style panels of a recorded flight into an SVG.
+    /// The paper-style panels of a recorded flight into an SVG (of a ULog: from the
+    /// vehicle's own topics).
     Plot {
         file: PathBuf,
         /// The SVG to write.
@@ -79,9 +85,17 @@ fn stdout_result<T>(r: io::Result<T>) -> Result<Option<T>, LogError> {
 }
 
 fn run_inner(args: &LogArgs) -> Result<(), LogError> {
+    let file = match &args.command {
+        LogCommand::Stats { file, .. }
+        | LogCommand::Dump { file, .. }
+        | LogCommand::Plot { file, .. } => file,
+    };
+    let buf = read_file(file).map_err(file_error)?;
+    if ulog_reader::is_ulog(&buf) {
+        return run_ulog(args, file, &buf);
+    }
     match &args.command {
         LogCommand::Stats { file, json } => {
-            let buf = read_file(file).map_err(file_error)?;
             let st = stats(&file.display().to_string(), &buf);
             let text = if *json {
                 serde_json::to_string(&st).map_err(|e| file_error(e.to_string()))? + "\n"
@@ -100,7 +114,6 @@ fn run_inner(args: &LogArgs) -> Result<(), LogError> {
                 Some(t) => Some(parse_types(t).map_err(|message| LogError { message, code: 2 })?),
                 None => None,
             };
-            let buf = read_file(file).map_err(file_error)?;
             let mut out = io::BufWriter::with_capacity(1 << 16, io::stdout().lock());
             if let Some(c) = stdout_result(dump(&buf, ids.as_deref(), *format, &mut out))? {
                 let d = &c.damage;
@@ -117,7 +130,6 @@ fn run_inner(args: &LogArgs) -> Result<(), LogError> {
             Ok(())
         }
         LogCommand::Plot { file, out, sysid } => {
-            let buf = read_file(file).map_err(file_error)?;
             let sysid = match sysid.or_else(|| vehicle_sysid(&buf)) {
                 Some(s) => s,
                 None => {
@@ -140,4 +152,44 @@ fn run_inner(args: &LogArgs) -> Result<(), LogError> {
             Ok(())
         }
     }
+}
+
+/// The same commands on a ULog.
+fn run_ulog(args: &LogArgs, file: &Path, buf: &[u8]) -> Result<(), LogError> {
+    let log = ulog_reader::read(buf).map_err(|e| file_error(format!("{}: {e}", file.display())))?;
+    match &args.command {
+        LogCommand::Stats { json, .. } => {
+            let st = ulog_tool::stats(&file.display().to_string(), buf.len(), &log);
+            let text = if *json {
+                serde_json::to_string(&st).map_err(|e| file_error(e.to_string()))? + "\n"
+            } else {
+                ulog_tool::stats_text(&st)
+            };
+            stdout_result(io::stdout().lock().write_all(text.as_bytes()))?;
+        }
+        LogCommand::Dump { types, format, .. } => {
+            let topics = ulog_tool::select(&log, types.as_deref())
+                .map_err(|message| LogError { message, code: 2 })?;
+            let mut out = io::BufWriter::with_capacity(1 << 16, io::stdout().lock());
+            let written = stdout_result(
+                ulog_tool::dump(&topics, *format, &mut out).and_then(|n| out.flush().map(|_| n)),
+            )?;
+            if let Some(n) = written {
+                eprintln!("{}: {n} samples written", file.display());
+            }
+        }
+        LogCommand::Plot { out, sysid, .. } => {
+            let s = ulog_tool::flight_series(&log, sysid.unwrap_or(1));
+            if s.pos.is_empty() && s.eta.is_empty() && s.inputs_cmd.is_empty() {
+                return Err(file_error(format!(
+                    "{}: no vehicle_local_position, vehicle_attitude or smh_swash: nothing to plot",
+                    file.display()
+                )));
+            }
+            let title = format!("{} (the vehicle's ULog)", file.display());
+            plot_flight(&s, &title, out)
+                .map_err(|e| file_error(format!("--out {}: {e}", out.display())))?;
+        }
+    }
+    Ok(())
 }

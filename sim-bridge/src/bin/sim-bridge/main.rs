@@ -41,7 +41,8 @@ enum Command {
     /// Monte-Carlo robustness sweeps: many scenario runs over distributions or grids of the
     /// model, disturbance, noise and gains, on all cores; `sweep merge` joins shards.
     Sweep(sweep::SweepArgs),
-    /// Flight-log tools for tlogs (the SITL's --log, MAVProxy's, QGC's): stats, dump, plot.
+    /// Flight-log tools for tlogs (the SITL's --log, MAVProxy's, QGC's) and the vehicle's ULogs:
+    /// stats, dump, plot.
     Log(log::LogArgs),
 }
 

@@ -9,9 +9,13 @@ use sim_bridge::sitl::store::{DataDir, FileStorage, PersistentVehicle};
 use sim_bridge::vehicle::{InProcess, Vehicle};
 use smh_firmware::params::Settings;
 use smh_firmware::Decoupling;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+
+/// The data directory of a run that names none (relative to the working directory).
+pub const DEFAULT_DATA_DIR: &str = "sitl-data";
 
 pub fn run_sitl(args: SitlArgs) -> ExitCode {
     let source = args.sensing.source(StateSource::Estimated);
@@ -23,7 +27,14 @@ pub fn run_sitl(args: SitlArgs) -> ExitCode {
     // when it is built, before the links open; saved by the vehicle (store.rs). Several
     // vehicles keep theirs in DIR/<sysid>.
     let mut data = Vec::new();
-    if let Some(base) = &args.data_dir {
+    // As PX4's SITL keeps its parameters and logs in its build folder, a run keeps them here
+    // unless told not to.
+    let base = match (&args.data_dir, args.no_data_dir) {
+        (Some(dir), _) => Some(dir.clone()),
+        (None, false) => Some(PathBuf::from(DEFAULT_DATA_DIR)),
+        (None, true) => None,
+    };
+    if let Some(base) = &base {
         for &sysid in &sysids {
             let dir = instance_dir(base, sysid, sysids.len() > 1);
             match FileStorage::open(&dir) {

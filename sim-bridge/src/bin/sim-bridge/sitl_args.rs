@@ -61,11 +61,15 @@ pub struct SitlArgs {
     /// Print a JSON report at exit (speed reached, datagram counts).
     #[arg(long)]
     pub json: bool,
-    /// Keep the vehicle's parameters and mission/fence/rally plans in this folder across
-    /// restarts (params.bin, plans.bin; created if missing; DIR/<sysid>/ with --instances).
-    /// sitl only: a HIL board keeps its own.
+    /// Keep the vehicle's parameters, mission/fence/rally plans and flight logs in this folder
+    /// across restarts (params.bin, plans.bin, log/; created if missing; DIR/<sysid>/ with
+    /// --instances; the MAVLink FTP root) [sitl default: ./sitl-data]. sitl only: a HIL board
+    /// keeps its own.
     #[arg(long, value_name = "DIR")]
     pub data_dir: Option<PathBuf>,
+    /// Keep nothing: no data directory, no flight log (every run starts from the defaults).
+    #[arg(long, conflicts_with = "data_dir")]
+    pub no_data_dir: bool,
     /// Fly N vehicles in one lockstep session, PX4 multi-instance style: instance i (0-based)
     /// is sysid --sysid + i, binds GCS 18570+i -> 14550 and API 14580+i -> 14540+i (with
     /// --gcs/--api/--udp: bind port + i, API and --udp remote port + i). sitl only.
