@@ -163,7 +163,8 @@ export SMH_EMIT_FRAMES="$repo/target/release/examples/emit_smh_frames"
 # stage's log): these are wall-clock flows on a shared 2-core machine, and a late UDP reply
 # under load is not a regression. A flow that fails three times fails the stage.
 pytest=("$py" -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 -rR)
-bg python-sitl "${pytest[@]}" -n 2 tests/python
+# Its SITLs' logs stay in $logs/pytest-sitl for the land-detector report below.
+bg python-sitl "${pytest[@]}" -n 2 --basetemp "$logs/pytest-sitl" tests/python
 bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
 wait_for python-sitl rust-tests build-boards
 
@@ -174,7 +175,8 @@ wait_for python-sitl rust-tests build-boards
 # once, measured on the truth: 6 of 19 flows on each board missed their deadlines).
 stage python-hil-mps2 env SMH_VEHICLE=hil "${pytest[@]}" \
     tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py \
-    tests/python/test_mission_mavsdk.py tests/python/test_mission_mavproxy.py
+    tests/python/test_mission_mavsdk.py tests/python/test_mission_mavproxy.py \
+    "tests/python/test_ftp.py::test_a_vehicle_without_files_answers_with_an_empty_read_only_root"
 stage python-hil-f405 env SMH_VEHICLE=hil SMH_BOARD=stm32f405 "${pytest[@]}" \
     tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py
 wait_for build-fuzz
@@ -190,7 +192,9 @@ fuzz_stage() {
 bg rust-hil bash -c "cargo nextest run --workspace --all-targets -E 'binary(hil_qemu)' &&
     bash tools/hil-speed.sh 2"
 bg fuzz nice -n 10 bash -c "$(declare -f fuzz_stage); fuzz_stage"
-bg report-smoke nice -n 10 "$py" tools/speed_report.py --no-build --runs 3 --sweep-runs 4 --log-mb 1
+# With the land detector over every flight the SITL suite recorded (docs/failures.md).
+bg report-smoke nice -n 10 bash -c "'$py' tools/speed_report.py --no-build --runs 3 --sweep-runs 4 \
+    --log-mb 1 && '$py' tools/land_detector_report.py '$logs/pytest-sitl'"
 wait_bg
 
 report

@@ -1042,3 +1042,80 @@ fn the_header_overhead_is_one_write_unit_rounded_header() {
     assert_eq!(FlashStorage::<SimFlash<1, 8, 2048>>::header_len(), 16);
     assert_eq!(FlashStorage::<SimFlash<32, 32, 2048>>::header_len(), 32);
 }
+
+// ------------------------------------------------------------------ signing record flash wear
+
+/// The STM32F405's record sectors (10 and 11, 128 KiB each) in its 1 MiB flash.
+type F405 = SimFlash<1, 1, { 128 * 1024 }>;
+const S10: Range<u32> = 0xC0000..0xE0000;
+const S11: Range<u32> = 0xE0000..0x100000;
+
+/// A keyed vehicle left on, disarmed, for `seconds`, on the F405's record sectors, saving what
+/// changed once a second as the board does (`firmware/boards/bsp`): the record writes and the
+/// erases of the busier sector. `old_way`: the signing record carries the running clock (as
+/// before the clock was persisted every 5 min), so it changes every second.
+fn keyed_disarmed(seconds: u64, old_way: bool) -> (u32, u32) {
+    use smh_firmware::link::SecretKey;
+    use smh_firmware::node::{GeoOrigin, Node};
+    use smh_firmware::params::Settings;
+    let unix0 = 1_800_000_000_000_000u64;
+    let mut store = mount(F405::new(0x100000, &[S10, S11]), S10, S11);
+    let mut node = Node::new(1, GeoOrigin::default(), Settings::default());
+    node.set_signing_key(Some(SecretKey::new([7; 32])), 0);
+    let at_rest = smh_firmware::VehicleState::at_rest(Default::default(), 0.0);
+    let mut last: [Option<Vec<u8>>; 3] = [None, None, None];
+    let mut writes = 0u32;
+    let mut buf = vec![0u8; MAX_RECORD_LEN];
+    for s in 0..seconds {
+        node.set_signing_time(unix0 + s * 1_000_000);
+        node.tick(s * 1_000_000, &at_rest);
+        for (i, kind) in RecordKind::ALL.into_iter().enumerate() {
+            let n = if old_way && kind == RecordKind::Signing {
+                let mut p = [0u8; 41];
+                p[..32].copy_from_slice(&[7; 32]);
+                p[32..40].copy_from_slice(&node.signing_clock().to_le_bytes());
+                encode_record(kind, &p, &mut buf).unwrap()
+            } else {
+                node.save_record(kind, &mut buf).unwrap()
+            };
+            if last[i].as_deref() != Some(&buf[..n]) {
+                store.save(kind, &buf[..n]).unwrap();
+                last[i] = Some(buf[..n].to_vec());
+                writes += 1;
+            }
+        }
+    }
+    let f = store.flash();
+    (
+        writes,
+        f.erase_count(S10.start).max(f.erase_count(S11.start)),
+    )
+}
+
+#[test]
+fn a_keyed_disarmed_hour_writes_the_signing_record_every_5_min_not_every_second() {
+    let (now, _) = keyed_disarmed(3_600, false);
+    let (old, _) = keyed_disarmed(3_600, true);
+    // 12 due saves an hour, plus the first record of each of the 3 kinds.
+    assert_eq!(now, 12 + 3, "record writes in an hour");
+    assert_eq!(old, 3_600 + 2, "the old way: every second");
+}
+
+/// The flash-wear figure (a report: `cargo test --release -p smh-firmware --test
+/// flash_storage wear_report -- --ignored --nocapture`, about 20 s): 10 keyed disarmed days,
+/// and 1 day the old way, on the F405's sectors.
+#[test]
+#[ignore]
+fn wear_report() {
+    let days = 10;
+    let (w_now, e_now) = keyed_disarmed(days * 86_400, false);
+    let (w_old, e_old) = keyed_disarmed(86_400, true);
+    let years = |erases_per_day: f64| 10_000.0 / erases_per_day / 365.0;
+    println!(
+        "{days} keyed disarmed days: {w_now} record writes, {e_now} erases of the busier sector \
+         ({:.0} years to 10,000 cycles); the old way, 1 day: {w_old} writes, {e_old} erases \
+         ({:.1} years)",
+        years(e_now.max(1) as f64 / days as f64),
+        years(e_old as f64)
+    );
+}

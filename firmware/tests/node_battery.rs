@@ -198,3 +198,68 @@ fn a_board_takes_the_power_module_from_smh_hil_sensors() {
     g.send(&MavMessage::SMH_HIL_SENSORS(m));
     assert!(g.node.battery().is_none());
 }
+
+#[test]
+fn an_injected_battery_failure_reads_the_pack_empty_and_the_failsafe_follows() {
+    let mut s = Settings {
+        failure_injection: true,
+        ..Settings::default()
+    };
+    // COM_LOW_BAT_ACT 2: land at critical.
+    s.flight.low_battery_action = smh_firmware::flight::LowBatteryAction::Land;
+    let mut g = Gcs::airborne_with(s);
+    feed(&mut g, 4.0, 10.0, 100);
+    assert_eq!(
+        g.node.battery().unwrap().warning,
+        smh_firmware::flight::BatteryWarning::None
+    );
+    // PX4's `failure battery off` (FAILURE_UNIT_SYSTEM_BATTERY 100, FAILURE_TYPE_OFF).
+    let r = g.command(
+        MavCmd::MAV_CMD_INJECT_FAILURE,
+        [100.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    // The monitor filters the voltage over about 1 s.
+    feed(&mut g, 4.0, 10.0, 600);
+    let b = g.node.battery().unwrap();
+    assert!(b.remaining < 0.01, "the pack reads empty: {}", b.remaining);
+    assert_eq!(b.warning, smh_firmware::flight::BatteryWarning::Emergency);
+    assert_eq!(g.node.flight().mode(), FlightMode::Land);
+    assert!(
+        texts(&g).iter().any(|t| t.contains("attery")),
+        "{:?}",
+        texts(&g)
+    );
+    let last = battery_status(&g).pop().unwrap();
+    assert_eq!(
+        last.charge_state,
+        MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_EMERGENCY
+    );
+}
+
+#[test]
+fn arming_is_refused_with_the_battery_critical() {
+    let mut g = Gcs::new();
+    // 3.63 V a cell at rest: 7 % between 3.6 and 4.05, below BAT_CRIT_THR (7 %)... at 6.7 %.
+    feed(&mut g, 3.63, 0.0, 100);
+    assert!(g.node.battery().unwrap().warning >= smh_firmware::flight::BatteryWarning::Critical);
+    let r = g.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert!(
+        texts(&g)
+            .iter()
+            .any(|t| t == "Arming denied: battery critical"),
+        "{:?}",
+        texts(&g)
+    );
+    assert!(!g.armed());
+    // Forced (param2 21196), as PX4: armed.
+    let r = g.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+}

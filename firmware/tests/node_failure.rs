@@ -233,8 +233,15 @@ fn injections_parse_as_px4_sends_them() {
         Injection::parse(101.0, 2.0, 1.0),
         Err(InjectError::Unsupported)
     );
+    // The battery: off (it reads empty), nothing else.
+    assert!(Injection::parse(100.0, 1.0, 0.0).is_ok());
     assert_eq!(
-        Injection::parse(100.0, 1.0, 0.0),
+        Injection::parse(100.0, 2.0, 0.0),
+        Err(InjectError::Unsupported)
+    );
+    // Optical flow: not on this vehicle.
+    assert_eq!(
+        Injection::parse(5.0, 1.0, 0.0),
         Err(InjectError::Unsupported)
     );
     assert_eq!(

@@ -1320,11 +1320,7 @@ fn failure_injection_is_denied_until_sys_failure_en_is_set() {
     assert!(t.iter().any(|s| s.contains("SYS_FAILURE_EN")), "{t:?}");
     sim.enable_failure_injection();
     // Types and units the vehicle does not build: UNSUPPORTED; an instance it lacks: DENIED.
-    for (unit, kind) in [
-        (FAILURE_UNIT_VIO, 3.0),
-        (100.0, FAILURE_OFF),
-        (5.0, FAILURE_OFF),
-    ] {
+    for (unit, kind) in [(FAILURE_UNIT_VIO, 3.0), (100.0, 2.0), (5.0, FAILURE_OFF)] {
         assert_eq!(
             sim.inject(unit, kind, 0.0).0,
             MavResult::MAV_RESULT_UNSUPPORTED,

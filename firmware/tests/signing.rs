@@ -571,3 +571,77 @@ fn a_setup_signing_initial_timestamp_cannot_pin_the_clock_at_its_end() {
     assert_eq!(g.node.signing_stats().clock_exhausted, 0);
     assert!(g.node.signing_stats().signed_out > 0);
 }
+
+#[test]
+fn the_signing_record_is_written_rarely_and_a_crash_restart_still_refuses_replays() {
+    use smh_firmware::node::signing::PERSIST_INTERVAL;
+    use smh_firmware::storage::{RecordKind, SIGNING_RECORD_LEN};
+    let (mut g, key) = keyed();
+    // The signing clock on the Unix clock, 1 s past T0.
+    let unix0 = 1_420_070_400_000_000 + T0 * 10 + 1_000_000;
+    let record = |g: &Gcs| {
+        let mut rec = [0u8; SIGNING_RECORD_LEN];
+        let n = g.node.save_record(RecordKind::Signing, &mut rec).unwrap();
+        rec[..n].to_vec()
+    };
+    g.node.set_signing_time(unix0);
+    g.tick();
+    let first = record(&g);
+    // Disarmed for 4 min 59 s with the clock running (the board polls its records every
+    // second): the record's bytes do not change, so nothing is written.
+    let mut writes = 0;
+    let mut last = first.clone();
+    for s in 1..300u64 {
+        g.node.set_signing_time(unix0 + s * 1_000_000);
+        g.tick();
+        let r = record(&g);
+        if r != last {
+            writes += 1;
+            last = r;
+        }
+    }
+    assert_eq!(writes, 0, "no write within the 5 min");
+    // A frame accepted just before a crash, stamped with the running clock.
+    let late = sign(&arm_frame(&mut g), &key, 0, g.node.signing_clock());
+    g.send_bytes(&late);
+    assert_eq!(acks(&mut g).len(), 1);
+    let crashed = record(&g);
+    assert_eq!(crashed, first, "still the record of 5 min ago");
+    // The crash: reboot on that record (no clean shutdown). The restored clock covers the
+    // 5 min the record was behind, so the late frame is stale.
+    let mut h = Gcs::new();
+    h.node.load_record(RecordKind::Signing, &crashed).unwrap();
+    h.send_bytes(&late);
+    assert!(
+        acks(&mut h).is_empty(),
+        "a frame from before the crash was replayed"
+    );
+    assert_eq!(h.node.signing_stats().stale, 1);
+
+    // On the old vehicle: armed since the frame; at 5 min the record is due, then at the
+    // disarm, at a clean shutdown (with the exact clock).
+    g.node.set_signing_time(unix0 + 300 * 1_000_000);
+    g.tick();
+    let at_5_min = record(&g);
+    assert_ne!(
+        at_5_min, first,
+        "due after PERSIST_INTERVAL ({PERSIST_INTERVAL})"
+    );
+    g.node.set_signing_time(unix0 + 301 * 1_000_000);
+    g.tick();
+    assert_eq!(record(&g), at_5_min);
+    let disarm = sign(&disarm_frame(&mut g), &key, 0, g.node.signing_clock());
+    g.send_bytes(&disarm);
+    g.node.set_signing_time(unix0 + 302 * 1_000_000);
+    g.tick();
+    assert!(!g.node.flight().armed());
+    assert_ne!(record(&g), at_5_min, "due at the disarm");
+    g.node.set_signing_time(unix0 + 303 * 1_000_000);
+    g.tick();
+    g.node.prepare_shutdown();
+    assert_eq!(
+        g.node.signing_record().unwrap().timestamp,
+        g.node.signing_clock(),
+        "a clean shutdown keeps the exact clock"
+    );
+}

@@ -169,7 +169,7 @@ fn the_logger_writes_every_topic_of_a_flying_node_at_its_rate() {
                 };
                 n * match base {
                     "uint64_t" => 8,
-                    "float" => 4,
+                    "float" | "uint32_t" => 4,
                     "uint16_t" => 2,
                     "uint8_t" | "bool" => 1,
                     other => panic!("type {other}"),

@@ -69,8 +69,15 @@ def test_a_flight_writes_one_ulog_pyulog_reads(sitl_factory, tmp_path):
     assert "ver_sw" in ulog.msg_info_dict and ulog.msg_info_dict["time_ref_utc"] > 0
     for t in ("vehicle_local_position", "vehicle_attitude", "vehicle_status",
               "vehicle_local_position_setpoint", "battery_status", "smh_swash",
-              "smh_controller"):
+              "smh_controller", "vehicle_land_detected", "estimator_status",
+              "vehicle_attitude_setpoint", "actuator_outputs"):
         assert t in topics, f"no {t}: {sorted(topics)}"
+    landed = list(topics["vehicle_land_detected"].data["landed"])
+    assert landed[0] == 1 and 0 in landed and landed[-1] == 1, "on the ground, flying, landed"
+    pwm = topics["actuator_outputs"].data
+    assert pwm["noutputs"][0] == 4 and max(pwm["output[0]"]) > 1000, "the PWM pulses"
+    est = topics["estimator_status"].data
+    assert max(est["solution_status_flags"]) > 0, "the estimator's solution flags"
     params = ulog.initial_parameters
     assert params["COM_LOW_BAT_ACT"] == 0 and params["MPC_LAND_SPEED"] > 0, params
     assert len(params) > 50
@@ -282,3 +289,35 @@ async def mavsdk_download(url, path):
         return got, path.read_bytes()
     finally:
         del sdk
+
+
+def test_mavproxy_log_list_and_download(sitl_factory, tmp_path):
+    """MAVProxy's `log` module, unmodified: `log list` shows both flights with their sizes,
+    `log download 1 FILE` writes the second byte for byte."""
+    from test_sitl_mavproxy import MavProxy
+    data = tmp_path / "data"
+    sitl = sitl_factory(speed=1, extra=["--data-dir", str(data)])
+    conn = sitl.connect(link="api")
+    assert wait_heartbeat(conn, 10.0) is not None
+    short_flights(conn, 2)
+    files = sorted(data.glob("log/*/*.ulg"))
+    assert len(files) == 2, files
+    mp = MavProxy(sitl.gcs_url, tmp_path / "mavproxy")
+    try:
+        mp.expect(r"Detected vehicle 1:1", 20.0)
+        mp.send("module load log")
+        mp.expect(r"Loaded module log", 10.0)
+        mp.send("log list")
+        sizes = {}
+        while len(sizes) < 2:
+            m = mp.expect(r"Log (\d+)\s+numLogs (\d+) lastLog (\d+) size (\d+)", 15.0)
+            assert int(m.group(2)) == 2 and int(m.group(3)) == 1, m.group(0)
+            sizes[int(m.group(1))] = int(m.group(4))
+        assert sizes == {0: files[0].stat().st_size, 1: files[1].stat().st_size}, sizes
+        got = tmp_path / "mavproxy.ulg"
+        mp.send(f"log download 1 {got}")
+        m = mp.expect(r"Finished downloading \S+ \((\d+) bytes", 60.0)
+        assert int(m.group(1)) == files[1].stat().st_size
+        assert got.read_bytes() == files[1].read_bytes(), "MAVProxy's download differs"
+    finally:
+        mp.close()

@@ -248,3 +248,21 @@ def test_mavproxy_ftp_list_get_and_put(sitl_factory, tmp_path):
         assert (data / "put.bin").read_bytes() == local.read_bytes()
     finally:
         mp.close()
+
+
+def test_a_vehicle_without_files_answers_with_an_empty_read_only_root(sitl_factory):
+    """`--no-data-dir` (and a board under HIL, which has no file system): the listing ends at
+    once, reads find nothing, writes are refused; nothing times out."""
+    hil = os.environ.get("SMH_VEHICLE") == "hil"
+    sitl = sitl_factory(extra=[] if hil else ["--no-data-dir"])
+    conn = sitl.connect(link="gcs")
+    assert wait_heartbeat(conn, 20.0) is not None
+    ftp = RawFtp(conn)
+    reply, body = ftp.ask(LIST, b"/", timeout=5.0)
+    assert (reply, body[:1]) == (NAK, bytes([ERR_EOF])), (reply, body)
+    reply, body = ftp.ask(OPEN_RO, b"/log/x.ulg", timeout=5.0)
+    assert (reply, body[:1]) == (NAK, bytes([ERR_NOT_FOUND]))
+    reply, body = ftp.ask(CREATE, b"/new", timeout=5.0)
+    assert reply == NAK and body[0] == 2 and body[1] == 30, "FailErrno EROFS"
+    reply, body = ftp.ask(OPEN_RO, b"../x", timeout=5.0)
+    assert (reply, body[:1]) == (NAK, bytes([ERR_PROTECTED]))

@@ -23,6 +23,8 @@ pub(super) struct Arming {
 pub(super) struct ArmChecks {
     pub on_ground: bool,
     pub failsafe: bool,
+    /// The battery at its critical level or below (PX4 refuses to arm then).
+    pub battery_critical: bool,
     pub nav_ok: bool,
     pub mode: FlightMode,
 }
@@ -54,8 +56,8 @@ impl Arming {
     }
 
     /// The pre-arm checks: the state finite and, without `force`, the vehicle at rest (below
-    /// [`ARM_MAX_SPEED`]) on the ground, no failsafe in force, a valid estimate, mode not
-    /// Land/RTL.
+    /// [`ARM_MAX_SPEED`]) on the ground, no failsafe in force, the battery above its critical
+    /// level, a valid estimate, mode not Land/RTL.
     pub(super) fn check(state: &VehicleState, force: bool, c: &ArmChecks) -> Result<(), Refusal> {
         if !state_finite(state) {
             return Err(Refusal::NonFiniteState);
@@ -68,6 +70,9 @@ impl Arming {
         }
         if c.failsafe {
             return Err(Refusal::Failsafe);
+        }
+        if c.battery_critical {
+            return Err(Refusal::BatteryCritical);
         }
         if !c.nav_ok {
             return Err(Refusal::NoNavigation);

@@ -138,6 +138,11 @@ impl Failsafes {
         self.battery_reported = BatteryWarning::None;
     }
 
+    /// The battery at its critical level or below.
+    pub(super) fn battery_critical(&self) -> bool {
+        self.battery >= BatteryWarning::Critical
+    }
+
     pub(super) fn set_battery(&mut self, level: BatteryWarning) {
         self.battery = level;
     }

@@ -491,6 +491,7 @@ impl FlightManager {
         let checks = ArmChecks {
             on_ground: self.land.on_ground(),
             failsafe: self.failsafes.active,
+            battery_critical: self.failsafes.battery_critical(),
             nav_ok: self.failsafes.nav_ok(),
             mode: self.mode,
         };

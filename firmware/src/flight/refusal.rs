@@ -15,6 +15,8 @@ pub enum Refusal {
     Moving,
     /// A failsafe is in force; command a mode first.
     Failsafe,
+    /// Arming with the battery at its critical level or below.
+    BatteryCritical,
     /// Offboard needs a valid setpoint received within `COM_OF_LOSS_T`.
     NoOffboardSignal,
     /// STABILIZED asked for without stick input (MANUAL_CONTROL) within `COM_RC_LOSS_T`.
@@ -77,6 +79,7 @@ impl Refusal {
             Refusal::NonFiniteState => "Denied: vehicle state invalid",
             Refusal::Moving => "Denied: vehicle moving",
             Refusal::Failsafe => "Denied: failsafe active",
+            Refusal::BatteryCritical => "Arming denied: battery critical",
             Refusal::NoOffboardSignal => "Denied: no offboard setpoint",
             Refusal::NoStickInput => "Denied: no manual control input",
             Refusal::InvalidSetpoint => "Setpoint rejected: invalid",

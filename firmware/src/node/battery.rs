@@ -144,7 +144,18 @@ pub(super) fn feed(
     settings: &BatterySettings,
     now_us: u64,
     (voltage, current): (f32, f32),
+    failed: bool,
 ) -> bool {
+    // `failed`: an injected battery failure, the pack reads empty (PX4's battery simulator's
+    // "battery empty"), empty as the monitor sees it (the load compensation adds back `I R`);
+    // a NaN stays a NaN, refused below.
+    let voltage = if failed && voltage.is_finite() {
+        let cells = settings.cells.max(1) as f32;
+        (cells * settings.v_empty - current.max(0.0) * settings.r_internal.max(0.0) * cells)
+            .max(0.0)
+    } else {
+        voltage
+    };
     let ok = battery.push(now_us, voltage, current, settings);
     if let Some(b) = battery.state() {
         flight.set_battery_warning(b.warning);

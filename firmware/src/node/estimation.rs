@@ -20,6 +20,7 @@ impl<const Q: usize> Node<Q> {
             &self.settings.battery,
             self.now_us,
             (voltage, current),
+            self.failures.of(super::failure::Unit::Battery).is_some(),
         )
     }
 

@@ -15,6 +15,9 @@
 //!   after the mixer's split, so the other rotor's yaw torque is no longer balanced.
 //! - servo `stuck`: instance 1 the `l_x` swash pair, 2 `l_y`, 0 both: the pair stays where the
 //!   last command put it.
+//! - battery `off`: the power module reads the pack empty (its cells at BAT1_V_EMPTY), as
+//!   PX4's battery simulator forces it empty; the battery failsafe follows as COM_LOW_BAT_ACT
+//!   says. The pack itself (the rotors' power) is not touched.
 //! - rc_signal `off`: MANUAL_CONTROL is ignored (the stick-loss failsafe follows).
 //! - mavlink_signal `off`: every received frame is ignored (the data-link-loss failsafe
 //!   follows) except the INJECT_FAILURE command that ends it; telemetry still goes out.
@@ -43,15 +46,16 @@ pub enum Unit {
     Vio,
     Motor,
     Servo,
+    Battery,
     RcSignal,
     MavlinkSignal,
 }
 
-const UNITS: usize = 10;
+const UNITS: usize = 11;
 
 impl Unit {
     /// The unit of a FAILURE_UNIT value; `None` for units the vehicle does not have (optical
-    /// flow, distance sensor, airspeed, battery, avoidance).
+    /// flow, distance sensor, airspeed, avoidance).
     pub fn from_mav(v: f32) -> Option<Unit> {
         Some(match v as i32 {
             _ if !is_whole(v) => return None,
@@ -62,6 +66,7 @@ impl Unit {
             4 => Unit::Gps,
             6 => Unit::Vio,
             101 => Unit::Motor,
+            100 => Unit::Battery,
             102 => Unit::Servo,
             104 => Unit::RcSignal,
             105 => Unit::MavlinkSignal,
@@ -83,7 +88,7 @@ impl Unit {
             Unit::Gyro | Unit::Accel | Unit::Mag | Unit::Baro | Unit::Gps | Unit::Vio => {
                 matches!(kind, Kind::Off | Kind::Stuck)
             }
-            Unit::Motor | Unit::RcSignal | Unit::MavlinkSignal => kind == Kind::Off,
+            Unit::Motor | Unit::Battery | Unit::RcSignal | Unit::MavlinkSignal => kind == Kind::Off,
             Unit::Servo => kind == Kind::Stuck,
         }
     }
@@ -167,6 +172,7 @@ pub const UNIT_NAMES: [(&str, u8); UNITS] = [
     ("vio", 6),
     ("motor", 101),
     ("servo", 102),
+    ("battery", 100),
     ("rc_signal", 104),
     ("mavlink_signal", 105),
 ];

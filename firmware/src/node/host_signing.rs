@@ -18,13 +18,20 @@ impl<const Q: usize> Node<Q> {
         self.signing.signing.enabled()
     }
 
-    /// The key and clock to persist (`None` without a key).
+    /// The key and clock to persist (`None` without a key). The clock is the one taken when
+    /// the record was last due (a key change, a disarm, a shutdown, or every 5 min: see
+    /// [`super::signing::PERSIST_INTERVAL`]), so the record's bytes change that rarely.
     pub fn signing_record(&self) -> Option<SigningRecord> {
         let signing = &self.signing.signing;
         signing.key().map(|k| SigningRecord {
             key: *k,
-            timestamp: signing.timestamp(),
+            timestamp: self.signing.persisted_clock(),
         })
+    }
+
+    /// The running signing clock [10 µs since 2015].
+    pub fn signing_clock(&self) -> u64 {
+        self.signing.signing.timestamp()
     }
 
     /// Restores a persisted key at boot; the clock starts `margin` (see [`super::signing::restore_margin`])

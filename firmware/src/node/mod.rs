@@ -353,6 +353,7 @@ impl<const Q: usize> Node<Q> {
                         &self.settings.battery,
                         out.now_us,
                         sample,
+                        self.failures.of(failure::Unit::Battery).is_some(),
                     );
                 }
             }
@@ -424,6 +425,7 @@ impl<const Q: usize> Node<Q> {
         self.mission_tick();
         let input = Self::mission_input(&self.missions, self.origin);
         let out = self.flight.update_with(now, state, Some(&input));
+        self.signing.persist_tick(self.flight.armed());
         for e in out.events.iter() {
             self.report_event(e);
         }

@@ -45,7 +45,17 @@ pub(super) struct SigningLink {
     pub(super) revision: u32,
     /// The host writes its records for the last time ([`super::Node::prepare_shutdown`]).
     pub(super) shutdown: bool,
+    /// The clock the persisted record carries, and the key revision it was taken at: it moves
+    /// only when the record is due ([`SigningLink::persist_tick`]), so a host that saves a
+    /// record when its bytes change writes it rarely, not every second.
+    persisted: Option<(u32, u64)>,
+    /// Armed at the last tick (a disarm makes the record due).
+    was_armed: bool,
 }
+
+/// The longest the persisted signing clock is left behind the running one [10 µs]: 5 min.
+/// A restart restores the clock [`restore_margin`] past it.
+pub const PERSIST_INTERVAL: u64 = 300 * 100_000;
 
 impl SigningLink {
     pub(super) const fn new() -> Self {
@@ -55,7 +65,43 @@ impl SigningLink {
             last_text_us: None,
             revision: 0,
             shutdown: false,
+            persisted: None,
+            was_armed: false,
         }
+    }
+
+    /// Each tick: the persisted clock catches up with the running one on a key change, on a
+    /// disarm, at shutdown, and when it is [`PERSIST_INTERVAL`] behind.
+    pub(super) fn persist_tick(&mut self, armed: bool) {
+        let now = self.signing.timestamp();
+        let due = match self.persisted {
+            None => true,
+            Some((rev, ts)) => {
+                rev != self.revision
+                    || self.shutdown
+                    || (self.was_armed && !armed)
+                    || now.saturating_sub(ts) >= PERSIST_INTERVAL
+            }
+        };
+        if due {
+            self.persisted = Some((self.revision, now));
+        }
+        self.was_armed = armed;
+    }
+
+    /// The clock to persist: the one taken when the record was last due (the running one
+    /// after a key change not yet seen by a tick).
+    pub(super) fn persisted_clock(&self) -> u64 {
+        match self.persisted {
+            Some((rev, ts)) if rev == self.revision => ts,
+            _ => self.signing.timestamp(),
+        }
+    }
+
+    /// A clean shutdown: the record carries the exact clock.
+    pub(super) fn persist_now(&mut self) {
+        self.shutdown = true;
+        self.persisted = Some((self.revision, self.signing.timestamp()));
     }
 
     pub(super) fn stats(&self) -> &SigningStats {

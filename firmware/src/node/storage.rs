@@ -200,9 +200,10 @@ impl Text {
     }
 }
 
-/// How often a host saves the signing record at most apart [us] while the clock runs (the
-/// SITL polls its records once a wall-clock second).
-pub const SIGNING_SAVE_INTERVAL_US: u64 = 1_000_000;
+/// How far the persisted signing clock can be behind the running one when the vehicle stops
+/// without a clean shutdown [us]: the record is due every 5 min
+/// ([`super::signing::PERSIST_INTERVAL`]) and the hosts poll their records once a second.
+pub const SIGNING_SAVE_INTERVAL_US: u64 = 1_000_000 + super::signing::PERSIST_INTERVAL * 10;
 
 impl<const Q: usize> Node<Q> {
     /// Encodes the record of `kind` into `out` (at least [`RecordKind::max_len`] bytes);
@@ -296,7 +297,7 @@ impl<const Q: usize> Node<Q> {
     /// signing record then marks its clock exact, and the restored clock needs no save
     /// interval of margin.
     pub fn prepare_shutdown(&mut self) {
-        self.signing.shutdown = true;
+        self.signing.persist_now();
     }
 
     /// The parameter record: every parameter of the table by name, type and value.

@@ -338,6 +338,10 @@ impl<const Q: usize> Node<Q> {
 
     /// The pulses [us] the outputs are driven with ([`crate::outputs::pulses_us`]: the safe
     /// pulses while disarmed), channels 1-4 in PWM_MAIN order.
+    pub fn actuator_pulses(&self) -> [u16; crate::outputs::CHANNELS] {
+        self.output_pulses()
+    }
+
     fn output_pulses(&self) -> [u16; crate::outputs::CHANNELS] {
         crate::outputs::pulses_us(
             &self.last.output,
@@ -477,7 +481,7 @@ impl<const Q: usize> Node<Q> {
 
     /// ESTIMATOR_STATUS from the estimator's health and innovation test ratios (PX4's
     /// meaning: a ratio above 1 is a rejected fix).
-    pub(super) fn estimator_status(&self) -> ESTIMATOR_STATUS_DATA {
+    pub fn estimator_status(&self) -> ESTIMATOR_STATUS_DATA {
         use EstimatorStatusFlags as F;
         let h = self.sensors.estimator().health();
         let st = self.sensors.estimator().status();

@@ -8,7 +8,7 @@
 //! paper's z-up frame, as SMH_CONTROLLER does.
 
 use super::{Sink, Writer};
-use crate::flight::{BatteryWarning, FlightMode};
+use crate::flight::{BatteryWarning, FlightMode, LandedState};
 use crate::frames;
 use crate::node::Node;
 
@@ -21,7 +21,7 @@ pub struct Topic {
     pub period_us: u64,
 }
 
-pub const TOPICS: [Topic; 7] = [
+pub const TOPICS: [Topic; 11] = [
     Topic {
         id: 0,
         name: "vehicle_attitude",
@@ -71,6 +71,40 @@ pub const TOPICS: [Topic; 7] = [
         format: "smh_controller:uint64_t timestamp;float[6] zeta;float[6] error;\
                  float[3] attitude_ref;float[3] reference_pos",
         period_us: 10_000,
+    },
+    Topic {
+        id: 7,
+        name: "vehicle_land_detected",
+        // `landed` as PX4's; landed_state as EXTENDED_SYS_STATE (1 on the ground, 2 in the
+        // air, 3 taking off, 4 landing). PX4's stages (ground_contact, maybe_landed) are not
+        // this detector's.
+        format: "vehicle_land_detected:uint64_t timestamp;bool landed;uint8_t landed_state",
+        period_us: 100_000,
+    },
+    Topic {
+        id: 8,
+        name: "estimator_status",
+        // PX4's test ratios (above 1: a rejected fix), accuracies [m] and
+        // solution_status_flags (ESTIMATOR_STATUS_FLAGS bits).
+        format: "estimator_status:uint64_t timestamp;float vel_test_ratio;float pos_test_ratio;\
+                 float hgt_test_ratio;float hdg_test_ratio;float pos_horiz_accuracy;\
+                 float pos_vert_accuracy;uint16_t solution_status_flags",
+        period_us: 200_000,
+    },
+    Topic {
+        id: 9,
+        name: "vehicle_attitude_setpoint",
+        // The attitude loop's reference (NED, Hamilton w x y z) and the thrust normalised by
+        // the thrust limit along body -z, as PX4's.
+        format: "vehicle_attitude_setpoint:uint64_t timestamp;float[4] q_d;float[3] thrust_body",
+        period_us: 50_000,
+    },
+    Topic {
+        id: 10,
+        name: "actuator_outputs",
+        // The PWM pulses [us] of the four outputs, PWM_MAIN order.
+        format: "actuator_outputs:uint64_t timestamp;uint32_t noutputs;float[16] output",
+        period_us: 100_000,
     },
 ];
 
@@ -261,7 +295,57 @@ fn sample<const Q: usize>(id: u16, node: &Node<Q>) -> Option<Fields> {
                 .f32s(&[t.attitude_ref.x, t.attitude_ref.y, t.attitude_ref.z])
                 .f32s(&[r.pos.x, r.pos.y, r.pos.z]);
         }
+        7..=10 => sample_status(id, node, &mut f)?,
         _ => return None,
     }
     Some(f)
+}
+
+/// The status topics (land detector, estimator, attitude setpoint, outputs) into `f`.
+fn sample_status<const Q: usize>(id: u16, node: &Node<Q>, f: &mut Fields) -> Option<()> {
+    match id {
+        7 => {
+            let landed = node.flight().landed_state();
+            let code = match landed {
+                LandedState::OnGround => 1,
+                LandedState::InAir => 2,
+                LandedState::Takeoff => 3,
+                LandedState::Landing => 4,
+            };
+            f.put(&[(landed == LandedState::OnGround) as u8, code]);
+        }
+        8 => {
+            let e = node.estimator_status();
+            f.f32s(&[
+                e.vel_ratio,
+                e.pos_horiz_ratio,
+                e.pos_vert_ratio,
+                e.mag_ratio,
+                e.pos_horiz_accuracy,
+                e.pos_vert_accuracy,
+            ])
+            .put(&e.flags.bits().to_le_bytes());
+        }
+        9 => {
+            let t = node.last_tick()?;
+            let thrust_max = node.settings().controller.limits.thrust_max;
+            let norm = if thrust_max > 0.0 {
+                t.command.thrust / thrust_max
+            } else {
+                0.0
+            };
+            f.f32s(&frames::ned_quat_from_paper(&t.attitude_ref))
+                .f32s(&[0.0, 0.0, -norm]);
+        }
+        10 => {
+            let p = node.actuator_pulses();
+            let mut out = [0.0f32; 16];
+            for (o, us) in out.iter_mut().zip(p) {
+                *o = us as f32;
+            }
+            f.put(&(p.len() as u32).to_le_bytes()).f32s(&out);
+        }
+        _ => return None,
+    }
+    Some(())
 }
