@@ -11,6 +11,8 @@ library behind Flight Review and `ulog_info`, `ulog_params`, `ulog2csv`) reads i
   the flight's ULog is under ./sitl-data/log/, with the STATUSTEXTs ("Armed", "Disarmed") as
   logged strings at their levels; SDLOG_MODE 2 then logs from the moment it is set through a
   disarm until the session ends, and SDLOG_MODE -1 logs nothing.
+- test_mavproxy_log_list_and_download, test_grpc_log_files_and_ftp: MAVProxy's `log` module
+  and MAVSDK's gRPC API (LogFiles, and Ftp on log/) on the same logs, byte for byte.
 - test_logs_download_over_mavlink_byte_exact_and_erase: two short flights; LOG_REQUEST_LIST
   lists both with their sizes and UTC times, LOG_REQUEST_DATA downloads one byte for byte
   (pymavlink), MAVSDK's LogFiles lists and downloads the other byte for byte, LOG_ERASE is
@@ -24,6 +26,7 @@ import io
 import math
 import re
 import time
+from pathlib import Path
 
 import pytest
 
@@ -321,3 +324,48 @@ def test_mavproxy_log_list_and_download(sitl_factory, tmp_path):
         assert got.read_bytes() == files[1].read_bytes(), "MAVProxy's download differs"
     finally:
         mp.close()
+
+
+async def grpc_logs_and_ftp(url, files, work):
+    """MAVSDK's gRPC API (mavsdk-grpc, its mavsdk_server): LogFiles lists and downloads, Ftp
+    lists log/ and downloads the same file."""
+    import socket
+    import mavsdk_grpc
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    drone = mavsdk_grpc.System(port=port)
+    await drone.connect(system_address=url)
+    async for state in drone.core.connection_state():
+        if state.is_connected:
+            break
+    entries = await drone.log_files.get_entries()
+    assert [e.size_bytes for e in entries] == [f.stat().st_size for f in files], entries
+    got = work / "grpc_log.ulg"
+    async for _progress in drone.log_files.download_log_file(entries[-1], str(got)):
+        pass
+    assert got.read_bytes() == files[-1].read_bytes(), "gRPC LogFiles download differs"
+    day = files[-1].parent.name
+    listing = await drone.ftp.list_directory(f"/log/{day}")
+    names = sorted(e.name for e in listing.entries)
+    assert names == sorted(f.name for f in files), names
+    into = work / "grpc_ftp"
+    into.mkdir()
+    async for _progress in drone.ftp.download(f"/log/{day}/{files[0].name}", str(into), True):
+        pass
+    assert (into / files[0].name).read_bytes() == files[0].read_bytes(), "gRPC Ftp differs"
+
+
+def test_grpc_log_files_and_ftp(sitl_factory, tmp_path):
+    import importlib.util
+    spec = importlib.util.find_spec("mavsdk_grpc")
+    if spec is None or not (Path(spec.origin).parent / "bin" / "mavsdk_server").is_file():
+        pytest.skip("mavsdk-grpc (with its mavsdk_server) not installed")
+    data = tmp_path / "data"
+    sitl = sitl_factory(speed=1, extra=["--data-dir", str(data)])
+    conn = sitl.connect(link="gcs")
+    assert wait_heartbeat(conn, 10.0) is not None
+    short_flights(conn, 2)
+    files = sorted(data.glob("log/*/*.ulg"))
+    assert len(files) == 2, files
+    asyncio.run(asyncio.wait_for(grpc_logs_and_ftp(sitl.api_mavsdk_url, files, tmp_path), 90))
