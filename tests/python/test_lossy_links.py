@@ -15,6 +15,8 @@ really did (HEARTBEAT modes, STATUSTEXT).
 - test_mission_upload_download_over_lossy_link: an upload of 31 items (every kind the vehicle
   accepts) with the client's timeouts resending what it sent last, and a download requesting
   each item until it comes; the downloaded items equal the uploaded ones in every field.
+- test_log_download_over_lossy_link: a flight's ULog listed and downloaded through the relay
+  (the list asked again after silence, lost LOG_DATA ranges asked again), byte for byte.
 - test_duplicated_commands_handled_once: the relay duplicates every datagram to the vehicle
   (no loss), and each COMMAND_LONG is sent again 0.5 s later with the same confirmation (as
   MAVSDK retries after a lost ACK): arm, disarm, arm, takeoff, DO_SET_MODE POSCTL and HOLD,
@@ -739,3 +741,30 @@ def test_duplicated_mission_item_is_not_answered_twice(sitl_factory):
                        f"{len(acks)} final ACKs): the vehicle answers a stale item with an "
                        f"immediate MISSION_REQUEST_INT (firmware/mission/src/protocol.rs "
                        f"on_item, 'seq != u.next')")
+
+
+def test_log_download_over_lossy_link(lossy):
+    """LOG_REQUEST_LIST / LOG_REQUEST_DATA through the relay, as MAVProxy's log module and
+    MAVSDK do it (the list asked again after silence, the lost LOG_DATA ranges asked again):
+    the log arrives byte for byte."""
+    from test_flight_log import download, entries, short_flights
+    sitl, relay = lossy(seed=SEED + 6)
+    clean = sitl.connect("gcs")
+    assert wait_heartbeat(clean, 10.0) is not None
+    short_flights(clean, 1)
+    files = sorted((sitl.workdir / "sitl-data").glob("log/*/*.ulg"))
+    assert len(files) == 1, files
+    conn = connect(relay.url)
+    try:
+        assert wait_heartbeat(conn, 10.0) is not None, "no HEARTBEAT through the relay"
+        listed = entries(conn)
+        assert [e.size for e in listed] == [files[0].stat().st_size], listed
+        t0 = time.monotonic()
+        got, rounds = download(conn, listed[0])
+        took = time.monotonic() - t0
+    finally:
+        conn.close()
+    print(f"lossy log download: {len(got)} B in {took:.1f} s, {rounds} rounds of re-requests")
+    assert got == files[0].read_bytes(), f"{len(got)} of {files[0].stat().st_size} bytes"
+    assert rounds > 0, "nothing was lost?"
+    assert_lossy(relay, min_in=(50, 5))
