@@ -54,7 +54,7 @@ def frame_len(buf, at):
 def sitl_tlog(binary, workdir, duration_s):
     """A --speed max SITL flight's sitl.tlog (bytes)."""
     log_dir = Path(workdir) / "sitl"
-    cmd = [str(binary), "sitl", "--speed", "max", "--duration", str(duration_s), "--quiet", "--no-data-dir",
+    cmd = [str(binary), "sitl", "--speed", "max", "--duration", str(duration_s), "--quiet", "--no-data-dir", "--no-web",
            "--log", str(log_dir), "--gcs", f"0:127.0.0.1:{free_port()}",
            "--api", f"0:127.0.0.1:{free_port()}"]
     subprocess.run(cmd, check=True, timeout=600, stdout=subprocess.DEVNULL)

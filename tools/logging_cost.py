@@ -40,7 +40,7 @@ def links():
 def set_sdlog_mode(binary, data, mode):
     """A short real-time session that sets SDLOG_MODE (kept in DATA/params.bin)."""
     client = free_port()
-    cmd = [binary, "sitl", "--quiet", "--speed", "1", "--data-dir", str(data),
+    cmd = [binary, "sitl", "--quiet", "--no-web", "--speed", "1", "--data-dir", str(data),
            "--api", f"{free_port()}:127.0.0.1:{client}", "--gcs", f"{free_port()}:127.0.0.1:{free_port()}"]
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -64,7 +64,7 @@ def set_sdlog_mode(binary, data, mode):
 
 
 def run(binary, duration, data_args):
-    cmd = [binary, "sitl", "--quiet", "--json", "--speed", "max", "--duration", str(duration),
+    cmd = [binary, "sitl", "--quiet", "--no-web", "--json", "--speed", "max", "--duration", str(duration),
            *data_args, *links()]
     t0 = time.monotonic()
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=duration * 10 + 120,

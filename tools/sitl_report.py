@@ -48,7 +48,7 @@ class Sitl:
         self.client_port = free_udp_port()
         bind_api, bind_gcs, gcs_port = free_udp_port(), free_udp_port(), free_udp_port()
         self.proc = subprocess.Popen(
-            [binary, "sitl", "--quiet", "--no-data-dir", "--json", "--speed", str(speed),
+            [binary, "sitl", "--quiet", "--no-data-dir", "--no-web", "--json", "--speed", str(speed),
              "--api", f"{bind_api}:127.0.0.1:{self.client_port}",
              "--gcs", f"{bind_gcs}:127.0.0.1:{gcs_port}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

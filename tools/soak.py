@@ -957,7 +957,7 @@ def run(args):
     links = [{"name": "gcs", "bind": gcs_bind, "port": gcs_port},
              {"name": "api", "bind": api_bind, "port": api_port}]
     sim_s = args.sim_hours * 3600.0
-    cmd = [binary, "sitl", "--speed", str(args.speed), "--quiet", "--no-data-dir", "--json",
+    cmd = [binary, "sitl", "--speed", str(args.speed), "--quiet", "--no-data-dir", "--no-web", "--json",
            "--duration", f"{sim_s:.3f}",
            "--gcs", f"{gcs_bind}:127.0.0.1:{gcs_port}",
            "--api", f"{api_bind}:127.0.0.1:{api_port}"]

@@ -116,6 +116,13 @@ fi
 venv="$repo/.venv"
 py="$venv/bin/python"
 python_env() {
+    # Debian's Chromium for the web view's browser test (tests/python/test_web.py skips
+    # without it), beside the pip installs.
+    if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1 ||
+            { apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium >/dev/null; }
+    fi
     [ -x "$py" ] || python3 -m venv "$venv"
     "$py" -m pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
     "$py" -m pip install --quiet --disable-pip-version-check --no-deps -r tests/python/requirements-mavproxy.txt

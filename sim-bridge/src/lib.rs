@@ -18,3 +18,4 @@ pub mod sitl;
 pub mod ulog_reader;
 pub mod ulog_tool;
 pub mod vehicle;
+pub mod web;

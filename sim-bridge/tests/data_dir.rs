@@ -48,7 +48,7 @@ impl Sitl {
         let (gcs, api) = (free_port(), free_port());
         let child = common::SimChild::spawn(
             Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-                .args(["sitl", "--quiet", "--data-dir"])
+                .args(["sitl", "--quiet", "--no-web", "--data-dir"])
                 .arg(dir)
                 .args(["--gcs", &format!("{gcs}:127.0.0.1:{me}")])
                 .args(["--api", &api.to_string()])
@@ -329,7 +329,14 @@ fn an_unusable_directory_and_hil_are_usage_errors() {
     let file = dir.join("a-file");
     std::fs::write(&file, b"x").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-        .args(["sitl", "--quiet", "--duration", "0.1", "--data-dir"])
+        .args([
+            "sitl",
+            "--quiet",
+            "--no-web",
+            "--duration",
+            "0.1",
+            "--data-dir",
+        ])
         .arg(&file)
         .output()
         .unwrap();

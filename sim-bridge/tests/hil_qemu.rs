@@ -340,6 +340,7 @@ fn a_udp_client_arms_the_board_through_the_sitl_session_loop(board: HilBoard) {
             plot: None,
             sensor_seed: 1,
             label: String::new(),
+            web: None,
         };
         session::run(&opts, member, &stop2)
     });

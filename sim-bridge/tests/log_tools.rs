@@ -88,6 +88,7 @@ fn sitl_flight(dir: &Path) -> Vec<Vec<u8>> {
             "5",
             "--quiet",
             "--no-data-dir",
+            "--no-web",
         ])
         .args(["--state", "truth", "--log"])
         .arg(dir)

@@ -77,7 +77,7 @@ impl Group {
         }
         let child = common::SimChild::spawn(
             Command::new(env!("CARGO_BIN_EXE_sim-bridge"))
-                .args(["sitl", "--quiet", "--instances", &n.to_string()])
+                .args(["sitl", "--quiet", "--no-web", "--instances", &n.to_string()])
                 // Nothing kept between test runs, unless the test names a data directory.
                 .args((!extra.contains(&"--data-dir")).then_some("--no-data-dir"))
                 .args(["--gcs", &format!("{gcs_bind}:127.0.0.1:{}", port(&gcs))])
@@ -421,7 +421,7 @@ fn bad_instance_values_are_usage_errors_naming_the_argument() {
         (&["--instances", "many"], "--instances"),
     ];
     for (args, name) in cases {
-        let mut all = vec!["sitl", "--quiet", "--duration", "1"];
+        let mut all = vec!["sitl", "--quiet", "--no-web", "--duration", "1"];
         all.extend_from_slice(args);
         let out = sim(&all);
         let err = String::from_utf8_lossy(&out.stderr);

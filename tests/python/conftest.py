@@ -331,7 +331,10 @@ class Sitl:
         # $SMH_STATE=truth|estimated overrides the vehicle's state source (default: estimated).
         if os.environ.get("SMH_STATE"):
             mode += ["--state", os.environ["SMH_STATE"]]
-        self.cmd = [str(binary), *mode, "--quiet",
+        # No web view unless asked for: parallel SITLs would all ask for its default port
+        # (test_web.py gives its own).
+        web = [] if "--web" in extra else ["--no-web"]
+        self.cmd = [str(binary), *mode, "--quiet", *web,
                     "--gcs", f"{self.gcs_bind}:127.0.0.1:{self.gcs_port}",
                     "--api", f"{self.api_bind}:127.0.0.1:{self.api_port}",
                     "--log", str(self.log_dir)]

@@ -124,7 +124,7 @@ def test_two_mavsdk_scripts_fly_two_vehicles_while_mavproxy_lists_both(tmp_path)
     base = free_udp_range(7)
     gcs_bind, api_bind, api_port, gcs_port = base, base + 2, base + 4, base + 6
     log_dir = tmp_path / "log"
-    cmd = [str(sim_bridge_binary()), "sitl", "--quiet", "--no-data-dir", "--instances", "2",
+    cmd = [str(sim_bridge_binary()), "sitl", "--quiet", "--no-data-dir", "--no-web", "--instances", "2",
            "--speed", str(SPEED), "--log", str(log_dir),
            "--gcs", f"{gcs_bind}:127.0.0.1:{gcs_port}",
            "--api", f"{api_bind}:127.0.0.1:{api_port}"]

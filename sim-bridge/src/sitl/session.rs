@@ -263,7 +263,27 @@ pub struct Member<'a> {
     pub sensor_seed: u64,
     /// How the console and the errors name it when a session flies several (the sysid).
     pub label: String,
+    /// Its live view in the browser ([`crate::web`]).
+    pub web: Option<WebSpec>,
 }
+
+/// Where a vehicle's web view listens; `required`: asked for with `--web` (a taken port is an
+/// error), else the default (a taken port is a warning, and the session runs without it).
+#[derive(Clone, Copy, Debug)]
+pub struct WebSpec {
+    pub addr: std::net::SocketAddr,
+    pub required: bool,
+}
+
+/// A running web view, what it shows, and when it gets its next snapshot.
+struct Page {
+    view: crate::web::WebView,
+    state: crate::web::PageState,
+    due: Instant,
+}
+
+/// Snapshots a second for the page (it streams at 25 Hz).
+const PAGE_PERIOD: Duration = Duration::from_millis(40);
 
 /// Runs a SITL (or HIL) session of one vehicle until `stop` is set or the duration is reached.
 pub fn run(
@@ -292,6 +312,7 @@ struct Instance<'a> {
     last_mode: (u32, bool),
     /// `--fault` events not yet injected.
     faults: PendingFaults,
+    page: Option<Page>,
 }
 
 /// Buffers the instances share (one serves at a time).
@@ -337,6 +358,10 @@ impl Instance<'_> {
             }
             None => (None, None),
         };
+        let page = match m.web {
+            Some(w) => open_page(&w, &m.links, &tag, opts.console)?,
+            None => None,
+        };
         Ok(Instance {
             vehicle: m.vehicle,
             label: m.label,
@@ -351,7 +376,26 @@ impl Instance<'_> {
             report: SitlReport::default(),
             last_mode: (0, false),
             faults: PendingFaults::new(&opts.faults),
+            page,
         })
+    }
+
+    /// The page's next snapshot, when due (the wall clock, so at any speed 25 a second).
+    fn publish_page(&mut self, now_us: u64) {
+        let Some(p) = self.page.as_mut() else {
+            return;
+        };
+        let now = Instant::now();
+        if now < p.due {
+            return;
+        }
+        p.due = now + PAGE_PERIOD;
+        let stroke = smh_firmware::params::Settings::default()
+            .controller
+            .params
+            .stroke;
+        p.view
+            .publish(p.state.snapshot(&self.label, now_us as f64 * 1e-6, stroke));
     }
 
     /// Serves the links once: datagrams in to the vehicle, everything it has to send out.
@@ -377,6 +421,9 @@ impl Instance<'_> {
             }
             self.report.datagrams_out += 1;
             self.watch.see(&s.out[..n], now_us);
+            if let Some(p) = self.page.as_mut() {
+                p.state.see(&s.out[..n]);
+            }
             if let Some(t) = self.tlog.as_mut() {
                 let _ = t.write_datagram_now(&s.out[..n]);
             }
@@ -438,6 +485,7 @@ impl Instance<'_> {
         }
         self.sim.advance(&applied);
         self.report.ticks += 1;
+        self.publish_page(now_us);
         Ok(())
     }
 
@@ -607,6 +655,39 @@ fn print_status(
             );
         }
         inst.last_mode = mode;
+    }
+}
+
+/// Starts a vehicle's web view; its controls talk to the vehicle's first link (the GCS one).
+fn open_page(
+    w: &WebSpec,
+    links: &[LinkSpec],
+    tag: &str,
+    console: Console,
+) -> Result<Option<Page>, String> {
+    let Some(first) = links.first() else {
+        return Ok(None);
+    };
+    let mut vehicle = first.bind;
+    if vehicle.ip().is_unspecified() {
+        vehicle.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+    }
+    match crate::web::WebView::start(w.addr, vehicle) {
+        Ok(view) => {
+            if console != Console::Quiet {
+                eprintln!("{tag}web view: {}", view.url());
+            }
+            Ok(Some(Page {
+                view,
+                state: crate::web::PageState::default(),
+                due: Instant::now(),
+            }))
+        }
+        Err(e) if w.required => Err(format!("{tag}{e}")),
+        Err(e) => {
+            eprintln!("{tag}warning: {e}; running without the web view (--web ADDR:PORT to move it, --no-web to turn it off)");
+            Ok(None)
+        }
     }
 }
 

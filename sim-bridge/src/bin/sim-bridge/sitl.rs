@@ -96,6 +96,7 @@ pub fn run_session(
             plot: p.plot.clone(),
             sensor_seed: p.sensor_seed,
             label: p.sysid.to_string(),
+            web: p.web,
         })
         .collect();
     match session::run_group(&opts, members, &stop) {

@@ -8,7 +8,7 @@ use sim_bridge::simulated::closed_loop::StateSource;
 use sim_bridge::simulated::plant::PlantKind;
 use sim_bridge::sitl::links::{self, LinkSpec};
 use sim_bridge::sitl::pacing::Speed;
-use sim_bridge::sitl::session::{Console, SitlOptions};
+use sim_bridge::sitl::session::{Console, SitlOptions, WebSpec};
 use sim_bridge::vehicle::FaultEvent;
 use smh_firmware::node::GeoOrigin;
 use std::path::{Path, PathBuf};
@@ -70,6 +70,14 @@ pub struct SitlArgs {
     /// Keep nothing: no data directory, no flight log (every run starts from the defaults).
     #[arg(long, conflicts_with = "data_dir")]
     pub no_data_dir: bool,
+    /// Serve the live view in the browser here (instance i of --instances on port + i; port 0:
+    /// any free port) [default: 127.0.0.1:8080; a default port that is taken is a warning,
+    /// one given here an error]
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub web: Option<std::net::SocketAddr>,
+    /// No web view.
+    #[arg(long, conflicts_with = "web")]
+    pub no_web: bool,
     /// Fly N vehicles in one lockstep session, PX4 multi-instance style: instance i (0-based)
     /// is sysid --sysid + i, binds GCS 18570+i -> 14550 and API 14580+i -> 14540+i (with
     /// --gcs/--api/--udp: bind port + i, API and --udp remote port + i). sitl only.
@@ -113,6 +121,7 @@ pub fn parse_offset(s: &str) -> Result<(f64, f64), String> {
 /// One vehicle of a `sitl` session as the command line places it.
 pub struct InstancePlan {
     pub sysid: u8,
+    pub web: Option<WebSpec>,
     pub home: GeoOrigin,
     pub links: Vec<LinkSpec>,
     pub log_dir: Option<PathBuf>,
@@ -215,9 +224,31 @@ pub fn instance_plans(
                 }
             }),
             sensor_seed: args.sensing.sensor_seed.wrapping_add(i as u64),
+            web: web_spec(args, i)?,
         });
     }
     Ok(plans)
+}
+
+/// The default web view (loopback, as PX4 and ArduPilot keep their consoles).
+pub const DEFAULT_WEB: &str = "127.0.0.1:8080";
+
+/// Instance `i`'s web view: `--web` or the default, port + i (0 stays 0: any free port).
+fn web_spec(args: &SitlArgs, i: usize) -> Result<Option<WebSpec>, String> {
+    if args.no_web {
+        return Ok(None);
+    }
+    let (mut addr, required) = match args.web {
+        Some(a) => (a, true),
+        None => (DEFAULT_WEB.parse().expect("a valid address"), false),
+    };
+    if addr.port() != 0 {
+        let port = addr.port() as usize + i;
+        let port =
+            u16::try_from(port).map_err(|_| format!("--web: port {port} for instance {i}"))?;
+        addr.set_port(port);
+    }
+    Ok(Some(WebSpec { addr, required }))
 }
 
 pub fn parse_home(s: &str) -> Result<GeoOrigin, String> {

@@ -1,0 +1,110 @@
+//! The page's controls: a ground station of its own (system 250, component 190) that sends
+//! COMMAND_LONG to the vehicle's GCS link over UDP, as any ground station would, and reads
+//! the COMMAND_ACK: every check, ACK and STATUSTEXT of the node applies.
+
+use smh_dialect::smh::*;
+use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// The page's system id (QGroundControl is 255, MAVSDK 245, MAVProxy 255).
+pub const SYSID: u8 = 250;
+const COMPID: u8 = 190;
+
+pub struct Gcs {
+    socket: UdpSocket,
+    vehicle: SocketAddr,
+    seq: u8,
+}
+
+/// COMMAND_LONG of a control: the command and its params (NaN: the vehicle's default).
+fn control(name: &str) -> Option<(MavCmd, [f32; 7])> {
+    let nan = f32::NAN;
+    Some(match name {
+        "arm" => (
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        "disarm" => (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7]),
+        "takeoff" => (
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [nan, 0.0, 0.0, nan, nan, nan, nan],
+        ),
+        "land" => (
+            MavCmd::MAV_CMD_NAV_LAND,
+            [0.0, 0.0, 0.0, nan, nan, nan, nan],
+        ),
+        "rtl" => (MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7]),
+        // Custom mode AUTO (4) LOITER (3): PX4's Hold.
+        "hold" => (
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        // Trajectory 1: the paper's helix from the hover.
+        "helix" => (
+            MavCmd::MAV_CMD_SMH_FLY_TRAJECTORY,
+            [1.0, 0.0, nan, nan, 0.0, 0.0, 0.0],
+        ),
+        _ => return None,
+    })
+}
+
+impl Gcs {
+    pub fn new(vehicle: SocketAddr) -> std::io::Result<Gcs> {
+        let socket = UdpSocket::bind("127.0.0.1:0")?;
+        socket.set_read_timeout(Some(Duration::from_millis(100)))?;
+        Ok(Gcs {
+            socket,
+            vehicle,
+            seq: 0,
+        })
+    }
+
+    /// Sends control `name` (a few times, as a ground station retries) and returns the
+    /// COMMAND_ACK's result name.
+    pub fn command(&mut self, name: &str) -> Result<String, String> {
+        let (command, p) = control(name).ok_or_else(|| format!("unknown control {name:?}"))?;
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        let mut buf = [0u8; 2048];
+        for _attempt in 0..3 {
+            let mut wire = Vec::new();
+            let header = MavHeader {
+                system_id: SYSID as _,
+                component_id: COMPID as _,
+                sequence: self.seq as _,
+            };
+            self.seq = self.seq.wrapping_add(1);
+            write_v2_msg(&mut wire, header, &msg).map_err(|e| e.to_string())?;
+            self.socket
+                .send_to(&wire, self.vehicle)
+                .map_err(|e| e.to_string())?;
+            let deadline = Instant::now() + Duration::from_millis(700);
+            while Instant::now() < deadline {
+                let Ok(n) = self.socket.recv(&mut buf) else {
+                    continue;
+                };
+                let mut r = MavlinkReader::new(&buf[..n]);
+                while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
+                    if let MavMessage::COMMAND_ACK(a) = m {
+                        if a.command == command && a.target_system == SYSID {
+                            return Ok(format!("{:?}", a.result));
+                        }
+                    }
+                }
+            }
+        }
+        Err("no COMMAND_ACK".into())
+    }
+}

@@ -1,0 +1,117 @@
+"""The SITL's live view (`sim-bridge sitl --web ADDR:PORT`, sim-bridge/src/web/) in a real
+browser: Debian's Chromium, headless, driven by Playwright for Python pointed at it (its own
+browser download cannot work here).
+
+- the page loads with no console error, and its live values (the `data-field` elements) are the
+  vehicle's MAVLink telemetry of the same moment: LOCAL_POSITION_NED within 0.1 m, the mode and
+  armed state exact, SMH_ACTUATORS.l_x / l_y within 1 mm (read on the API link by pymavlink);
+- its Arm and Take off buttons arm the vehicle and take it to 2.5 m, through the node's MAVLink
+  path (COMMAND_ACK ACCEPTED shown on the page);
+- after the SITL restarts on the same port the page reconnects by itself;
+- screenshots are saved in the test's folder (and in $SMH_WEB_SCREENSHOTS when set).
+"""
+
+import os
+import shutil
+import socket
+import time
+
+import pytest
+
+from conftest import recv_until, wait_heartbeat
+
+playwright_sync = pytest.importorskip("playwright.sync_api")
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium (apt-get install chromium)")
+
+
+def free_tcp_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def dom(page, name):
+    return page.locator(f'[data-field="{name}"]').first.inner_text()
+
+
+def wait_dom(page, name, cond, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = dom(page, name)
+        if cond(v):
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"{name} = {dom(page, name)!r} after {timeout} s")
+
+
+def latest(conn, kind, timeout=2.0):
+    """The newest `kind` message: what the socket has buffered is drained first (pymavlink
+    hands out the oldest), then the next one that arrives."""
+    newest = None
+    while (m := conn.recv_match(type=kind, blocking=False)) is not None:
+        newest = m
+    return recv_until(conn, kind, timeout) or newest
+
+
+def save(page, tmp_path, name):
+    path = tmp_path / name
+    page.screenshot(path=str(path), full_page=True)
+    out = os.environ.get("SMH_WEB_SCREENSHOTS")
+    if out:
+        os.makedirs(out, exist_ok=True)
+        shutil.copy(path, os.path.join(out, name))
+
+
+def test_the_live_page_shows_the_telemetry_and_flies(sitl_factory, tmp_path):
+    port = free_tcp_port()
+    sitl = sitl_factory(speed=1, extra=["--no-data-dir", "--web", f"127.0.0.1:{port}"])
+    conn = sitl.connect(link="api")
+    assert wait_heartbeat(conn, 10.0) is not None
+    url = f"http://127.0.0.1:{port}/"
+    errors = []
+    with playwright_sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url)
+        wait_dom(page, "link", lambda v: v == "live")
+        wait_dom(page, "mode", lambda v: v == "HOLD")
+        assert dom(page, "armed") == "disarmed"
+
+        page.click('button[data-cmd="arm"]')
+        wait_dom(page, "command", lambda v: v == "arm: MAV_RESULT_ACCEPTED")
+        wait_dom(page, "armed", lambda v: v == "armed")
+        page.click('button[data-cmd="takeoff"]')
+        wait_dom(page, "command", lambda v: v == "takeoff: MAV_RESULT_ACCEPTED")
+        wait_dom(page, "LOCAL_POSITION_NED.z", lambda v: v != "-" and float(v) < -2.4, 30.0)
+        wait_dom(page, "mode", lambda v: v == "HOLD", 15.0)
+        time.sleep(2.0)  # settled in the hover
+
+        # The page against the wire, a few times at the same moment.
+        for _ in range(3):
+            lp = latest(conn, "LOCAL_POSITION_NED")
+            act = latest(conn, "SMH_ACTUATORS")
+            assert lp is not None and act is not None
+            for k in ("x", "y", "z"):
+                shown = float(dom(page, f"LOCAL_POSITION_NED.{k}"))
+                assert abs(shown - getattr(lp, k)) < 0.1, (k, shown, getattr(lp, k))
+            for k in ("l_x", "l_y"):
+                shown = float(dom(page, f"SMH_ACTUATORS.{k}"))
+                assert abs(shown - getattr(act, k)) < 1e-3, (k, shown, getattr(act, k))
+            hb = latest(conn, "HEARTBEAT")
+            assert (dom(page, "armed") == "armed") == bool(hb.base_mode & 128)
+            assert dom(page, "mode") == "HOLD"
+        assert errors == [], errors
+        save(page, tmp_path, "web-live.png")
+
+        # The SITL restarts on the same port: the page comes back by itself.
+        assert sitl.stop() == 0
+        wait_dom(page, "link", lambda v: v == "reconnecting", 10.0)
+        again = sitl_factory(speed=1, extra=["--no-data-dir", "--web", f"127.0.0.1:{port}"])
+        wait_heartbeat(again.connect(link="api"), 10.0)
+        wait_dom(page, "link", lambda v: v == "live", 20.0)
+        wait_dom(page, "armed", lambda v: v == "disarmed", 10.0)
+        save(page, tmp_path, "web-reconnected.png")
+        browser.close()
