@@ -17,7 +17,7 @@ for board in ${SMH_BOARDS:-mps2-an386 stm32f405}; do
         "estimator, SMH_HIL_SENSORS:--hil-sensors batched"; do
         name="${input%%:*}"
         # shellcheck disable=SC2086 # the flags are words
-        ./target/release/sim-bridge hil --qemu --board "$board" ${input#*:} --speed max \
+        ./target/release/sim-bridge hil --qemu --no-web --board "$board" ${input#*:} --speed max \
             --duration "$duration" --quiet --json |
             python3 -c 'import json, sys
 r = json.load(sys.stdin)
