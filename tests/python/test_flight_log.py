@@ -73,12 +73,14 @@ def test_a_flight_writes_one_ulog_pyulog_reads(sitl_factory, tmp_path):
     for t in ("vehicle_local_position", "vehicle_attitude", "vehicle_status",
               "vehicle_local_position_setpoint", "battery_status", "smh_swash",
               "smh_controller", "vehicle_land_detected", "estimator_status",
-              "vehicle_attitude_setpoint", "actuator_outputs"):
+              "vehicle_attitude_setpoint", "actuator_outputs", "sensor_combined"):
         assert t in topics, f"no {t}: {sorted(topics)}"
     landed = list(topics["vehicle_land_detected"].data["landed"])
     assert landed[0] == 1 and 0 in landed and landed[-1] == 1, "on the ground, flying, landed"
     pwm = topics["actuator_outputs"].data
     assert pwm["noutputs"][0] == 4 and max(pwm["output[0]"]) > 1000, "the PWM pulses"
+    acc_z = list(topics["sensor_combined"].data["accelerometer_m_s2[2]"])
+    assert -10.5 < acc_z[0] < -9.0, f"at rest the accelerometer reads -g (FRD): {acc_z[0]}"
     est = topics["estimator_status"].data
     assert max(est["solution_status_flags"]) > 0, "the estimator's solution flags"
     params = ulog.initial_parameters

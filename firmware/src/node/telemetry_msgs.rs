@@ -146,6 +146,11 @@ impl<const Q: usize> Node<Q> {
     }
 
     /// The last IMU, magnetometer and barometer samples (FRD body axes, as HIL_SENSOR).
+    /// The last IMU sample the estimator took (FLU body frame), if any.
+    pub fn last_imu(&self) -> Option<crate::estimator::ImuSample> {
+        self.sensors.last.imu
+    }
+
     fn highres_imu(&self) -> Option<HIGHRES_IMU_DATA> {
         let last = &self.sensors.last;
         let imu = last.imu?;

@@ -21,7 +21,7 @@ pub struct Topic {
     pub period_us: u64,
 }
 
-pub const TOPICS: [Topic; 11] = [
+pub const TOPICS: [Topic; 12] = [
     Topic {
         id: 0,
         name: "vehicle_attitude",
@@ -105,6 +105,14 @@ pub const TOPICS: [Topic; 11] = [
         // The PWM pulses [us] of the four outputs, PWM_MAIN order.
         format: "actuator_outputs:uint64_t timestamp;uint32_t noutputs;float[16] output",
         period_us: 100_000,
+    },
+    Topic {
+        id: 11,
+        name: "sensor_combined",
+        // The last IMU sample the estimator took, FRD body frame, as PX4's (flying on the
+        // estimator only: on the truth there is no IMU).
+        format: "sensor_combined:uint64_t timestamp;float[3] gyro_rad;float[3] accelerometer_m_s2",
+        period_us: 50_000,
     },
 ];
 
@@ -296,6 +304,11 @@ fn sample<const Q: usize>(id: u16, node: &Node<Q>) -> Option<Fields> {
                 .f32s(&[r.pos.x, r.pos.y, r.pos.z]);
         }
         7..=10 => sample_status(id, node, &mut f)?,
+        11 => {
+            let imu = node.last_imu()?;
+            f.f32s(frames::frd_from_flu(&imu.gyro).as_slice())
+                .f32s(frames::frd_from_flu(&imu.accel).as_slice());
+        }
         _ => return None,
     }
     Some(f)

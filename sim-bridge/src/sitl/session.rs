@@ -104,6 +104,8 @@ pub struct SitlReport {
     /// Lockstep input per tick written to a HIL board [bytes] (what sets its speed under
     /// QEMU, whose UARTs take one byte at a time).
     pub hil_bytes_per_tick: Option<f64>,
+    /// What the web view wrote to the browsers' event streams [bytes] (none without it).
+    pub web_bytes_sent: Option<u64>,
 }
 
 /// Per-stream scheduler figures over the session.
@@ -507,6 +509,10 @@ impl Instance<'_> {
                 .map_err(|e| format!("--plot {}: {e}", path.display()))?;
         }
         let stats = self.links.total_stats();
+        self.report.web_bytes_sent = self
+            .page
+            .as_ref()
+            .map(|p| p.view.bytes_sent.load(std::sync::atomic::Ordering::Relaxed));
         let (report, watch) = (&mut self.report, &mut self.watch);
         report.send_errors = stats.send_errors;
         report.peers_learned = stats.peers_learned;
