@@ -267,7 +267,6 @@ impl FtpServer {
         now_us: u64,
         out: &mut [u8; MAX_DATA],
     ) -> Result<usize, Failure> {
-        let fs = |e: FsError, stats: &mut FtpStats| fs_failure(e, stats);
         match h.opcode {
             op::NONE => Ok(0),
             op::TERMINATE_SESSION => {
@@ -283,7 +282,8 @@ impl FtpServer {
             }
             op::LIST_DIRECTORY => {
                 let dir = self.path(req)?;
-                let n = list(store, &dir, h.offset, out).map_err(|e| fs(e, &mut self.stats))?;
+                let n =
+                    list(store, &dir, h.offset, out).map_err(|e| fs_failure(e, &mut self.stats))?;
                 // Nothing (more) to list: EOF, which every client takes as the end.
                 if n == 0 {
                     Err(nak(Nak::Eof))
@@ -307,9 +307,11 @@ impl FtpServer {
                     // CREATE_FILE empties an existing file (PX4 opens it O_TRUNC).
                     store
                         .create(&path, h.opcode == op::CREATE_FILE)
-                        .map_err(|e| fs(e, &mut self.stats))?;
+                        .map_err(|e| fs_failure(e, &mut self.stats))?;
                 }
-                let size = store.file_size(&path).map_err(|e| fs(e, &mut self.stats))?;
+                let size = store
+                    .file_size(&path)
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 self.burst = None;
                 self.session = Some(Session {
                     id: h.session,
@@ -329,7 +331,7 @@ impl FtpServer {
                 match store.read(&s.path, h.offset, out) {
                     Ok(0) => Err(nak(Nak::Eof)),
                     Ok(n) => Ok(n.min(MAX_DATA)),
-                    Err(e) => Err(fs(e, &mut self.stats)),
+                    Err(e) => Err(fs_failure(e, &mut self.stats)),
                 }
             }
             op::BURST_READ_FILE => {
@@ -347,30 +349,36 @@ impl FtpServer {
                 }
                 store
                     .write(&s.path, h.offset, req)
-                    .map_err(|e| fs(e, &mut self.stats))?;
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 out[..4].copy_from_slice(&(req.len() as u32).to_le_bytes());
                 Ok(4)
             }
             op::REMOVE_FILE => {
                 let p = self.path(req)?;
-                store.remove_file(&p).map_err(|e| fs(e, &mut self.stats))?;
+                store
+                    .remove_file(&p)
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 Ok(0)
             }
             op::CREATE_DIRECTORY => {
                 let p = self.path(req)?;
-                store.create_dir(&p).map_err(|e| fs(e, &mut self.stats))?;
+                store
+                    .create_dir(&p)
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 Ok(0)
             }
             op::REMOVE_DIRECTORY => {
                 let p = self.path(req)?;
-                store.remove_dir(&p).map_err(|e| fs(e, &mut self.stats))?;
+                store
+                    .remove_dir(&p)
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 Ok(0)
             }
             op::TRUNCATE_FILE => {
                 let p = self.path(req)?;
                 store
                     .truncate(&p, h.offset)
-                    .map_err(|e| fs(e, &mut self.stats))?;
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 Ok(0)
             }
             op::RENAME => {
@@ -387,18 +395,20 @@ impl FtpServer {
                 }
                 store
                     .rename(&from, &to)
-                    .map_err(|e| fs(e, &mut self.stats))?;
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 Ok(0)
             }
             op::CALC_FILE_CRC32 => {
                 let p = self.path(req)?;
-                let size = store.file_size(&p).map_err(|e| fs(e, &mut self.stats))?;
+                let size = store
+                    .file_size(&p)
+                    .map_err(|e| fs_failure(e, &mut self.stats))?;
                 let mut crc = 0u32;
                 let mut at = 0u32;
                 while at < size {
                     let n = store
                         .read(&p, at, out)
-                        .map_err(|e| fs(e, &mut self.stats))?;
+                        .map_err(|e| fs_failure(e, &mut self.stats))?;
                     if n == 0 {
                         break;
                     }
