@@ -282,6 +282,8 @@ struct Page {
     view: crate::web::WebView,
     state: crate::web::PageState,
     due: Instant,
+    /// The masses' stroke L [m] the page scales its bars to (the default parameters').
+    stroke: f32,
 }
 
 /// Snapshots a second for the page (it streams at 25 Hz).
@@ -392,12 +394,10 @@ impl Instance<'_> {
             return;
         }
         p.due = now + PAGE_PERIOD;
-        let stroke = smh_firmware::params::Settings::default()
-            .controller
-            .params
-            .stroke;
-        p.view
-            .publish(p.state.snapshot(&self.label, now_us as f64 * 1e-6, stroke));
+        p.view.publish(
+            p.state
+                .snapshot(&self.label, now_us as f64 * 1e-6, p.stroke),
+        );
     }
 
     /// Serves the links once: datagrams in to the vehicle, everything it has to send out.
@@ -687,6 +687,10 @@ fn open_page(
                 view,
                 state: crate::web::PageState::default(),
                 due: Instant::now(),
+                stroke: smh_firmware::params::Settings::default()
+                    .controller
+                    .params
+                    .stroke,
             }))
         }
         Err(e) if w.required => Err(format!("{tag}{e}")),
