@@ -12,12 +12,39 @@ use std::path::{Path, PathBuf};
 
 pub struct DirFiles {
     root: PathBuf,
+    /// The file the last read or write used, kept open: a download reads one file in
+    /// hundreds of 239-byte chunks. Dropped by anything that changes the tree.
+    last: Option<OpenFile>,
+}
+
+struct OpenFile {
+    path: PathBuf,
+    write: bool,
+    file: File,
 }
 
 impl DirFiles {
     pub fn new(root: &Path) -> Self {
         DirFiles {
             root: root.to_path_buf(),
+            last: None,
+        }
+    }
+
+    /// `p` opened for reading or writing, the one kept open if it is the same file: the same
+    /// path and still the same inode (the records are replaced by a rename when saved).
+    fn opened(&mut self, p: &FtpPath, write: bool) -> Result<&mut File, FsError> {
+        let path = self.resolve(p)?;
+        let same = matches!(&self.last, Some(o) if o.path == path && o.write == write
+            && same_file(&o.file, &path));
+        if !same {
+            self.last = None;
+            let file = self.open(p, write)?;
+            self.last = Some(OpenFile { path, write, file });
+        }
+        match self.last.as_mut() {
+            Some(o) => Ok(&mut o.file),
+            None => Err(FsError::NotFound),
         }
     }
 
@@ -49,6 +76,20 @@ impl DirFiles {
         }
         Ok(f)
     }
+}
+
+#[cfg(unix)]
+fn same_file(f: &File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (f.metadata(), fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn same_file(_: &File, _: &Path) -> bool {
+    false
 }
 
 fn io_error(e: &std::io::Error) -> FsError {
@@ -106,7 +147,7 @@ impl FileStore for DirFiles {
     }
 
     fn read(&mut self, p: &FtpPath, offset: u32, buf: &mut [u8]) -> Result<usize, FsError> {
-        let mut f = self.open(p, false)?;
+        let f = self.opened(p, false)?;
         f.seek(SeekFrom::Start(offset as u64))
             .map_err(|e| io_error(&e))?;
         let mut n = 0;
@@ -122,6 +163,7 @@ impl FileStore for DirFiles {
     }
 
     fn create(&mut self, p: &FtpPath, truncate: bool) -> Result<(), FsError> {
+        self.last = None;
         let path = self.resolve(p)?;
         if path.is_dir() {
             return Err(FsError::Errno(errno::EISDIR));
@@ -136,19 +178,20 @@ impl FileStore for DirFiles {
     }
 
     fn write(&mut self, p: &FtpPath, offset: u32, data: &[u8]) -> Result<(), FsError> {
-        let mut f = self.open(p, true)?;
+        let f = self.opened(p, true)?;
         f.seek(SeekFrom::Start(offset as u64))
             .map_err(|e| io_error(&e))?;
         f.write_all(data).map_err(|e| io_error(&e))
     }
 
     fn truncate(&mut self, p: &FtpPath, len: u32) -> Result<(), FsError> {
-        self.open(p, true)?
+        self.opened(p, true)?
             .set_len(len as u64)
             .map_err(|e| io_error(&e))
     }
 
     fn remove_file(&mut self, p: &FtpPath) -> Result<(), FsError> {
+        self.last = None;
         let path = self.resolve(p)?;
         if path.is_dir() {
             return Err(FsError::Errno(errno::EISDIR));
@@ -157,10 +200,12 @@ impl FileStore for DirFiles {
     }
 
     fn create_dir(&mut self, p: &FtpPath) -> Result<(), FsError> {
+        self.last = None;
         fs::create_dir(self.resolve(p)?).map_err(|e| io_error(&e))
     }
 
     fn remove_dir(&mut self, p: &FtpPath) -> Result<(), FsError> {
+        self.last = None;
         if p.is_root() {
             return Err(FsError::Protected);
         }
@@ -176,6 +221,7 @@ impl FileStore for DirFiles {
     }
 
     fn rename(&mut self, from: &FtpPath, to: &FtpPath) -> Result<(), FsError> {
+        self.last = None;
         fs::rename(self.resolve(from)?, self.resolve(to)?).map_err(|e| io_error(&e))
     }
 }
@@ -373,6 +419,19 @@ mod tests {
             rig.ask(op::REMOVE_FILE, 0, b"/b.txt").nak(),
             Some(Nak::FileNotFound as u8)
         );
+    }
+
+    #[test]
+    fn a_file_replaced_on_disk_is_read_anew() {
+        // The file kept open between chunks must not outlive a replacement: the records are
+        // saved by writing a new file and renaming it over the old one.
+        let mut rig = Rig::new("replaced");
+        fs::write(rig.dir.join("rec.bin"), b"old contents").unwrap();
+        assert_eq!(rig.download("rec.bin", false).unwrap(), b"old contents");
+        fs::write(rig.dir.join("rec.tmp"), b"new").unwrap();
+        fs::rename(rig.dir.join("rec.tmp"), rig.dir.join("rec.bin")).unwrap();
+        assert_eq!(rig.download("rec.bin", false).unwrap(), b"new");
+        assert_eq!(rig.download("rec.bin", true).unwrap(), b"new");
     }
 
     #[test]
