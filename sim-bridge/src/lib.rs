@@ -8,6 +8,7 @@
 //!
 //! The dependencies go one way, in that order (`logtool` reads what `sitl` writes).
 pub mod ftp_files;
+pub mod gcs_frames;
 pub mod hil;
 pub mod hil_sensors;
 pub mod hil_signing;

@@ -2,13 +2,14 @@
 //! HIL-against-SITL comparison drive over any [`Vehicle`] (in process or on a board): MAVLink
 //! frames out, the replies decoded, the plant in lockstep through [`ClosedLoop`].
 
+use crate::gcs_frames;
 use crate::simulated::closed_loop::{ClosedLoop, LoopConfig};
 use crate::simulated::plant::{PlantKind, TrueState};
 use crate::simulated::sensors::SensorProfile;
 use crate::vehicle::Vehicle;
 use nalgebra::Vector3;
 use smh_dialect::smh::*;
-use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use smh_dialect::{MavlinkReader, MavlinkVersion};
 use smh_firmware::frames;
 use smh_firmware::node::{ActuatorOutput, FORCE_MAGIC};
 use std::time::Instant;
@@ -279,35 +280,16 @@ pub(crate) struct Gcs {
 impl Gcs {
     /// A frame of ours (sysid 245, compid 190, as a ground station).
     pub(crate) fn encode(&mut self, msg: &MavMessage) -> Vec<u8> {
-        let header = MavHeader {
-            system_id: 245,
-            component_id: 190,
-            sequence: self.seq,
-        };
+        let seq = self.seq;
         self.seq = self.seq.wrapping_add(1);
-        let mut wire = Vec::new();
-        write_v2_msg(&mut wire, header, msg).expect("encode");
-        wire
+        gcs_frames::encode(msg, (245, 190), seq)
     }
 
-    pub(crate) fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Vec<u8> {
-        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: if command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[1] != 0.0 {
-                FORCE_MAGIC
-            } else {
-                p[1]
-            },
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        });
+    pub(crate) fn command(&mut self, command: MavCmd, mut p: [f32; 7]) -> Vec<u8> {
+        if command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[1] != 0.0 {
+            p[1] = FORCE_MAGIC;
+        }
+        let msg = gcs_frames::command_long(command, p);
         self.pending = Some(command);
         self.encode(&msg)
     }

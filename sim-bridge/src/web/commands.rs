@@ -2,8 +2,9 @@
 //! COMMAND_LONG to the vehicle's GCS link over UDP, as any ground station would, and reads
 //! the COMMAND_ACK: every check, ACK and STATUSTEXT of the node applies.
 
+use crate::gcs_frames;
 use smh_dialect::smh::*;
-use smh_dialect::{write_v2_msg, MavHeader, MavlinkReader, MavlinkVersion};
+use smh_dialect::{MavlinkReader, MavlinkVersion};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
@@ -64,29 +65,11 @@ impl Gcs {
     /// COMMAND_ACK's result name.
     pub fn command(&mut self, name: &str) -> Result<String, String> {
         let (command, p) = control(name).ok_or_else(|| format!("unknown control {name:?}"))?;
-        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        });
+        let msg = gcs_frames::command_long(command, p);
         let mut buf = [0u8; 2048];
         for _attempt in 0..3 {
-            let mut wire = Vec::new();
-            let header = MavHeader {
-                system_id: SYSID as _,
-                component_id: COMPID as _,
-                sequence: self.seq as _,
-            };
+            let wire = gcs_frames::encode(&msg, (SYSID, COMPID), self.seq);
             self.seq = self.seq.wrapping_add(1);
-            write_v2_msg(&mut wire, header, &msg).map_err(|e| e.to_string())?;
             self.socket
                 .send_to(&wire, self.vehicle)
                 .map_err(|e| e.to_string())?;
