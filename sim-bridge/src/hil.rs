@@ -725,6 +725,29 @@ impl Vehicle for HilVehicle {
         }
     }
 
+    fn reseal(&mut self, _link: usize, frames: &[u8], out: &mut [u8]) -> usize {
+        crate::vehicle::copy_frames(frames, out)
+    }
+    fn signals(&self) -> Option<(smh_firmware::ReferenceSample, smh_firmware::TickOutput)> {
+        None
+    }
+    fn estimate(&self) -> Option<smh_firmware::VehicleState> {
+        None
+    }
+    fn counters(
+        &self,
+    ) -> Option<(
+        smh_firmware::node::NodeStats,
+        smh_firmware::link::ParserStats,
+    )> {
+        None
+    }
+    fn inject_failure(
+        &mut self,
+        _injection: &smh_firmware::node::failure::Injection,
+    ) -> Result<(), String> {
+        Err("--fault needs the in-process vehicle (over HIL send MAV_CMD_INJECT_FAILURE)".into())
+    }
     fn lockstep_bytes(&self) -> Option<u64> {
         Some(self.bytes_out)
     }

@@ -16,6 +16,8 @@ use smh_firmware::params::Settings;
 use smh_firmware::{estimator, ReferenceSample, TickOutput, VehicleState};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
+/// No method has a default: a wrapper (`PersistentVehicle`) that forgot to pass one through
+/// would silently answer the default instead of the vehicle's (it happened once).
 pub trait Vehicle {
     /// A datagram from a ground-station link (index into the UDP links).
     fn receive(&mut self, link: usize, datagram: &[u8], now_us: u64);
@@ -27,37 +29,30 @@ pub trait Vehicle {
     fn transmit(&mut self, out: &mut [u8]) -> usize;
     /// The frames `transmit` wrote (for link 0) made ready for another `link` (signed again
     /// with that link's id when the vehicle signs); returns the bytes written into `out`
-    /// (as long as `frames`). By default a copy: a HIL board signs for its one link itself.
-    fn reseal(&mut self, _link: usize, frames: &[u8], out: &mut [u8]) -> usize {
-        let n = frames.len().min(out.len());
-        out[..n].copy_from_slice(&frames[..n]);
-        n
-    }
+    /// (as long as `frames`). A HIL board signs for its one link itself: [`copy_frames`].
+    fn reseal(&mut self, link: usize, frames: &[u8], out: &mut [u8]) -> usize;
     /// The reference and controller signals of the last tick, when the controller runs in this
     /// process (for the logs; a HIL vehicle reports them only through its telemetry).
-    fn signals(&self) -> Option<(ReferenceSample, TickOutput)> {
-        None
-    }
+    fn signals(&self) -> Option<(ReferenceSample, TickOutput)>;
     /// The state estimate the last tick flew on, when the vehicle runs in this process and
     /// flies on its estimator (for the logs, beside the truth).
-    fn estimate(&self) -> Option<VehicleState> {
-        None
-    }
+    fn estimate(&self) -> Option<VehicleState>;
     /// The node's counters and its parsers' (summed over the links), when the node runs in
     /// this process (a HIL board reports its drops only through SYS_STATUS).
-    fn counters(&self) -> Option<(NodeStats, ParserStats)> {
-        None
-    }
+    fn counters(&self) -> Option<(NodeStats, ParserStats)>;
     /// Bytes of lockstep input written to the flight controller (states or sensor frames),
     /// when it is on a serial line (a HIL board).
-    fn lockstep_bytes(&self) -> Option<u64> {
-        None
-    }
+    fn lockstep_bytes(&self) -> Option<u64>;
     /// Injects a failure as the operator (`--fault`), whatever `SYS_FAILURE_EN` says; only a
     /// vehicle in this process can (a board takes MAV_CMD_INJECT_FAILURE over its link).
-    fn inject_failure(&mut self, _injection: &Injection) -> Result<(), String> {
-        Err("--fault needs the in-process vehicle (over HIL send MAV_CMD_INJECT_FAILURE)".into())
-    }
+    fn inject_failure(&mut self, injection: &Injection) -> Result<(), String>;
+}
+
+/// [`Vehicle::reseal`] of a vehicle that does not sign per link: `frames` copied into `out`.
+pub fn copy_frames(frames: &[u8], out: &mut [u8]) -> usize {
+    let n = frames.len().min(out.len());
+    out[..n].copy_from_slice(&frames[..n]);
+    n
 }
 
 /// A failure injected at a simulated time: `--fault UNIT:TYPE[:INSTANCE]@T_S` in PX4's
@@ -302,6 +297,9 @@ impl Vehicle for InProcess {
         Some((self.node.stats(), self.node.link_stats()))
     }
 
+    fn lockstep_bytes(&self) -> Option<u64> {
+        None
+    }
     fn inject_failure(&mut self, injection: &Injection) -> Result<(), String> {
         self.node.inject_failure(injection);
         Ok(())

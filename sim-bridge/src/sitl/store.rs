@@ -426,6 +426,9 @@ impl Vehicle for PersistentVehicle {
         self.vehicle.estimate()
     }
 
+    fn lockstep_bytes(&self) -> Option<u64> {
+        self.vehicle.lockstep_bytes()
+    }
     fn inject_failure(&mut self, injection: &Injection) -> Result<(), String> {
         self.vehicle.inject_failure(injection)
     }
