@@ -88,18 +88,14 @@ mavsdk = pytest.importorskip("mavsdk")
 if int(mavsdk.__version__.split(".")[0]) < 4:
     pytest.skip("these tests want the native mavsdk >= 4 package", allow_module_level=True)
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
-from mavsdk_wait import first  # noqa: E402
+from mavsdk_wait import connect, first  # noqa: E402
 
 
 async def battery_flow(url):
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk, system = await connect(url)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=15.0)
-        assert system is not None
         telemetry = TelemetryAsync(system)
         return await first(telemetry.subscribe_battery, lambda b: b.voltage_v > 0, 10.0,
                            "a battery reading")

@@ -126,7 +126,6 @@ mavsdk = pytest.importorskip("mavsdk")
 if int(mavsdk.__version__.split(".")[0]) < 4:
     pytest.skip("these tests want the native mavsdk >= 4 package", allow_module_level=True)
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.failure import FailureAsync  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
@@ -134,15 +133,12 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa:
 from mavsdk.plugins.failure import (FailureError, FailureResult, FailureType,  # noqa: E402
                                     FailureUnit)
 
-from mavsdk_wait import first  # noqa: E402
+from mavsdk_wait import connect, first  # noqa: E402
 
 
 async def motor_off_flow(url):
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk, system = await connect(url)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=15.0)
-        assert system is not None
         action, telemetry = ActionAsync(system), TelemetryAsync(system)
         failure, param = FailureAsync(system), ParamAsync(system)
         await first(telemetry.subscribe_health, lambda h: h.is_armable, 20.0, "armable")

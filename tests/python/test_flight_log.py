@@ -331,16 +331,8 @@ def test_mavproxy_log_list_and_download(sitl_factory, tmp_path):
 async def grpc_logs_and_ftp(url, files, work):
     """MAVSDK's gRPC API (mavsdk-grpc, its mavsdk_server): LogFiles lists and downloads, Ftp
     lists log/ and downloads the same file."""
-    import socket
-    import mavsdk_grpc
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    drone = mavsdk_grpc.System(port=port)
-    await drone.connect(system_address=url)
-    async for state in drone.core.connection_state():
-        if state.is_connected:
-            break
+    from mavsdk_wait import connect_grpc
+    drone = await connect_grpc(url)
     entries = await drone.log_files.get_entries()
     assert [e.size_bytes for e in entries] == [f.stat().st_size for f in files], entries
     got = work / "grpc_log.ulg"

@@ -156,13 +156,10 @@ mavsdk = pytest.importorskip("mavsdk")
 
 
 async def mavsdk_session(url, work, payload):
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk_wait import connect
     from mavsdk.asyncio.plugins.ftp import FilesystemEntry, FtpAsync, FtpError
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk, system = await connect(url)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=15.0)
-        assert system is not None
         ftp = FtpAsync(system)
         root = await ftp.list_directory("/")
         names = {(e.name, e.entry_type) for e in root.entries}

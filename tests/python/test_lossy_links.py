@@ -52,7 +52,7 @@ from pathlib import Path
 
 import pytest
 
-from mavsdk_wait import first
+from mavsdk_wait import connect as mavsdk_connect, first
 from conftest import (HOLD, LAND, OFFBOARD, POSCTL, TAKEOFF, MAV_CMD_SMH_FLY_TRAJECTORY,
                       cargo_binary,
                       free_udp_ports, is_armed, mode_of, recv_until, wait_heartbeat)
@@ -274,7 +274,6 @@ async def mavsdk_offboard_flow(url, monitor, north=3.0, up=2.0, counts=None):
     auto-disarm. Returns counts (filled in `counts` if given, also when it fails); the
     offboard window (start, stop) is in counts["window"]."""
     from mavsdk import logging as mavsdk_logging
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
     from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
@@ -284,11 +283,8 @@ async def mavsdk_offboard_flow(url, monitor, north=3.0, up=2.0, counts=None):
     counts["app_retries"] = 0
     log = MavsdkLog()
     mavsdk_logging.log_subscribe(log)
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk, system = await mavsdk_connect(url)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=15.0)
-        assert system is not None, f"no autopilot on {url}"
         action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), \
             TelemetryAsync(system)
         await first(telemetry.subscribe_health,

@@ -47,7 +47,6 @@ if int(mavsdk.__version__.split(".")[0]) < 4:
     pytest.skip("these tests want the native mavsdk >= 4 package", allow_module_level=True)
 
 from mavsdk import logging as mavsdk_logging  # noqa: E402
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.geofence import GeofenceAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync  # noqa: E402
@@ -134,13 +133,7 @@ async def wait_until(cond, timeout):
     return True
 
 
-async def connect(url):
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    sdk = Mavsdk(config)
-    await sdk.add_any_connection(url)
-    system = await sdk.first_autopilot(timeout_s=15.0)
-    assert system is not None, f"no autopilot on {url}"
-    return sdk, system
+connect = mavsdk_wait.connect
 
 
 class Recorder:

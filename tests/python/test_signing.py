@@ -526,14 +526,11 @@ async def mavsdk_arm_disarm(url, check, arm_only=False):
     """MAVSDK (native 4.x, a GROUND_STATION: system 245, component 190) arms and disarms;
     check(armed) after each. Returns None, or the ActionError (its result) that arm or disarm
     raised (they raise unless the ACK says ACCEPTED)."""
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk_wait import connect
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.plugins.action import ActionError
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk, system = await connect(url)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=15.0)
-        assert system is not None, f"MAVSDK: no autopilot on {url}"
         action = ActionAsync(system)
         try:
             await action.arm()

@@ -23,13 +23,12 @@ mavsdk = pytest.importorskip("mavsdk")
 if int(mavsdk.__version__.split(".")[0]) < 4:
     pytest.skip("these tests want the native mavsdk >= 4 package", allow_module_level=True)
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
 
-from mavsdk_wait import first  # noqa: E402
+from mavsdk_wait import connect, first  # noqa: E402
 
 
 def yaw_error_deg(a, b):
@@ -37,12 +36,8 @@ def yaw_error_deg(a, b):
 
 
 async def native_flow(url):
-    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    sdk = Mavsdk(config)
+    sdk, system = await connect(url)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=15.0)
-        assert system is not None, f"no autopilot on {url}"
         assert await system.has_autopilot()
         action, offboard, telemetry = ActionAsync(system), OffboardAsync(system), \
             TelemetryAsync(system)

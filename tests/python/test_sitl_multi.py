@@ -33,23 +33,18 @@ TARGETS = [(3.0, 0.0, -3.0), (0.0, -2.5, -4.0)]
 
 FLIGHT = r'''
 import asyncio, json, math, sys
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 from mavsdk.plugins.offboard import PositionNedYaw
-from mavsdk_wait import first  # tests/python, on PYTHONPATH
+from mavsdk_wait import connect, first  # tests/python, on PYTHONPATH
 
 url, target = sys.argv[1], tuple(float(v) for v in sys.argv[2].split(","))
 
 
 async def fly():
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk, system = await connect(url, timeout_s=20.0)
     try:
-        await sdk.add_any_connection(url)
-        system = await sdk.first_autopilot(timeout_s=20.0)
-        if system is None:
-            sys.exit(f"no autopilot on {url}")
         sysid = await system.get_system_id()
         print(f"connected to sysid {sysid}", flush=True)
         action, offboard, tel = ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
