@@ -40,19 +40,27 @@ t_start=$(date +%s)
 times=()
 failed=()
 
+# cpu_now: the machine's busy and total CPU time since boot [jiffies, all cores].
+cpu_now() {
+    awk '/^cpu /{print $2+$3+$4+$7+$8+$9, $2+$3+$4+$5+$6+$7+$8+$9}' /proc/stat
+}
 # stage NAME CMD...: runs CMD in the foreground, its output in $logs/NAME.log.
 stage() {
-    local name=$1 t0 rc
+    local name=$1 t0 c0 rc
     shift
     t0=$(date +%s)
+    c0=$(cpu_now)
     echo "== $name"
     if "$@" >"$logs/$name.log" 2>&1; then rc=0; else rc=$?; fi
-    finish "$name" "$rc" "$t0"
+    finish "$name" "$rc" "$t0" "$c0"
 }
-# finish NAME RC T0: records the stage's time; prints the log's tail on failure.
+# finish NAME RC T0 "BUSY0 TOTAL0": records the stage's time and how busy the whole machine
+# was meanwhile (all cores; stages that overlap share it); prints the log's tail on failure.
 finish() {
-    local name=$1 rc=$2 t0=$3
-    times+=("$(printf '%-22s %5ss  %s' "$name" "$(( $(date +%s) - t0 ))" "$([ "$rc" = 0 ] && echo ok || echo "FAILED ($rc)")")")
+    local name=$1 rc=$2 t0=$3 c0=($4) c1 busy
+    c1=($(cpu_now))
+    busy=$(( (c1[1] - c0[1]) > 0 ? 100 * (c1[0] - c0[0]) / (c1[1] - c0[1]) : 0 ))
+    times+=("$(printf '%-22s %5ss  cpu %3s%%  %s' "$name" "$(( $(date +%s) - t0 ))" "$busy" "$([ "$rc" = 0 ] && echo ok || echo "FAILED ($rc)")")")
     if [ "$rc" != 0 ]; then
         failed+=("$name")
         echo "---- $name failed (exit $rc); the end of $logs/$name.log:"
@@ -62,7 +70,7 @@ finish() {
 }
 # Background stages: bg NAME CMD... starts it; wait_for NAME... waits for those named (and
 # records their times), wait_bg for all that are still running.
-declare -A bg_pid=() bg_start=()
+declare -A bg_pid=() bg_start=() bg_cpu=()
 bg() {
     local name=$1
     shift
@@ -70,13 +78,14 @@ bg() {
     ("$@" >"$logs/$name.log" 2>&1) &
     bg_pid[$name]=$!
     bg_start[$name]=$(date +%s)
+    bg_cpu[$name]=$(cpu_now)
 }
 wait_for() {
     local name rc
     for name in "$@"; do
         [ -n "${bg_pid[$name]:-}" ] || continue
         if wait "${bg_pid[$name]}"; then rc=0; else rc=$?; fi
-        finish "$name" "$rc" "${bg_start[$name]}"
+        finish "$name" "$rc" "${bg_start[$name]}" "${bg_cpu[$name]}"
         unset "bg_pid[$name]"
     done
 }
@@ -93,7 +102,7 @@ failed_any() {
 }
 report() {
     echo
-    echo "== stage times (wall clock; background stages overlap)"
+    echo "== stage times (wall clock; background stages overlap) and the machine's CPU use meanwhile"
     printf '%s\n' "${times[@]}" | tee "$logs/times.txt"
     echo "total                  $(( $(date +%s) - t_start ))s" | tee -a "$logs/times.txt"
 }
