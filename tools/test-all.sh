@@ -12,13 +12,14 @@
 #   --quick   the inner-loop tier: formatting, the structure check and the Rust workspace
 #             without the QEMU tests (no Python, no HIL, no fuzzing, no report smokes)
 #
-# How it is fast: everything is compiled once (one release build of the binaries and one test
-# build of the workspace up front; the board images and the fuzz targets during the first
-# round of tests, niced), then the independent stages run side by side: the Rust tests (cargo-nextest; the QEMU tests one at a time in
-# their own test group, .config/nextest.toml), the Python SITL suite (pytest-xdist, each
-# SITL on free ports), the fuzzing and the report smokes; the two Python HIL stages run one
-# after the other (each QEMU takes a core). Each stage's output goes to target/test-all/<stage>.log; the log of a
-# stage that fails is printed, and a table of every stage's time ends the run.
+# How it is fast: everything is compiled once. Only the release build of the binaries runs
+# up front; the test build of the workspace, the board images and the fuzz targets are built
+# niced while the Python SITL suite (pytest-xdist, each SITL on free ports) already runs.
+# Then the independent stages run side by side: the Rust tests (cargo-nextest; the QEMU
+# tests one at a time in their own test group, .config/nextest.toml), the fuzzing and the
+# report smokes; the two Python HIL stages run one after the other (each QEMU takes a core).
+# Each stage's output goes to target/test-all/<stage>.log; the log of a stage that fails is
+# printed, and a table of every stage's time (and the machine's CPU use meanwhile) ends it.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
@@ -54,13 +55,15 @@ stage() {
     if "$@" >"$logs/$name.log" 2>&1; then rc=0; else rc=$?; fi
     finish "$name" "$rc" "$t0" "$c0"
 }
-# finish NAME RC T0 "BUSY0 TOTAL0": records the stage's time and how busy the whole machine
-# was meanwhile (all cores; stages that overlap share it); prints the log's tail on failure.
+# finish NAME RC T0 "BUSY0 TOTAL0" [END_FILE]: records the stage's time and how busy the whole
+# machine was meanwhile (all cores; stages that overlap share it), up to now or to the
+# "T1 BUSY1 TOTAL1" in END_FILE; prints the log's tail on failure.
 finish() {
-    local name=$1 rc=$2 t0=$3 c0=($4) c1 busy
-    c1=($(cpu_now))
+    local name=$1 rc=$2 t0=$3 c0=($4) end c1 busy
+    if [ -n "${5:-}" ] && [ -s "$5" ]; then end=($(cat "$5")); else end=($(date +%s) $(cpu_now)); fi
+    c1=("${end[1]}" "${end[2]}")
     busy=$(( (c1[1] - c0[1]) > 0 ? 100 * (c1[0] - c0[0]) / (c1[1] - c0[1]) : 0 ))
-    times+=("$(printf '%-22s %5ss  cpu %3s%%  %s' "$name" "$(( $(date +%s) - t0 ))" "$busy" "$([ "$rc" = 0 ] && echo ok || echo "FAILED ($rc)")")")
+    times+=("$(printf '%-22s %5ss  cpu %3s%%  %s' "$name" "$(( end[0] - t0 ))" "$busy" "$([ "$rc" = 0 ] && echo ok || echo "FAILED ($rc)")")")
     if [ "$rc" != 0 ]; then
         failed+=("$name")
         echo "---- $name failed (exit $rc); the end of $logs/$name.log:"
@@ -75,7 +78,10 @@ bg() {
     local name=$1
     shift
     echo "== $name (in the background)"
-    ("$@" >"$logs/$name.log" 2>&1) &
+    # The stage's own end (time and CPU), not when it is waited for.
+    ( if "$@" >"$logs/$name.log" 2>&1; then rc=0; else rc=$?; fi
+      echo "$(date +%s) $(cpu_now)" >"$logs/.$name.end"
+      exit "$rc" ) &
     bg_pid[$name]=$!
     bg_start[$name]=$(date +%s)
     bg_cpu[$name]=$(cpu_now)
@@ -85,7 +91,7 @@ wait_for() {
     for name in "$@"; do
         [ -n "${bg_pid[$name]:-}" ] || continue
         if wait "${bg_pid[$name]}"; then rc=0; else rc=$?; fi
-        finish "$name" "$rc" "${bg_start[$name]}" "${bg_cpu[$name]}"
+        finish "$name" "$rc" "${bg_start[$name]}" "${bg_cpu[$name]}" "$logs/.$name.end"
         unset "bg_pid[$name]"
     done
 }
@@ -148,13 +154,15 @@ if [ $quick = 1 ]; then
     exit 0
 fi
 stage build-release cargo build --release --workspace --bins --example emit_smh_frames
-stage build-tests cargo nextest run --workspace --all-targets --no-run
-# What only rounds 2 and 3 need is built while round 1 runs (niced: round 1's wall-clock flows
-# keep the CPU they need; a compile only gets slower).
-bg build-boards nice -n 15 bash tools/build-board.sh -q
+# The rest is built in the background, niced below the wall-clock flows of round 1 (they keep
+# the CPU they need; a compile only gets slower), in the order the rounds need it: the board
+# images (round 2), the Rust tests, built and run (round 3 runs their QEMU ones), the fuzz
+# targets (round 3).
+bg build-boards nice -n 5 bash tools/build-board.sh -q
+bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
 bg build-fuzz nice -n 15 bash -c 'bash tools/fuzz.sh --install --build-only && cd firmware/fuzz && cargo test -q --no-run'
 wait_for python-env
-if failed_any build-release build-tests python-env; then
+if failed_any build-release python-env; then
     wait_bg
     report
     echo "FAILED: ${failed[*]} (nothing tested: a build failed)" >&2
@@ -172,17 +180,17 @@ export SMH_EMIT_FRAMES="$repo/target/release/examples/emit_smh_frames"
 
 # ------------------------------------------------------------------ the stages, side by side
 # Three rounds, each of stages that can share the 2 cores: (1) the Python SITL suite (wall-clock
-# flows, first call on the CPU) beside the Rust tests but the QEMU ones (niced: they only get
-# slower); (2) the two Python HIL stages, one board after the other (each QEMU busy-polls a
-# core); (3) the Rust QEMU tests, beside the fuzzing and the report smokes (niced).
+# flows, first call on the CPU) beside the builds above; (2) the two Python HIL stages, one
+# board after the other (each QEMU keeps most of a core busy), the Rust tests and the fuzz
+# build still going on niced; (3) the Rust QEMU tests, beside the fuzzing and the report
+# smokes (niced).
 # A failed flow is run again, up to twice (pytest-rerunfailures; the reruns are listed in the
 # stage's log): these are wall-clock flows on a shared 2-core machine, and a late UDP reply
 # under load is not a regression. A flow that fails three times fails the stage.
-pytest=("$py" -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 -rR)
+pytest=("$py" -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 -rR --durations=15)
 # Its SITLs' logs stay in $logs/pytest-sitl for the land-detector report below.
 bg python-sitl "${pytest[@]}" -n 2 --basetemp "$logs/pytest-sitl" tests/python
-bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
-wait_for python-sitl rust-tests build-boards
+wait_for python-sitl build-boards
 
 # On the boards' defaults: the estimator, fed one SMH_HIL_SENSORS (146 B) a tick, which QEMU
 # runs at 1.3-1.9x real time (tools/hil-speed.sh), so the flows that time the vehicle with the
@@ -195,7 +203,7 @@ stage python-hil-mps2 env SMH_VEHICLE=hil "${pytest[@]}" \
     "tests/python/test_ftp.py::test_a_vehicle_without_files_answers_with_an_empty_read_only_root"
 stage python-hil-f405 env SMH_VEHICLE=hil SMH_BOARD=stm32f405 "${pytest[@]}" \
     tests/python/test_sitl_pymavlink.py tests/python/test_mission_pymavlink.py
-wait_for build-fuzz
+wait_for rust-tests build-fuzz
 
 # The long runs are reports: tools/fuzz.sh --runs 10000000, tools/speed_report.py
 # --sweep-runs 200 --log-mb 100, tools/hil-speed.sh 20 (docs/robustness.md, docs/speed.md,
