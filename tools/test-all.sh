@@ -153,7 +153,7 @@ if [ $quick = 1 ]; then
     [ ${#failed[@]} -eq 0 ] || { echo "FAILED: ${failed[*]}" >&2; exit 1; }
     exit 0
 fi
-stage build-release cargo build --release --workspace --bins --example emit_smh_frames
+stage build-release cargo build --release --workspace --bins
 # The rest is built in the background, niced below the wall-clock flows of round 1 (they keep
 # the CPU they need; a compile only gets slower), in the order the rounds need it: the board
 # images (round 2), the Rust tests, built and run (round 3 runs their QEMU ones), the fuzz
@@ -176,21 +176,24 @@ export SIM_BRIDGE="$repo/target/release/sim-bridge"
 export LOSSY_RELAY="$repo/target/release/lossy-relay"
 # Built by the release build (workspace features); `cargo run -p smh-dialect` from a test would
 # resolve other features and rebuild the dialect while the other stages run.
-export SMH_EMIT_FRAMES="$repo/target/release/examples/emit_smh_frames"
+export SMH_EMIT_FRAMES="$repo/target/release/emit_smh_frames"
 
 # ------------------------------------------------------------------ the stages, side by side
 # Three rounds, each of stages that can share the 2 cores: (1) the Python SITL suite (wall-clock
 # flows, first call on the CPU) beside the builds above; (2) the two Python HIL stages, one
-# board after the other (each QEMU keeps most of a core busy), the Rust tests and the fuzz
-# build still going on niced; (3) the Rust QEMU tests, beside the fuzzing and the report
-# smokes (niced).
+# board after the other (each QEMU keeps most of a core busy), only the fuzz build still going
+# on niced; (3) the Rust QEMU tests, beside the fuzzing and the report smokes (niced).
 # A failed flow is run again, up to twice (pytest-rerunfailures; the reruns are listed in the
 # stage's log): these are wall-clock flows on a shared 2-core machine, and a late UDP reply
 # under load is not a regression. A flow that fails three times fails the stage.
 pytest=("$py" -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 -rR --durations=15)
 # Its SITLs' logs stay in $logs/pytest-sitl for the land-detector report below.
-bg python-sitl "${pytest[@]}" -n 2 --basetemp "$logs/pytest-sitl" tests/python
-wait_for python-sitl build-boards
+# Work stealing: a worker that runs out takes tests queued for the other, so one long flow
+# near the end does not leave a core idle.
+bg python-sitl "${pytest[@]}" -n 2 --dist worksteal --basetemp "$logs/pytest-sitl" tests/python
+# The Rust tests must be done before round 2: niced or not, a compile beside the HIL flows
+# made 3 of them miss their deadlines and the stage take 977 s instead of about 400 (measured).
+wait_for python-sitl rust-tests build-boards
 
 # On the boards' defaults: the estimator, fed one SMH_HIL_SENSORS (146 B) a tick, which QEMU
 # runs at 1.3-1.9x real time (tools/hil-speed.sh), so the flows that time the vehicle with the

@@ -1,6 +1,6 @@
 """SMH MAVLink dialect from Python: generate the pymavlink module from the repo's XML
 (tools/gen_pymavlink.sh), round-trip every SMH message and MAV_CMD_SMH_FLY_TRAJECTORY, and
-decode frames produced by the Rust crate (mav-dialect/examples/emit_smh_frames.rs).
+decode frames produced by the Rust crate (mav-dialect/src/bin/emit_smh_frames.rs).
 
 Needs the packages in tests/python/requirements.txt, and cargo for the Rust-frame test.
 """
@@ -133,7 +133,7 @@ def rust_frames():
         cargo = shutil.which("cargo")
         if cargo is None:
             pytest.skip("cargo not found")
-        argv = [cargo, "run", "-q", "-p", "smh-dialect", "--example", "emit_smh_frames",
+        argv = [cargo, "run", "-q", "-p", "smh-dialect", "--bin", "emit_smh_frames",
                 "--features", "std"]
     proc = subprocess.run(
         argv,
@@ -162,7 +162,7 @@ def test_decode_frames_from_rust(smh):
         assert new_link(smh).decode(bytearray(m.get_msgbuf())).get_type() == m.get_type()
 
     act, ctl = msgs
-    # values as set in mav-dialect/examples/emit_smh_frames.rs
+    # values as set in mav-dialect/src/bin/emit_smh_frames.rs
     assert act.time_boot_ms == 123_456
     assert (act.t1_cmd, act.t1) == (20.5, 20.25)
     assert (act.l_x_cmd, act.l_x, act.l_y_cmd, act.l_y) == (0.125, 0.0625, -0.125, -0.09375)

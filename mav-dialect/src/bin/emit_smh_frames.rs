@@ -3,7 +3,7 @@
 //! `tests/python/test_dialect_roundtrip.py` decodes them with the pymavlink module generated from
 //! the same XML and checks the values: keep both in step.
 //!
-//! Run: `cargo run -q -p smh-dialect --example emit_smh_frames --features std`
+//! Run: `cargo run -q -p smh-dialect --bin emit_smh_frames`
 
 use smh_dialect::smh::{
     MavMessage, SmhDecouplingMode, SmhLimitFlags, SmhTrajectory, SMH_ACTUATORS_DATA,
