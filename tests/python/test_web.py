@@ -5,6 +5,9 @@ browser download cannot work here).
 - the page loads with no console error, and its live values (the `data-field` elements) are the
   vehicle's MAVLink telemetry of the same moment: LOCAL_POSITION_NED within 0.1 m, the mode and
   armed state exact, SMH_ACTUATORS.l_x / l_y within 1 mm (read on the API link by pymavlink);
+- the estimator's health is ESTIMATOR_STATUS's flags, by name, and each UDP link shows whether
+  it is live and which systems talked on it (the page's own ground station, 250, on the GCS
+  link; the test's pymavlink, live, on the API link);
 - its Arm and Take off buttons arm the vehicle and take it to 2.5 m, through the node's MAVLink
   path (COMMAND_ACK ACCEPTED shown on the page);
 - after the SITL restarts on the same port the page reconnects by itself;
@@ -17,6 +20,8 @@ import socket
 import time
 
 import pytest
+
+from pymavlink import mavutil
 
 from conftest import recv_until, wait_heartbeat
 
@@ -103,6 +108,21 @@ def test_the_live_page_shows_the_telemetry_and_flies(sitl_factory, tmp_path):
             hb = latest(conn, "HEARTBEAT")
             assert (dom(page, "armed") == "armed") == bool(hb.base_mode & 128)
             assert dom(page, "mode") == "HOLD"
+        est = latest(conn, "ESTIMATOR_STATUS", 3.0)
+        assert est is not None, "no ESTIMATOR_STATUS on the estimator"
+        names = mavutil.mavlink.enums["ESTIMATOR_STATUS_FLAGS"]
+        want = {names[b].name.removeprefix("ESTIMATOR_").lower()
+                for b in names if b & est.flags and b & (b - 1) == 0}  # not ..._ENUM_END
+        shown = set(dom(page, "ESTIMATOR_STATUS.flags").split(", "))
+        assert shown == want and "attitude" in want, (shown, want)
+        float(dom(page, "ESTIMATOR_STATUS.vel_ratio"))
+        # pymavlink only listened so far: a HEARTBEAT of its own makes the API link live.
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+        api = wait_dom(page, "link.api", lambda v: v.startswith("live"), 5.0)
+        gcs = dom(page, "link.gcs")
+        # The page's own commands came on the GCS link seconds ago.
+        assert "from system 250" in gcs, gcs
+        assert f"from system {conn.mav.srcSystem}" in api, api
         assert errors == [], errors
         save(page, tmp_path, "web-live.png")
 
@@ -114,4 +134,42 @@ def test_the_live_page_shows_the_telemetry_and_flies(sitl_factory, tmp_path):
         wait_dom(page, "link", lambda v: v == "live", 20.0)
         wait_dom(page, "armed", lambda v: v == "disarmed", 10.0)
         save(page, tmp_path, "web-reconnected.png")
+        browser.close()
+
+
+def test_the_page_draws_the_plans_a_ground_station_uploads(sitl_factory, tmp_path):
+    """Mission, fence and rally points uploaded by pymavlink appear on the page (downloaded by
+    its own ground station when MISSION_CURRENT's plan ids change), at their local offsets."""
+    from test_mission_pymavlink import (FENCE, FENCE_T, RALLY, RALLY_T, upload_ok, wp)
+    port = free_tcp_port()
+    sitl = sitl_factory(speed=1, extra=["--no-data-dir", "--web", f"127.0.0.1:{port}"])
+    conn = sitl.connect(link="gcs")
+    assert wait_heartbeat(conn, 10.0) is not None
+    errors = []
+    with playwright_sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"http://127.0.0.1:{port}/")
+        wait_dom(page, "plan.mission", lambda v: v == "0 positions")
+        assert dom(page, "plan.fence") == "none" and dom(page, "plan.rally") == "0 points"
+
+        mission = [wp(5, 0, 3.0), wp(5, 5, 3.0), wp(-4, 6, 4.0)]
+        upload_ok(conn, mission)
+        upload_ok(conn, FENCE, FENCE_T)
+        upload_ok(conn, RALLY, RALLY_T)
+        wait_dom(page, "plan.rally", lambda v: v == "2 points")
+        wait_dom(page, "plan.mission", lambda v: v == "3 positions")
+        assert dom(page, "plan.fence") == ("inclusion polygon, exclusion circle, "
+                                           "exclusion polygon, inclusion circle")
+        for k, (n, e) in enumerate([(5, 0), (5, 5), (-4, 6)]):
+            shown = dom(page, f"plan.mission.{k}").split()
+            assert abs(float(shown[1]) - n) < 0.05 and abs(float(shown[3]) - e) < 0.05, shown
+        save(page, tmp_path, "web-plan.png")
+
+        # A new mission replaces the old one on the page.
+        upload_ok(conn, [wp(2, 2, 3.0), wp(2, -2, 3.0)])
+        wait_dom(page, "plan.mission", lambda v: v == "2 positions")
+        assert errors == [], errors
         browser.close()

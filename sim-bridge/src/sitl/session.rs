@@ -394,6 +394,9 @@ impl Instance<'_> {
             return;
         }
         p.due = now + PAGE_PERIOD;
+        if let Some(h) = p.state.home() {
+            p.view.set_home(h);
+        }
         p.view.publish(
             p.state
                 .snapshot(&self.label, now_us as f64 * 1e-6, p.stroke),
@@ -403,8 +406,12 @@ impl Instance<'_> {
     /// Serves the links once: datagrams in to the vehicle, everything it has to send out.
     fn serve(&mut self, now_us: u64, s: &mut Scratch) {
         let (vehicle, tlog, report) = (&mut *self.vehicle, &mut self.tlog, &mut self.report);
+        let page = &mut self.page;
         self.links.recv(&mut s.buf, |link, datagram| {
             report.datagrams_in += 1;
+            if let Some(p) = page.as_mut() {
+                p.state.heard(link, datagram, now_us);
+            }
             if let Some(t) = tlog.as_mut() {
                 let _ = t.write_datagram_now(datagram);
             }
@@ -685,7 +692,7 @@ fn open_page(
             }
             Ok(Some(Page {
                 view,
-                state: crate::web::PageState::default(),
+                state: crate::web::PageState::new(links.iter().map(|l| l.name.clone())),
                 due: Instant::now(),
                 stroke: smh_firmware::params::Settings::default()
                     .controller

@@ -66,13 +66,76 @@ impl Gcs {
     pub fn command(&mut self, name: &str) -> Result<String, String> {
         let (command, p) = control(name).ok_or_else(|| format!("unknown control {name:?}"))?;
         let msg = gcs_frames::command_long(command, p);
+        self.ask(&msg, "COMMAND_ACK", |m| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == command && a.target_system == SYSID => {
+                Some(format!("{:?}", a.result))
+            }
+            _ => None,
+        })
+    }
+
+    /// Downloads the vehicle's plan of type `t` as any ground station does (count, each item,
+    /// the ACK).
+    pub fn download(&mut self, t: MavMissionType) -> Result<Vec<MISSION_ITEM_INT_DATA>, String> {
+        let list = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: t,
+        });
+        let count = self.ask(&list, "MISSION_COUNT", |m| match m {
+            MavMessage::MISSION_COUNT(c) if c.mission_type == t && c.target_system == SYSID => {
+                Some(c.count)
+            }
+            _ => None,
+        })?;
+        let mut items = Vec::with_capacity(count as usize);
+        for seq in 0..count {
+            let req = MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+            });
+            items.push(self.ask(&req, "MISSION_ITEM_INT", |m| match m {
+                MavMessage::MISSION_ITEM_INT(i)
+                    if i.mission_type == t && i.seq == seq && i.target_system == SYSID =>
+                {
+                    Some(i)
+                }
+                _ => None,
+            })?);
+        }
+        let ack = MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: 1,
+            target_component: 1,
+            mavtype: MavMissionResult::MAV_MISSION_ACCEPTED,
+            mission_type: t,
+            ..Default::default()
+        });
+        self.send(&ack)?;
+        Ok(items)
+    }
+
+    fn send(&mut self, msg: &MavMessage) -> Result<(), String> {
+        let wire = gcs_frames::encode(msg, (SYSID, COMPID), self.seq);
+        self.seq = self.seq.wrapping_add(1);
+        self.socket
+            .send_to(&wire, self.vehicle)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+
+    /// Sends `msg` until `pick` takes a reply (three tries, 700 ms each), as a ground station
+    /// retries on a lossy link; `what` names the reply in the error.
+    fn ask<T>(
+        &mut self,
+        msg: &MavMessage,
+        what: &str,
+        mut pick: impl FnMut(MavMessage) -> Option<T>,
+    ) -> Result<T, String> {
         let mut buf = [0u8; 2048];
         for _attempt in 0..3 {
-            let wire = gcs_frames::encode(&msg, (SYSID, COMPID), self.seq);
-            self.seq = self.seq.wrapping_add(1);
-            self.socket
-                .send_to(&wire, self.vehicle)
-                .map_err(|e| e.to_string())?;
+            self.send(msg)?;
             let deadline = Instant::now() + Duration::from_millis(700);
             while Instant::now() < deadline {
                 let Ok(n) = self.socket.recv(&mut buf) else {
@@ -80,14 +143,12 @@ impl Gcs {
                 };
                 let mut r = MavlinkReader::new(&buf[..n]);
                 while let Ok((_, m)) = r.read_message::<MavMessage>(MavlinkVersion::V2) {
-                    if let MavMessage::COMMAND_ACK(a) = m {
-                        if a.command == command && a.target_system == SYSID {
-                            return Ok(format!("{:?}", a.result));
-                        }
+                    if let Some(v) = pick(m) {
+                        return Ok(v);
                     }
                 }
             }
         }
-        Err("no COMMAND_ACK".into())
+        Err(format!("no {what}"))
     }
 }

@@ -10,6 +10,7 @@
 //! A slow, paused or stalled browser only misses updates.
 
 mod commands;
+mod plan;
 mod telemetry;
 
 pub use telemetry::PageState;
@@ -27,10 +28,13 @@ const STREAM_PERIOD: Duration = Duration::from_millis(40);
 
 /// The latest snapshot (JSON) and its number.
 type Slot = Arc<Mutex<(u64, Arc<String>)>>;
+/// The vehicle's last HOME_POSITION, the reference the plans are drawn about.
+type Home = Arc<Mutex<Option<smh_dialect::smh::HOME_POSITION_DATA>>>;
 
 /// A running web view.
 pub struct WebView {
     slot: Slot,
+    home: Home,
     /// Bytes sent to browsers so far.
     pub bytes_sent: Arc<AtomicU64>,
     addr: SocketAddr,
@@ -50,13 +54,15 @@ impl WebView {
         let stop = Arc::new(AtomicBool::new(false));
         let bytes_sent = Arc::new(AtomicU64::new(0));
         let gcs = commands::Gcs::new(vehicle).map_err(|e| format!("--web: {e}"))?;
-        let (s, st, b) = (slot.clone(), stop.clone(), bytes_sent.clone());
+        let home: Home = Arc::new(Mutex::new(None));
+        let (s, h, st, b) = (slot.clone(), home.clone(), stop.clone(), bytes_sent.clone());
         std::thread::Builder::new()
             .name("web".into())
-            .spawn(move || serve(server, s, st, b, gcs))
+            .spawn(move || serve(server, s, h, st, b, gcs))
             .map_err(|e| format!("--web: {e}"))?;
         Ok(WebView {
             slot,
+            home,
             bytes_sent,
             addr,
             stop,
@@ -65,6 +71,13 @@ impl WebView {
 
     pub fn url(&self) -> String {
         format!("http://{}/", self.addr)
+    }
+
+    /// The vehicle's HOME_POSITION, for the plans the page asks for (`/api/plan`).
+    pub fn set_home(&self, home: &smh_dialect::smh::HOME_POSITION_DATA) {
+        if let Ok(mut g) = self.home.try_lock() {
+            *g = Some(home.clone());
+        }
     }
 
     /// Offers the latest snapshot; dropped (never waited for) when a stream holds the slot.
@@ -85,6 +98,7 @@ impl Drop for WebView {
 fn serve(
     server: tiny_http::Server,
     slot: Slot,
+    home: Home,
     stop: Arc<AtomicBool>,
     bytes: Arc<AtomicU64>,
     gcs: commands::Gcs,
@@ -113,6 +127,17 @@ fn serve(
                     .name("web-events".into())
                     .spawn(move || stream(req, slot, stop, bytes));
             }
+            (tiny_http::Method::Get, "/api/plan") => {
+                let (gcs, home) = (gcs.clone(), home.clone());
+                // A download is a few round trips of the vehicle's ticks: not on this thread.
+                let _ = std::thread::Builder::new()
+                    .name("web-plan".into())
+                    .spawn(move || {
+                        let body = download_plans(&gcs, &home)
+                            .unwrap_or_else(|e| serde_json::json!({ "error": e }));
+                        let _ = req.respond(json_response(&body.to_string()));
+                    });
+            }
             (tiny_http::Method::Post, p) if p.starts_with("/api/command/") => {
                 let name = p["/api/command/".len()..].to_string();
                 let gcs = gcs.clone();
@@ -137,6 +162,21 @@ fn serve(
             }
         }
     }
+}
+
+/// The mission, the geofence and the rally points, downloaded and placed about home.
+fn download_plans(gcs: &Mutex<commands::Gcs>, home: &Home) -> Result<serde_json::Value, String> {
+    use smh_dialect::smh::MavMissionType as T;
+    let home = home
+        .lock()
+        .ok()
+        .and_then(|h| h.clone())
+        .ok_or("no HOME_POSITION from the vehicle yet")?;
+    let mut gcs = gcs.lock().map_err(|_| "busy")?;
+    let mission = gcs.download(T::MAV_MISSION_TYPE_MISSION)?;
+    let fence = gcs.download(T::MAV_MISSION_TYPE_FENCE)?;
+    let rally = gcs.download(T::MAV_MISSION_TYPE_RALLY)?;
+    Ok(plan::plan_json(&home, &mission, &fence, &rally))
 }
 
 fn header(k: &str, v: &str) -> tiny_http::Header {

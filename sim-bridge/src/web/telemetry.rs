@@ -2,14 +2,26 @@
 //! the same, and every value is the one a ground station reads on the wire).
 
 use smh_dialect::smh::*;
-use smh_dialect::{MavlinkReader, MavlinkVersion};
-use std::collections::VecDeque;
+use smh_dialect::{MavlinkReader, MavlinkVersion, MessageData};
+use std::collections::{BTreeSet, VecDeque};
 
 /// The last STATUSTEXTs kept for the page.
 const TEXTS: usize = 8;
 
-#[derive(Default)]
+/// What came in on one of the vehicle's UDP links: when, and from which systems.
+struct Heard {
+    name: String,
+    last_us: Option<u64>,
+    systems: BTreeSet<u8>,
+}
+
 pub struct PageState {
+    links: Vec<Heard>,
+    est: Option<ESTIMATOR_STATUS_DATA>,
+    home: Option<HOME_POSITION_DATA>,
+    /// MISSION_CURRENT's opaque ids of the mission, fence and rally plans: the page downloads
+    /// the plans again when they change (as QGroundControl does).
+    plan_ids: Option<[u32; 3]>,
     mode: u32,
     armed: bool,
     signed: bool,
@@ -22,11 +34,64 @@ pub struct PageState {
 }
 
 impl PageState {
+    /// A page for a vehicle with these UDP links (their names, in the session's order).
+    pub fn new(link_names: impl IntoIterator<Item = String>) -> PageState {
+        PageState {
+            links: link_names
+                .into_iter()
+                .map(|name| Heard {
+                    name,
+                    last_us: None,
+                    systems: BTreeSet::new(),
+                })
+                .collect(),
+            est: None,
+            home: None,
+            plan_ids: None,
+            mode: 0,
+            armed: false,
+            signed: false,
+            pos: None,
+            att: None,
+            target: None,
+            act: None,
+            battery: None,
+            texts: VecDeque::new(),
+        }
+    }
+
+    /// One datagram that came in on `link` at `now_us`: the link is alive, and the system id
+    /// of its first frame (MAVLink 2 or 1) says who talks on it.
+    pub fn heard(&mut self, link: usize, datagram: &[u8], now_us: u64) {
+        let Some(h) = self.links.get_mut(link) else {
+            return;
+        };
+        h.last_us = Some(now_us);
+        let sysid = match datagram.first() {
+            Some(0xFD) => datagram.get(5),
+            Some(0xFE) => datagram.get(3),
+            _ => None,
+        };
+        if let Some(&s) = sysid {
+            h.systems.insert(s);
+        }
+    }
+
+    /// The vehicle's last HOME_POSITION.
+    pub fn home(&self) -> Option<&HOME_POSITION_DATA> {
+        self.home.as_ref()
+    }
+
     /// One datagram the vehicle sent.
     pub fn see(&mut self, datagram: &[u8]) {
         // A MAVLink 2 frame with the signed flag (incompat_flags bit 0).
         if datagram.len() > 2 && datagram[0] == 0xFD {
             self.signed = datagram[2] & 1 != 0;
+        }
+        for (id, payload) in v2_frames(datagram) {
+            if id == MISSION_CURRENT_DATA::ID {
+                self.plan_ids = Some(mission_current_ids(payload));
+            }
         }
         let mut reader = MavlinkReader::new(datagram);
         while let Ok((_, msg)) = reader.read_message::<MavMessage>(MavlinkVersion::V2) {
@@ -41,6 +106,8 @@ impl PageState {
                 MavMessage::ATTITUDE(m) => self.att = Some(m),
                 MavMessage::POSITION_TARGET_LOCAL_NED(m) => self.target = Some(m),
                 MavMessage::SMH_ACTUATORS(m) => self.act = Some(m),
+                MavMessage::ESTIMATOR_STATUS(m) => self.est = Some(m),
+                MavMessage::HOME_POSITION(m) => self.home = Some(m),
                 MavMessage::SYS_STATUS(s) => {
                     self.battery = Some((s.voltage_battery, s.battery_remaining));
                 }
@@ -60,6 +127,26 @@ impl PageState {
     /// `stroke` (L) [m].
     pub fn snapshot(&self, sysid: &str, t_s: f64, stroke: f32) -> String {
         use serde_json::json;
+        let now_us = (t_s * 1e6) as u64;
+        let links: Vec<_> = self
+            .links
+            .iter()
+            .map(|h| {
+                json!({"name": h.name,
+                    "age": h.last_us.map(|t| now_us.saturating_sub(t) as f64 * 1e-6),
+                    "systems": h.systems})
+            })
+            .collect();
+        // PX4's ESTIMATOR_STATUS flags by name, without the prefix: "attitude", "pos_horiz_abs".
+        let estimator = self.est.as_ref().map(|e| {
+            let flags: Vec<String> = e
+                .flags
+                .iter_names()
+                .map(|(n, _)| n.trim_start_matches("ESTIMATOR_").to_ascii_lowercase())
+                .collect();
+            json!({"flags": flags, "pos_horiz_ratio": e.pos_horiz_ratio,
+                "pos_vert_ratio": e.pos_vert_ratio, "vel_ratio": e.vel_ratio})
+        });
         let battery = self.battery.and_then(|(mv, pct)| {
             (mv != u16::MAX).then(|| json!({"voltage": mv as f64 * 1e-3, "remaining": pct}))
         });
@@ -80,8 +167,41 @@ impl PageState {
                 "l_y": a.l_y, "l_y_cmd": a.l_y_cmd, "m_psi": a.m_psi, "m_psi_cmd": a.m_psi_cmd,
                 "limits": a.limits.bits()})),
             "battery": battery,
+            "estimator": estimator,
+            "plan_ids": self.plan_ids,
+            "links": links,
             "texts": self.texts,
         })
         .to_string()
     }
+}
+
+/// The (message id, payload) of each MAVLink 2 frame of a datagram the vehicle sent (whole
+/// frames, as the node writes them), the payload as on the wire (trailing zeros cut).
+fn v2_frames(mut d: &[u8]) -> impl Iterator<Item = (u32, &[u8])> {
+    std::iter::from_fn(move || {
+        if d.len() < 12 || d[0] != 0xFD {
+            return None;
+        }
+        let len = d[1] as usize;
+        let signed = d[2] & 1 != 0;
+        let total = 12 + len + if signed { 13 } else { 0 };
+        if d.len() < total {
+            return None;
+        }
+        let id = u32::from_le_bytes([d[7], d[8], d[9], 0]);
+        let payload = &d[10..10 + len];
+        d = &d[total..];
+        Some((id, payload))
+    })
+}
+
+/// MISSION_CURRENT's mission_id, fence_id and rally_points_id (bytes 6..18; the crate's
+/// struct predates these extension fields).
+fn mission_current_ids(payload: &[u8]) -> [u32; 3] {
+    let mut p = [0u8; 18];
+    let n = payload.len().min(18);
+    p[..n].copy_from_slice(&payload[..n]);
+    let id = |k: usize| u32::from_le_bytes([p[k], p[k + 1], p[k + 2], p[k + 3]]);
+    [id(6), id(10), id(14)]
 }
