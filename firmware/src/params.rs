@@ -60,7 +60,7 @@ pub struct Settings {
     pub failure_injection: bool,
     /// `BAT1_*`, `BAT_*_THR`: the battery monitor ([`crate::node::battery`]).
     pub battery: BatterySettings,
-    /// `SDLOG_MODE`, `SDLOG_DIRS_MAX`: the flight log ([`crate::ulog::policy`]).
+    /// `SDLOG_MODE`, `SDLOG_DIRS_MAX`, `SDLOG_PROFILE`: the flight log ([`crate::ulog::policy`]).
     pub logging: LogSettings,
 }
 
@@ -527,6 +527,16 @@ pub const PARAMS: &[ParamDef] = &[
         max: 1000.0,
         get: |s| s.logging.dirs_max as f32,
         set: |s, v| s.logging.dirs_max = v as u16,
+    },
+    ParamDef {
+        name: "SDLOG_PROFILE",
+        kind: ParamKind::Int,
+        // PX4's bits: 0 default set, 1 estimator replay, 3 system identification, 4 high rate
+        // (the others are accepted and add nothing here).
+        min: 0.0,
+        max: 1023.0,
+        get: |s| s.logging.profile as f32,
+        set: |s, v| s.logging.profile = v as u16,
     },
     ParamDef {
         name: "SYS_FAILURE_EN",

@@ -5,6 +5,7 @@
 mod common;
 
 use common::Gcs;
+use smh_firmware::ulog::policy::{PROFILE_DEFAULT, PROFILE_HIGH_RATE};
 use smh_firmware::ulog::topics::{Logger, TOPICS};
 use smh_firmware::ulog::{Sink, Writer, MAGIC};
 
@@ -169,7 +170,7 @@ fn the_logger_writes_every_topic_of_a_flying_node_at_its_rate() {
                 };
                 n * match base {
                     "uint64_t" => 8,
-                    "float" | "uint32_t" => 4,
+                    "float" | "uint32_t" | "int32_t" => 4,
                     "uint16_t" => 2,
                     "uint8_t" | "bool" => 1,
                     other => panic!("type {other}"),
@@ -183,4 +184,61 @@ fn the_logger_writes_every_topic_of_a_flying_node_at_its_rate() {
             assert_eq!(p.len() - 2, size, "{}", t.name);
         }
     }
+}
+
+/// One second of a flying node's log under SDLOG_PROFILE `profile`: the subscribed topic
+/// names and the data messages of each.
+fn one_second_under(profile: u16) -> Vec<(String, usize)> {
+    let mut settings = smh_firmware::params::Settings::default();
+    settings.logging.profile = profile;
+    let mut g = Gcs::airborne_with(settings);
+    let mut w = Writer::start(sink(10_000_000), g.node.now_us());
+    let mut logger = Logger::new();
+    logger.start(&mut w, &g.node, 1_798_095_909_000_000);
+    for _ in 0..100 {
+        g.tick();
+        logger.tick(&mut w, &g.node);
+    }
+    let m = messages(&w.into_sink().bytes);
+    m.iter()
+        .filter(|(t, _)| *t == b'A')
+        .map(|(_, p)| {
+            let id = &p[1..3];
+            let name = String::from_utf8(p[3..].to_vec()).unwrap();
+            let n = m
+                .iter()
+                .filter(|(t, d)| *t == b'D' && &d[..2] == id)
+                .count();
+            (name, n)
+        })
+        .collect()
+}
+
+#[test]
+fn sdlog_profile_picks_the_topic_sets_and_their_rates() {
+    let count =
+        |log: &[(String, usize)], name: &str| log.iter().find(|(n, _)| n == name).map(|(_, k)| *k);
+    // The default set: attitude at 20 Hz (21 with the first tick's), every topic subscribed.
+    let default = one_second_under(PROFILE_DEFAULT);
+    assert_eq!(default.len(), TOPICS.len());
+    assert_eq!(count(&default, "vehicle_attitude"), Some(21));
+    // High rate on top: attitude, its setpoint and the outputs every tick; the rest as before.
+    let fast = one_second_under(PROFILE_DEFAULT | PROFILE_HIGH_RATE);
+    assert_eq!(fast.len(), TOPICS.len());
+    for t in [
+        "vehicle_attitude",
+        "vehicle_attitude_setpoint",
+        "actuator_outputs",
+    ] {
+        assert_eq!(count(&fast, t), Some(100), "{t}");
+    }
+    assert_eq!(count(&fast, "vehicle_local_position"), Some(11));
+    // Estimator replay alone: its two topics only, every tick (sensor_combined has nothing
+    // on this node, which flies on the truth).
+    let replay = one_second_under(1 << 1);
+    let names: Vec<_> = replay.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["estimator_status", "sensor_combined"]);
+    assert_eq!(count(&replay, "estimator_status"), Some(100));
+    // 0: nothing subscribed (the file still has its definitions, parameters and strings).
+    assert!(one_second_under(0).is_empty());
 }

@@ -37,6 +37,49 @@ pyulog = pytest.importorskip("pyulog")
 LAND_CMD = 21
 
 
+def test_the_log_has_the_sticks_and_the_mission_result(sitl_factory, tmp_path):
+    """manual_control_setpoint is the last MANUAL_CONTROL in PX4's ranges, and
+    mission_result follows a two-waypoint mission to its end (ids, items reached, finished)."""
+    from test_mission_pymavlink import (COMPLETE, MISSION, MISSION_START, LAND as LAND_ITEM,
+                                        arm_position, upload_ok, wait_current, wp)
+    from conftest import command_long, mode_of
+    assert LAND_ITEM == LAND_CMD
+    data = tmp_path / "data"
+    sitl = sitl_factory(speed=5, extra=["--data-dir", str(data)])
+    conn = sitl.connect()
+    assert wait_heartbeat(conn, 10.0) is not None
+    arm_position(conn)
+    opaque = upload_ok(conn, [wp(3, 0, 3.0), wp(3, 3, 3.0)]).opaque_id
+    arm(conn)
+    # Sticks in AUTO only keep the loss watch fed: pitch 0.3, roll -0.2, throttle 0.5, yaw 0.1.
+    for _ in range(5):
+        conn.mav.manual_control_send(1, 300, -200, 500, 100, 0)
+        time.sleep(0.05)
+    ack = command_long(conn, MISSION_START, (0, 0))
+    assert ack is not None and ack.result == 0, f"MISSION_START: {ack}"
+    assert wait_heartbeat(conn, 3.0, lambda h: mode_of(h) == MISSION) is not None
+    assert wait_current(conn, lambda m: m.mission_state == COMPLETE, 60.0) is not None
+    command_ok(conn, LAND_CMD, (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")))
+    disarmed = recv_until(conn, "HEARTBEAT", 60.0,
+                          lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
+    assert disarmed is not None, "not disarmed after the landing"
+    time.sleep(0.5)
+    assert sitl.stop() == 0, sitl.stderr()[-2000:]
+
+    (log,) = sorted(data.glob("log/*/*.ulg"))
+    topics = {d.name: d.data for d in pyulog.ULog(str(log)).data_list}
+    sticks = topics["manual_control_setpoint"]
+    first = {k: sticks[k][0] for k in ("roll", "pitch", "yaw", "throttle", "valid", "data_source")}
+    assert first == pytest.approx({"roll": -0.2, "pitch": 0.3, "yaw": 0.1, "throttle": 0.0,
+                                   "valid": 1, "data_source": 2}), first
+    assert all(sticks["timestamp_sample"] <= sticks["timestamp"])
+    assert sticks["valid"][-1] == 0, "still valid long after the last MANUAL_CONTROL"
+    m = topics["mission_result"]
+    assert set(m["mission_id"]) == {opaque} and set(m["seq_total"]) == {2}, m["mission_id"]
+    assert m["valid"][0] == 1 and m["finished"][0] == 0 and m["seq_reached"][0] == -1
+    assert m["finished"][-1] == 1 and m["seq_reached"][-1] == 1 and m["seq_current"][-1] == 1
+
+
 def test_a_flight_writes_one_ulog_pyulog_reads(sitl_factory, tmp_path):
     data = tmp_path / "data"
     sitl = sitl_factory(speed=5, extra=["--data-dir", str(data)])
@@ -118,8 +161,11 @@ def log_tools_read_the_ulog_as_pyulog(path, ulog, tmp_path):
     run = lambda *a: subprocess.run([str(sim_bridge_binary()), "log", *a], capture_output=True,
                                     text=True, timeout=60, check=True).stdout
     st = json.loads(run("stats", "--json", str(path)))
+    # pyulog lists only topics with samples; `log stats` also shows a subscription that got
+    # none (manual_control_setpoint in a flight without sticks) with 0.
     ours = {t["name"]: t["samples"] for t in st["topics"]}
-    assert ours == {d.name: len(d.data["timestamp"]) for d in ulog.data_list}, ours
+    assert {k: v for k, v in ours.items() if v} == \
+        {d.name: len(d.data["timestamp"]) for d in ulog.data_list}, ours
     assert st["parameters"] == len(ulog.initial_parameters) and st["dropouts"] == 0
     assert st["logged_strings"].get("INFO", 0) == sum(
         m.log_level_str() == "INFO" for m in ulog.logged_messages)

@@ -142,6 +142,9 @@ pub struct MissionRun {
     cruise: Option<f32>,
     opaque_id: u32,
     reached: Vec<u16, 16>,
+    /// The item reached last (PX4's `mission_result.seq_reached`), kept when `reached` is
+    /// taken.
+    last_reached: Option<u16>,
     changed: bool,
     /// Sequence and total of the plan as last seen.
     total: u16,
@@ -164,6 +167,7 @@ impl Default for MissionRun {
             cruise: None,
             opaque_id: 0,
             reached: Vec::new(),
+            last_reached: None,
             changed: true,
             total: 0,
         }
@@ -183,6 +187,7 @@ impl MissionRun {
             cruise,
             opaque_id,
             reached,
+            last_reached,
             changed,
             total,
         } = self;
@@ -205,6 +210,7 @@ impl MissionRun {
         *cruise = None;
         *opaque_id = 0;
         reached.clear();
+        *last_reached = None;
         *changed = true;
         *total = 0;
     }
@@ -316,6 +322,16 @@ impl MissionRun {
         self.total
     }
 
+    /// The item reached last, if any since the plan started.
+    pub fn last_reached(&self) -> Option<u16> {
+        self.last_reached
+    }
+
+    /// The plan's opaque id (MISSION_ACK's), 0 without a plan.
+    pub fn opaque_id(&self) -> u32 {
+        self.opaque_id
+    }
+
     /// Items reached since the last call, oldest first.
     pub fn take_reached(&mut self) -> Vec<u16, 16> {
         core::mem::take(&mut self.reached)
@@ -341,6 +357,7 @@ impl MissionRun {
     }
 
     fn reach(&mut self, seq: u16) {
+        self.last_reached = Some(seq);
         if self.reached.is_full() {
             self.reached.remove(0);
         }
@@ -356,6 +373,7 @@ impl MissionRun {
         self.opaque_id = opaque_id;
         self.total = total;
         self.current = 0;
+        self.last_reached = None;
         self.jumps = [0; MISSION_CAPACITY];
         self.cruise = None;
         self.phase = Phase::Idle;

@@ -426,6 +426,18 @@ impl FlightManager {
         Ok(())
     }
 
+    /// The last stick input (MANUAL_CONTROL), when it came [us, flight clock] and whether it
+    /// is still fresh at `now_us` (younger than `COM_RC_LOSS_T`): for the log's
+    /// `manual_control_setpoint`.
+    pub fn last_sticks(&self, now_us: u64) -> Option<(StickInput, u64, bool)> {
+        let (input, at_us) = self.sticks.last_input()?;
+        let fresh = self
+            .sticks
+            .fresh(now_us, &self.link_clock, &self.params)
+            .is_some();
+        Some((input, at_us, fresh))
+    }
+
     /// Switches the recorded mode (event on change) and restarts the shaper from the last
     /// reference: every mode starts bumpless.
     fn enter(&mut self, mode: FlightMode) {

@@ -102,6 +102,11 @@ impl Sticks {
         *self = Sticks::blank();
     }
 
+    /// The last valid input and when it came [us, flight clock].
+    pub(super) fn last_input(&self) -> Option<(StickInput, u64)> {
+        self.last.map(|(input, at)| (input, at.flight_us))
+    }
+
     /// A valid input with the limits to scale it to; true if it ends a loss.
     pub(super) fn receive(&mut self, input: StickInput, limits: StickLimits, at: Stamp) -> bool {
         self.last = Some((input, at));

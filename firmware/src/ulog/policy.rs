@@ -39,6 +39,16 @@ impl LogMode {
     }
 }
 
+/// SDLOG_PROFILE bits, PX4's numbering: the default set (every topic at its rate).
+pub const PROFILE_DEFAULT: u16 = 1 << 0;
+/// Estimator replay: the estimator's IMU input and its status every tick (the mocap and
+/// GNSS fixes are not topics here, so a full EKF2 replay cannot be built from it).
+pub const PROFILE_ESTIMATOR_REPLAY: u16 = 1 << 1;
+/// System identification and high rate: attitude, its setpoint, the outputs and the IMU
+/// every tick (PX4 logs them at every update).
+pub const PROFILE_SYSTEM_ID: u16 = 1 << 3;
+pub const PROFILE_HIGH_RATE: u16 = 1 << 4;
+
 /// The logging parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LogSettings {
@@ -46,6 +56,10 @@ pub struct LogSettings {
     /// `SDLOG_DIRS_MAX`: the date directories kept under `log/`, the oldest removed when a new
     /// log would make more (0: all kept, PX4's default).
     pub dirs_max: u16,
+    /// `SDLOG_PROFILE`: PX4's bits of topic sets (the `PROFILE_*` above; what they log:
+    /// `crate::ulog::topics::Topic::period_under`), read when a log starts. 1, the default
+    /// set, is PX4's default.
+    pub profile: u16,
 }
 
 impl Default for LogSettings {
@@ -53,6 +67,7 @@ impl Default for LogSettings {
         LogSettings {
             mode: LogMode::ArmToDisarm,
             dirs_max: 0,
+            profile: PROFILE_DEFAULT,
         }
     }
 }

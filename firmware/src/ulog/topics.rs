@@ -7,8 +7,11 @@
 //! Frames: PX4's, so NED and FRD, converted by [`crate::frames`]; the SMH topics keep the
 //! paper's z-up frame, as SMH_CONTROLLER does.
 
+use super::policy::{
+    PROFILE_DEFAULT, PROFILE_ESTIMATOR_REPLAY, PROFILE_HIGH_RATE, PROFILE_SYSTEM_ID,
+};
 use super::{Sink, Writer};
-use crate::flight::{BatteryWarning, FlightMode, LandedState};
+use crate::flight::{BatteryWarning, FlightMode, LandedState, MissionState};
 use crate::frames;
 use crate::node::Node;
 
@@ -18,15 +21,34 @@ pub struct Topic {
     pub name: &'static str,
     /// The 'F' definition, `name:fields`.
     pub format: &'static str,
+    /// Its period in the default set.
     pub period_us: u64,
+    /// The SDLOG_PROFILE bits that log it every control tick instead.
+    pub fast_in: u16,
 }
 
-pub const TOPICS: [Topic; 12] = [
+const FAST: u16 = PROFILE_SYSTEM_ID | PROFILE_HIGH_RATE;
+/// The control rate's period: what "every tick" means.
+const EVERY_TICK_US: u64 = 10_000;
+
+impl Topic {
+    /// This topic's logging period under `profile` (SDLOG_PROFILE); `None`: not logged.
+    pub fn period_under(&self, profile: u16) -> Option<u64> {
+        if profile & self.fast_in != 0 {
+            Some(EVERY_TICK_US)
+        } else {
+            (profile & PROFILE_DEFAULT != 0).then_some(self.period_us)
+        }
+    }
+}
+
+pub const TOPICS: [Topic; 14] = [
     Topic {
         id: 0,
         name: "vehicle_attitude",
         format: "vehicle_attitude:uint64_t timestamp;uint64_t timestamp_sample;float[4] q",
         period_us: 50_000,
+        fast_in: FAST,
     },
     Topic {
         id: 1,
@@ -35,6 +57,7 @@ pub const TOPICS: [Topic; 12] = [
                  bool xy_valid;bool z_valid;bool v_xy_valid;bool v_z_valid;\
                  float x;float y;float z;float vx;float vy;float vz;float heading",
         period_us: 100_000,
+        fast_in: 0,
     },
     Topic {
         id: 2,
@@ -42,6 +65,7 @@ pub const TOPICS: [Topic; 12] = [
         format: "vehicle_local_position_setpoint:uint64_t timestamp;float x;float y;float z;\
                  float yaw;float yawspeed;float vx;float vy;float vz;float[3] acceleration",
         period_us: 100_000,
+        fast_in: 0,
     },
     Topic {
         id: 3,
@@ -49,6 +73,7 @@ pub const TOPICS: [Topic; 12] = [
         format: "vehicle_status:uint64_t timestamp;uint8_t arming_state;uint8_t nav_state;\
                  bool failsafe",
         period_us: 200_000,
+        fast_in: 0,
     },
     Topic {
         id: 4,
@@ -57,6 +82,7 @@ pub const TOPICS: [Topic; 12] = [
                  float current_a;float discharged_mah;float remaining;float time_remaining_s;\
                  uint8_t cell_count;uint8_t warning",
         period_us: 200_000,
+        fast_in: 0,
     },
     Topic {
         id: 5,
@@ -64,6 +90,7 @@ pub const TOPICS: [Topic; 12] = [
         format: "smh_swash:uint64_t timestamp;float l_x;float l_y;float stroke_limit;\
                  float thrust;float m_psi;uint8_t sat_flags",
         period_us: 10_000,
+        fast_in: 0,
     },
     Topic {
         id: 6,
@@ -71,6 +98,7 @@ pub const TOPICS: [Topic; 12] = [
         format: "smh_controller:uint64_t timestamp;float[6] zeta;float[6] error;\
                  float[3] attitude_ref;float[3] reference_pos",
         period_us: 10_000,
+        fast_in: 0,
     },
     Topic {
         id: 7,
@@ -80,6 +108,7 @@ pub const TOPICS: [Topic; 12] = [
         // this detector's.
         format: "vehicle_land_detected:uint64_t timestamp;bool landed;uint8_t landed_state",
         period_us: 100_000,
+        fast_in: 0,
     },
     Topic {
         id: 8,
@@ -90,6 +119,7 @@ pub const TOPICS: [Topic; 12] = [
                  float hgt_test_ratio;float hdg_test_ratio;float pos_horiz_accuracy;\
                  float pos_vert_accuracy;uint16_t solution_status_flags",
         period_us: 200_000,
+        fast_in: PROFILE_ESTIMATOR_REPLAY,
     },
     Topic {
         id: 9,
@@ -98,6 +128,7 @@ pub const TOPICS: [Topic; 12] = [
         // the thrust limit along body -z, as PX4's.
         format: "vehicle_attitude_setpoint:uint64_t timestamp;float[4] q_d;float[3] thrust_body",
         period_us: 50_000,
+        fast_in: FAST,
     },
     Topic {
         id: 10,
@@ -105,6 +136,7 @@ pub const TOPICS: [Topic; 12] = [
         // The PWM pulses [us] of the four outputs, PWM_MAIN order.
         format: "actuator_outputs:uint64_t timestamp;uint32_t noutputs;float[16] output",
         period_us: 100_000,
+        fast_in: FAST,
     },
     Topic {
         id: 11,
@@ -113,6 +145,30 @@ pub const TOPICS: [Topic; 12] = [
         // estimator only: on the truth there is no IMU).
         format: "sensor_combined:uint64_t timestamp;float[3] gyro_rad;float[3] accelerometer_m_s2",
         period_us: 50_000,
+        fast_in: FAST | PROFILE_ESTIMATOR_REPLAY,
+    },
+    Topic {
+        id: 12,
+        name: "manual_control_setpoint",
+        // The last MANUAL_CONTROL, PX4's ranges (throttle -1..1 too), from the time it came
+        // (timestamp_sample); valid while it is younger than COM_RC_LOSS_T. Data source 2:
+        // PX4's SOURCE_MAVLINK_0. Logged once sticks have been heard.
+        format: "manual_control_setpoint:uint64_t timestamp;uint64_t timestamp_sample;bool valid;\
+                 uint8_t data_source;float roll;float pitch;float yaw;float throttle",
+        period_us: 200_000,
+        fast_in: 0,
+    },
+    Topic {
+        id: 13,
+        name: "mission_result",
+        // The plan's and the fence's opaque ids (MISSION_ACK's), the item reached last (-1:
+        // none yet), the current item and the count; valid with a mission, finished when
+        // it is complete.
+        format: "mission_result:uint64_t timestamp;uint32_t mission_id;uint32_t geofence_id;\
+                 int32_t seq_reached;uint16_t seq_current;uint16_t seq_total;bool valid;\
+                 bool finished",
+        period_us: 200_000,
+        fast_in: 0,
     },
 ];
 
@@ -170,6 +226,8 @@ impl Fields {
 /// passed. The caller owns the clock and the sink (a file on the host, a flash ring on a board).
 pub struct Logger {
     next_us: [u64; TOPICS.len()],
+    /// Each topic's period in this log (SDLOG_PROFILE when it started); `None`: not logged.
+    periods: [Option<u64>; TOPICS.len()],
 }
 
 impl Default for Logger {
@@ -182,6 +240,7 @@ impl Logger {
     pub const fn new() -> Self {
         Logger {
             next_us: [0; TOPICS.len()],
+            periods: [None; TOPICS.len()],
         }
     }
 
@@ -206,8 +265,12 @@ impl Logger {
         uuid[7] = b'0' + id % 10;
         w.info_str("sys_uuid", core::str::from_utf8(&uuid).unwrap_or("0"));
         w.info("uint64_t time_ref_utc", &utc_us.to_le_bytes());
-        for t in &TOPICS {
-            w.format(t.format);
+        let profile = node.settings().logging.profile;
+        for (period, t) in self.periods.iter_mut().zip(&TOPICS) {
+            *period = t.period_under(profile);
+            if period.is_some() {
+                w.format(t.format);
+            }
         }
         for p in crate::params::PARAMS {
             let v = (p.get)(node.settings());
@@ -216,8 +279,10 @@ impl Logger {
                 crate::params::ParamKind::Real => w.param_f32(p.name, v),
             };
         }
-        for t in &TOPICS {
-            w.add_logged(t.id, 0, t.name);
+        for (period, t) in self.periods.iter().zip(&TOPICS) {
+            if period.is_some() {
+                w.add_logged(t.id, 0, t.name);
+            }
         }
         self.next_us = [node.now_us(); TOPICS.len()];
     }
@@ -226,10 +291,13 @@ impl Logger {
     pub fn tick<S: Sink, const Q: usize>(&mut self, w: &mut Writer<S>, node: &Node<Q>) {
         let now = node.now_us();
         for (i, t) in TOPICS.iter().enumerate() {
+            let Some(period_us) = self.periods[i] else {
+                continue;
+            };
             if now < self.next_us[i] {
                 continue;
             }
-            self.next_us[i] = now.max(self.next_us[i].saturating_add(t.period_us));
+            self.next_us[i] = now.max(self.next_us[i].saturating_add(period_us));
             if let Some(f) = sample(t.id, node) {
                 w.data(t.id, now, f.bytes());
             }
@@ -304,6 +372,7 @@ fn sample<const Q: usize>(id: u16, node: &Node<Q>) -> Option<Fields> {
                 .f32s(&[r.pos.x, r.pos.y, r.pos.z]);
         }
         7..=10 => sample_status(id, node, &mut f)?,
+        12 | 13 => sample_commands(id, node, &mut f)?,
         11 => {
             let imu = node.last_imu()?;
             f.f32s(frames::frd_from_flu(&imu.gyro).as_slice())
@@ -312,6 +381,37 @@ fn sample<const Q: usize>(id: u16, node: &Node<Q>) -> Option<Fields> {
         _ => return None,
     }
     Some(f)
+}
+
+/// What the vehicle was told (the sticks, the mission's progress) into `f`.
+fn sample_commands<const Q: usize>(id: u16, node: &Node<Q>, f: &mut Fields) -> Option<()> {
+    match id {
+        12 => {
+            let (s, at_us, fresh) = node.flight().last_sticks(node.now_us())?;
+            f.put(&at_us.to_le_bytes()).put(&[fresh as u8, 2]).f32s(&[
+                s.roll,
+                s.pitch,
+                s.yaw,
+                2.0 * s.throttle - 1.0,
+            ]);
+        }
+        13 => {
+            let run = node.flight().mission();
+            let fence_id = node.missions().plans().fence.opaque_id;
+            let reached = run.last_reached().map_or(-1, i32::from);
+            f.put(&run.opaque_id().to_le_bytes())
+                .put(&fence_id.to_le_bytes())
+                .put(&reached.to_le_bytes())
+                .put(&run.current().to_le_bytes())
+                .put(&run.total().to_le_bytes())
+                .put(&[
+                    (run.state() != MissionState::NoMission) as u8,
+                    (run.state() == MissionState::Complete) as u8,
+                ]);
+        }
+        _ => return None,
+    }
+    Some(())
 }
 
 /// The status topics (land detector, estimator, attitude setpoint, outputs) into `f`.
