@@ -12,6 +12,7 @@ pub mod gcs_frames;
 pub mod hil;
 pub mod hil_sensors;
 pub mod hil_signing;
+pub mod log_report;
 pub mod logtool;
 pub mod runs;
 pub mod simulated;

@@ -1124,69 +1124,96 @@ fn finite(points: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// Draws the paper's panels from a recorded flight (the layout of
-/// [`crate::runs::report::plot_run`]): x, y, z against the setpoints, phi, theta, psi against the
-/// controller's references, T1, l_x, l_y, M_psi, and a top view.
-pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
-    let root = SVGBackend::new(path, (1500, 1600)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.titled(title, ("sans-serif", 22))?;
-    let panels = body.split_evenly((4, 3));
+/// One of a flight's panels: its name, its x axis and its lines.
+pub struct FlightPanel<'a> {
+    pub name: &'static str,
+    pub x_desc: &'a str,
+    pub lines: Vec<Line<'a>>,
+}
+
+/// The paper's panels of a recorded flight, in plot order (the layout of
+/// [`crate::runs::report::plot_run`]): x, y, z against the setpoints, phi, theta, psi against
+/// the controller's references, T1, l_x, l_y, M_psi, and a top view.
+pub fn flight_panels(s: &FlightSeries) -> Vec<FlightPanel<'_>> {
     let t_desc = s.labels.time;
     let col =
         |v: &[(f64, [f64; 3])], i: usize, k: f64| finite(v.iter().map(|(t, a)| (*t, a[i] * k)));
     let col4 = |v: &[(f64, [f64; 4])], i: usize| finite(v.iter().map(|(t, a)| (*t, a[i])));
     let sp_label = s.setpoint_source.unwrap_or("setpoint");
-    for (i, name) in ["x [m]", "y [m]", "z [m]"].iter().enumerate() {
-        panel(
-            &panels[i],
+    let mut out = Vec::with_capacity(11);
+    for (i, name) in ["x [m]", "y [m]", "z [m]"].into_iter().enumerate() {
+        out.push(FlightPanel {
             name,
-            t_desc,
-            &[
+            x_desc: t_desc,
+            lines: vec![
                 (s.labels.position, BLUE, col(&s.pos, i, 1.0)),
                 (sp_label, RED, col(&s.setpoint, i, 1.0)),
             ],
-        )?;
+        });
     }
     let deg = 180.0 / std::f64::consts::PI;
-    for (i, name) in ["phi [deg]", "theta [deg]", "psi [deg]"].iter().enumerate() {
-        panel(
-            &panels[3 + i],
+    for (i, name) in ["phi [deg]", "theta [deg]", "psi [deg]"]
+        .into_iter()
+        .enumerate()
+    {
+        out.push(FlightPanel {
             name,
-            t_desc,
-            &[
+            x_desc: t_desc,
+            lines: vec![
                 (s.labels.attitude, BLUE, col(&s.eta, i, deg)),
                 (s.labels.attitude_ref, RED, col(&s.eta_ref, i, deg)),
             ],
-        )?;
+        });
     }
     for (i, name) in ["T1 [N]", "l_x [m]", "l_y [m]", "M_psi [N m]"]
-        .iter()
+        .into_iter()
         .enumerate()
     {
-        panel(
-            &panels[6 + i],
+        out.push(FlightPanel {
             name,
-            t_desc,
-            &[
+            x_desc: t_desc,
+            lines: vec![
                 ("applied", BLACK, col4(&s.inputs, i)),
                 ("commanded", RED, col4(&s.inputs_cmd, i)),
             ],
-        )?;
+        });
     }
     let xy = |v: &[(f64, [f64; 3])]| finite(v.iter().map(|(_, a)| (a[0], a[1])));
-    panel(
-        &panels[10],
-        "top view: y [m] against x [m]",
-        "x [m]",
-        &[
+    out.push(FlightPanel {
+        name: "top view: y [m] against x [m]",
+        x_desc: "x [m]",
+        lines: vec![
             (s.labels.position, BLUE, xy(&s.pos)),
             (sp_label, RED, xy(&s.setpoint)),
         ],
-    )?;
+    });
+    out
+}
+
+/// Draws [`flight_panels`] into one SVG, four rows of three under `title`.
+pub fn plot_flight(s: &FlightSeries, title: &str, path: &Path) -> PlotResult {
+    let root = SVGBackend::new(path, (1500, 1600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, body) = root.split_vertically(40);
+    top.titled(title, ("sans-serif", 22))?;
+    let areas = body.split_evenly((4, 3));
+    for (p, area) in flight_panels(s).iter().zip(&areas) {
+        panel(area, p.name, p.x_desc, &p.lines)?;
+    }
     root.present()?;
     Ok(())
+}
+
+/// One panel alone as an SVG document (the HTML report draws each on its own).
+pub fn panel_svg(p: &FlightPanel) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        panel(&root, p.name, p.x_desc, &p.lines).map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
 }
 
 #[cfg(test)]

@@ -173,3 +173,49 @@ def test_the_page_draws_the_plans_a_ground_station_uploads(sitl_factory, tmp_pat
         wait_dom(page, "plan.mission", lambda v: v == "2 positions")
         assert errors == [], errors
         browser.close()
+
+
+def test_log_report_of_a_flight_opens_with_every_panel_drawn(sitl_factory, tmp_path):
+    """`sim-bridge log report` of a real flight, from its tlog and from the vehicle's ULog:
+    one HTML file that Chromium opens from disk with no console error, the summary and the
+    11 paper-style panels, each an SVG with its lines drawn."""
+    import subprocess
+    from conftest import arm, command_ok, sim_bridge_binary, takeoff
+    data = tmp_path / "data"
+    sitl = sitl_factory(speed=5, extra=["--data-dir", str(data)])
+    conn = sitl.connect()
+    assert wait_heartbeat(conn, 10.0) is not None
+    arm(conn)
+    takeoff(conn)
+    nan = float("nan")
+    command_ok(conn, 21, (0, 0, 0, nan, nan, nan, nan))  # NAV_LAND
+    assert recv_until(conn, "HEARTBEAT", 60.0,
+                      lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128) is not None
+    time.sleep(0.5)
+    assert sitl.stop() == 0
+    (ulog,) = sorted(data.glob("log/*/*.ulg"))
+    with playwright_sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        for src in (sitl.log_dir / "sitl.tlog", ulog):
+            out = tmp_path / f"report-{src.suffix[1:]}.html"
+            subprocess.run([sim_bridge_binary(), "log", "report", str(src), "-o", str(out)],
+                           check=True, capture_output=True, timeout=60)
+            errors = []
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(out.as_uri())
+            figures = page.locator("figure[data-panel]")
+            assert figures.count() == 11, src
+            for k in range(11):
+                fig = figures.nth(k)
+                name = fig.get_attribute("data-panel")
+                assert fig.get_attribute("data-drawn") == "true", f"{src.name}: {name} empty"
+                box = fig.locator("svg").bounding_box()
+                assert box is not None and box["width"] > 300, (name, box)
+                assert fig.locator("svg polyline, svg path").count() > 0, name
+            assert str(src) in dom(page, "summary").splitlines()[0], dom(page, "summary")[:200]
+            assert errors == [], errors
+            save(page, tmp_path, f"log-report-{src.suffix[1:]}.png")
+            page.close()
+        browser.close()

@@ -1,9 +1,10 @@
 //! `sim-bridge log`: the flight-log tools' command line (the tools are
 //! `sim_bridge::logtool`).
 
+use sim_bridge::log_report::report_html;
 use sim_bridge::logtool::{
-    dump, flight_series, parse_types, plot_flight, read_file, stats, stats_text, vehicle_sysid,
-    DumpFormat,
+    dump, flight_panels, flight_series, parse_types, plot_flight, read_file, stats, stats_text,
+    vehicle_sysid, DumpFormat, FlightSeries,
 };
 use sim_bridge::{ulog_reader, ulog_tool};
 use std::io::{self, Write};
@@ -51,6 +52,17 @@ pub enum LogCommand {
         #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
         sysid: Option<u8>,
     },
+    /// One self-contained HTML file of a recorded flight (tlog or ULog), as Flight Review's:
+    /// the log's summary (`log stats`) and the paper-style panels, each an inline SVG.
+    Report {
+        file: PathBuf,
+        /// The HTML file to write.
+        #[arg(long, short = 'o', value_name = "FILE.html")]
+        out: PathBuf,
+        /// The vehicle of a tlog [default: the first vehicle HEARTBEAT's system id].
+        #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
+        sysid: Option<u8>,
+    },
 }
 
 /// A failure of a `log` command: the message and the exit code (1: the file, 2: arguments).
@@ -88,7 +100,8 @@ fn run_inner(args: &LogArgs) -> Result<(), LogError> {
     let file = match &args.command {
         LogCommand::Stats { file, .. }
         | LogCommand::Dump { file, .. }
-        | LogCommand::Plot { file, .. } => file,
+        | LogCommand::Plot { file, .. }
+        | LogCommand::Report { file, .. } => file,
     };
     let buf = read_file(file).map_err(file_error)?;
     if ulog_reader::is_ulog(&buf) {
@@ -130,28 +143,44 @@ fn run_inner(args: &LogArgs) -> Result<(), LogError> {
             Ok(())
         }
         LogCommand::Plot { file, out, sysid } => {
-            let sysid = match sysid.or_else(|| vehicle_sysid(&buf)) {
-                Some(s) => s,
-                None => {
-                    return Err(file_error(format!(
-                        "{}: no vehicle HEARTBEAT or LOCAL_POSITION_NED: nothing to plot",
-                        file.display()
-                    )))
-                }
-            };
-            let s = flight_series(&buf, sysid);
-            if s.pos.is_empty() && s.eta.is_empty() && s.inputs.is_empty() {
-                return Err(file_error(format!(
-                    "{}: no LOCAL_POSITION_NED, ATTITUDE or SMH_ACTUATORS from system {sysid}: nothing to plot",
-                    file.display()
-                )));
-            }
+            let (s, sysid) = tlog_series(file, &buf, *sysid)?;
             let title = format!("{} (system {sysid})", file.display());
             plot_flight(&s, &title, out)
                 .map_err(|e| file_error(format!("--out {}: {e}", out.display())))?;
             Ok(())
         }
+        LogCommand::Report { file, out, sysid } => {
+            let (s, sysid) = tlog_series(file, &buf, *sysid)?;
+            let summary = stats_text(&stats(&file.display().to_string(), &buf));
+            let title = format!("{} (system {sysid})", file.display());
+            write_report(&s, &title, &summary, out)
+        }
     }
+}
+
+/// A tlog's flight of vehicle `sysid` (or the first vehicle's), refused when there is
+/// nothing to draw.
+fn tlog_series(file: &Path, buf: &[u8], sysid: Option<u8>) -> Result<(FlightSeries, u8), LogError> {
+    let Some(sysid) = sysid.or_else(|| vehicle_sysid(buf)) else {
+        return Err(file_error(format!(
+            "{}: no vehicle HEARTBEAT or LOCAL_POSITION_NED: nothing to plot",
+            file.display()
+        )));
+    };
+    let s = flight_series(buf, sysid);
+    if s.pos.is_empty() && s.eta.is_empty() && s.inputs.is_empty() {
+        return Err(file_error(format!(
+            "{}: no LOCAL_POSITION_NED, ATTITUDE or SMH_ACTUATORS from system {sysid}: nothing to plot",
+            file.display()
+        )));
+    }
+    Ok((s, sysid))
+}
+
+/// `log report`'s file: the summary and the panels of `s`.
+fn write_report(s: &FlightSeries, title: &str, summary: &str, out: &Path) -> Result<(), LogError> {
+    let html = report_html(title, summary, &flight_panels(s)).map_err(file_error)?;
+    std::fs::write(out, html).map_err(|e| file_error(format!("--out {}: {e}", out.display())))
 }
 
 /// The same commands on a ULog.
@@ -179,17 +208,37 @@ fn run_ulog(args: &LogArgs, file: &Path, buf: &[u8]) -> Result<(), LogError> {
             }
         }
         LogCommand::Plot { out, sysid, .. } => {
-            let s = ulog_tool::flight_series(&log, sysid.unwrap_or(1));
-            if s.pos.is_empty() && s.eta.is_empty() && s.inputs_cmd.is_empty() {
-                return Err(file_error(format!(
-                    "{}: no vehicle_local_position, vehicle_attitude or smh_swash: nothing to plot",
-                    file.display()
-                )));
-            }
+            let s = ulog_series(file, &log, *sysid)?;
             let title = format!("{} (the vehicle's ULog)", file.display());
             plot_flight(&s, &title, out)
                 .map_err(|e| file_error(format!("--out {}: {e}", out.display())))?;
         }
+        LogCommand::Report { out, sysid, .. } => {
+            let s = ulog_series(file, &log, *sysid)?;
+            let summary = ulog_tool::stats_text(&ulog_tool::stats(
+                &file.display().to_string(),
+                buf.len(),
+                &log,
+            ));
+            let title = format!("{} (the vehicle's ULog)", file.display());
+            write_report(&s, &title, &summary, out)?;
+        }
     }
     Ok(())
+}
+
+/// A ULog's flight, refused when there is nothing to draw.
+fn ulog_series(
+    file: &Path,
+    log: &ulog_reader::ULog,
+    sysid: Option<u8>,
+) -> Result<FlightSeries, LogError> {
+    let s = ulog_tool::flight_series(log, sysid.unwrap_or(1));
+    if s.pos.is_empty() && s.eta.is_empty() && s.inputs_cmd.is_empty() {
+        return Err(file_error(format!(
+            "{}: no vehicle_local_position, vehicle_attitude or smh_swash: nothing to plot",
+            file.display()
+        )));
+    }
+    Ok(s)
 }
