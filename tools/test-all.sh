@@ -12,12 +12,13 @@
 #   --quick   the inner-loop tier: formatting, the structure check and the Rust workspace
 #             without the QEMU tests (no Python, no HIL, no fuzzing, no report smokes)
 #
-# How it is fast: everything is compiled once. Only the release build of the binaries runs
-# up front; the test build of the workspace, the board images and the fuzz targets are built
-# niced while the Python SITL suite (pytest-xdist, each SITL on free ports) already runs.
-# Then the independent stages run side by side: the Rust tests (cargo-nextest; the QEMU
-# tests one at a time in their own test group, .config/nextest.toml), the fuzzing and the
-# report smokes; the two Python HIL stages run one after the other (each QEMU takes a core).
+# How it is fast: everything is compiled once (one release build of the binaries and one test
+# build of the workspace up front; the board images and the fuzz targets during the first
+# round of tests, niced), then the independent stages run side by side: the Rust tests
+# (cargo-nextest; the QEMU tests one at a time in their own test group,
+# .config/nextest.toml), the Python SITL suite (pytest-xdist, each SITL on free ports), the
+# fuzzing and the report smokes; the two Python HIL stages run one after the other (each QEMU
+# takes a core), with no compile beside them but the fuzz targets'.
 # Each stage's output goes to target/test-all/<stage>.log; the log of a stage that fails is
 # printed, and a table of every stage's time (and the machine's CPU use meanwhile) ends it.
 set -euo pipefail
@@ -154,15 +155,15 @@ if [ $quick = 1 ]; then
     exit 0
 fi
 stage build-release cargo build --release --workspace --bins
-# The rest is built in the background, niced below the wall-clock flows of round 1 (they keep
-# the CPU they need; a compile only gets slower), in the order the rounds need it: the board
-# images (round 2), the Rust tests, built and run (round 3 runs their QEMU ones), the fuzz
-# targets (round 3).
-bg build-boards nice -n 5 bash tools/build-board.sh -q
-bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
+stage build-tests cargo nextest run --workspace --all-targets --no-run
+# What only rounds 2 and 3 need is built while round 1 runs (niced: round 1's wall-clock flows
+# keep the CPU they need; a compile only gets slower). The test build stays up front: built
+# niced beside the SITL suite (measured), it finished 261 s after the suite, no sooner, and
+# the suite's 60 s helix flow missed its figure once under it.
+bg build-boards nice -n 15 bash tools/build-board.sh -q
 bg build-fuzz nice -n 15 bash -c 'bash tools/fuzz.sh --install --build-only && cd firmware/fuzz && cargo test -q --no-run'
 wait_for python-env
-if failed_any build-release python-env; then
+if failed_any build-release build-tests python-env; then
     wait_bg
     report
     echo "FAILED: ${failed[*]} (nothing tested: a build failed)" >&2
@@ -180,9 +181,10 @@ export SMH_EMIT_FRAMES="$repo/target/release/emit_smh_frames"
 
 # ------------------------------------------------------------------ the stages, side by side
 # Three rounds, each of stages that can share the 2 cores: (1) the Python SITL suite (wall-clock
-# flows, first call on the CPU) beside the builds above; (2) the two Python HIL stages, one
-# board after the other (each QEMU keeps most of a core busy), only the fuzz build still going
-# on niced; (3) the Rust QEMU tests, beside the fuzzing and the report smokes (niced).
+# flows, first call on the CPU) beside the Rust tests but the QEMU ones (niced: they only get
+# slower); (2) the two Python HIL stages, one board after the other (each QEMU keeps most of
+# a core busy), only the fuzz build going on niced beside them; (3) the Rust QEMU tests,
+# beside the fuzzing and the report smokes (niced).
 # A failed flow is run again, up to twice (pytest-rerunfailures; the reruns are listed in the
 # stage's log): these are wall-clock flows on a shared 2-core machine, and a late UDP reply
 # under load is not a regression. A flow that fails three times fails the stage.
@@ -191,9 +193,15 @@ pytest=("$py" -m pytest -q -p no:cacheprovider --reruns 2 --reruns-delay 2 -rR -
 # Work stealing: a worker that runs out takes tests queued for the other, so one long flow
 # near the end does not leave a core idle.
 bg python-sitl "${pytest[@]}" -n 2 --dist worksteal --basetemp "$logs/pytest-sitl" tests/python
-# The Rust tests must be done before round 2: niced or not, a compile beside the HIL flows
-# made 3 of them miss their deadlines and the stage take 977 s instead of about 400 (measured).
+bg rust-tests nice -n 10 cargo nextest run --workspace --all-targets --profile quick
 wait_for python-sitl rust-tests build-boards
+# Nothing but the fuzz build may compile beside round 2: with a compile of the Rust tests
+# (nice 10) beside them, 3 HIL flows failed three times and the stage took 977 s instead of
+# about 400; with .ci/run's clippy (nice 19) still running, 2 failed (both measured).
+# $SMH_HIL_AFTER_PIDS: processes (.ci/run's checks) round 2 waits for.
+for pid in ${SMH_HIL_AFTER_PIDS:-}; do
+    while kill -0 "$pid" 2>/dev/null; do sleep 2; done
+done
 
 # On the boards' defaults: the estimator, fed one SMH_HIL_SENSORS (146 B) a tick, which QEMU
 # runs at 1.3-1.9x real time (tools/hil-speed.sh), so the flows that time the vehicle with the
