@@ -558,6 +558,80 @@ fn a_client_that_restarts_its_clock_at_a_key_change_is_not_refused() {
 }
 
 #[test]
+fn a_frame_replayed_after_the_key_went_away_and_came_back_is_refused() {
+    // Found by the `signing` fuzz target: a key change emptied the stream table, so A, B, A
+    // let a frame signed under the first A through again within the 60 s staleness window.
+    let (mut g, key) = keyed();
+    // A command that leaves the vehicle disarmed (key changes are refused while armed).
+    let cmd = sign(&disarm_frame(&mut g), &key, 0, T0 + 10);
+    g.send_bytes(&cmd);
+    assert_eq!(acks(&mut g).len(), 1);
+    let key2 = SecretKey::new([0x5A; 32]);
+    let to_b = sign(
+        &setup_signing(&mut g, *key2.bytes(), T0, 1),
+        &key,
+        0,
+        T0 + 11,
+    );
+    g.send_bytes(&to_b);
+    let back = sign(
+        &setup_signing(&mut g, *key.bytes(), T0, 1),
+        &key2,
+        0,
+        T0 + 12,
+    );
+    g.send_bytes(&back);
+    g.take_inbox();
+    assert_eq!(g.node.signing_record().map(|r| r.key), Some(key));
+    g.send_bytes(&cmd);
+    assert!(acks(&mut g).is_empty(), "replayed after A, B, A");
+    assert_eq!(g.node.signing_stats().replay, 1);
+    // Off and on again (the zero key, then the key, both unsigned while off): still refused.
+    let off = sign(&setup_signing(&mut g, [0; 32], 0, 1), &key, 0, T0 + 13);
+    g.send_bytes(&off);
+    assert!(!g.node.signing_enabled());
+    let on = setup_signing(&mut g, *key.bytes(), T0, 1);
+    g.send_bytes(&on);
+    g.take_inbox();
+    g.send_bytes(&cmd);
+    assert!(acks(&mut g).is_empty(), "replayed after off and on");
+    assert_eq!(g.node.signing_stats().replay, 2);
+}
+
+#[test]
+fn a_full_table_of_another_keys_streams_makes_room_for_the_new_key() {
+    let (mut g, key) = keyed();
+    let ping = |g: &mut Gcs| {
+        g.frame(&MavMessage::PING(PING_DATA {
+            time_usec: 1,
+            seq: 1,
+            target_system: 0,
+            target_component: 0,
+        }))
+    };
+    for link in 0..16u8 {
+        let f = sign(&ping(&mut g), &key, link, T0 + 1 + u64::from(link));
+        g.send_bytes(&f);
+    }
+    let key2 = SecretKey::new([0x5A; 32]);
+    let change = sign(
+        &setup_signing(&mut g, *key2.bytes(), T0, 1),
+        &key,
+        0,
+        T0 + 100,
+    );
+    g.send_bytes(&change);
+    g.take_inbox();
+    let before = g.node.signing_stats().accepted;
+    for link in 0..16u8 {
+        let f = sign(&ping(&mut g), &key2, link, T0 + 200);
+        g.send_bytes(&f);
+    }
+    assert_eq!(g.node.signing_stats().accepted, before + 16);
+    assert_eq!(g.node.signing_stats().table_full, 0);
+}
+
+#[test]
 fn a_setup_signing_initial_timestamp_cannot_pin_the_clock_at_its_end() {
     let (mut g, key) = keyed();
     let f = sign(

@@ -7,10 +7,12 @@
 //!   ‖ link id ‖ 48-bit timestamp); timestamps count 10 µs since 2015-01-01 00:00 UTC;
 //! - the signature is checked first, and nothing is learned from a frame whose signature
 //!   fails (a forged frame with a future timestamp cannot lock out the real stream);
-//! - one stream table keyed by (system, component, link id) is shared by all links, so a frame
-//!   captured on one link cannot be replayed on another;
+//! - one stream table keyed by (system, component, link id, key) is shared by all links, so a
+//!   frame captured on one link cannot be replayed on another, nor after the key went away and
+//!   came back (A, B, A: found by fuzzing, when a key change emptied the table);
 //! - a known stream's frame must be newer than the stream's last; a new stream more than 60 s
-//!   behind the vehicle's signing clock is stale; a full table refuses new streams;
+//!   behind the vehicle's signing clock is stale; a full table makes room by forgetting a
+//!   stream of another key (the oldest), and refuses a new stream when all are of this key;
 //! - only after every check passed are the stream's timestamp and the clock moved forward.
 //!
 //! The key is held in [`SecretKey`], whose `Debug` never prints it. No heap; the SHA-256 is
@@ -148,13 +150,24 @@ struct StreamEntry {
     sysid: u8,
     compid: u8,
     link_id: u8,
+    /// [`key_tag`] of the key its frames were signed with.
+    key: u32,
     timestamp: u64,
+}
+
+/// A key's name in the stream table: the first 4 bytes of SHA-256(key). Two keys that share
+/// it (1 in 2^32) would only share their streams' replay floors.
+fn key_tag(key: &SecretKey) -> u32 {
+    let d = Sha256::digest(key.0);
+    u32::from_le_bytes([d[0], d[1], d[2], d[3]])
 }
 
 /// The vehicle's signing state: key, clock, stream table, counters.
 #[derive(Clone, Debug)]
 pub struct Signing {
     key: Option<SecretKey>,
+    /// [`key_tag`] of `key` (computed when it is set, not per frame).
+    tag: u32,
     /// The signing clock [10 µs since 2015]: the host's time when it has one, moved forward
     /// by every accepted timestamp and every signed frame.
     timestamp: u64,
@@ -179,6 +192,7 @@ impl Signing {
     pub const fn new() -> Self {
         Signing {
             key: None,
+            tag: 0,
             timestamp: 0,
             last_sent: 0,
             streams: Vec::new(),
@@ -216,20 +230,15 @@ impl Signing {
     }
 
     /// Sets the key (`None` or the all-zero key: signing off) and moves the clock to at least
-    /// `timestamp`. Setting the same key again, or turning signing on or off, keeps the stream
-    /// table: emptying it would let frames of the last 60 s be replayed (found by fuzzing).
-    /// Changing one key for another empties it: no frame signed with the old key passes the
-    /// new one, and a client that restarts its clock at the change (pymavlink's and MAVProxy's
-    /// `setup_signing` start from the wall clock, which can be behind the timestamps they
-    /// last sent, the vehicle's clock having pulled them ahead) is not refused as a replay.
+    /// `timestamp`. The stream table is kept, each stream under the key it was signed with:
+    /// emptying it on a change would let frames of the last 60 s be replayed once the old key
+    /// came back (found by fuzzing), or after signing went off and on. A client that restarts
+    /// its clock when it sets a new key (pymavlink's and MAVProxy's `setup_signing` start from
+    /// the wall clock, which can be behind the timestamps they last sent, the vehicle's clock
+    /// having pulled them ahead) starts a new stream under the new key, not a replay.
     pub fn set_key(&mut self, key: Option<SecretKey>, timestamp: u64) {
-        let key = key.filter(|k| !k.is_zero());
-        if let (Some(old), Some(new)) = (self.key, key) {
-            if old != new {
-                self.streams.clear();
-            }
-        }
-        self.key = key;
+        self.key = key.filter(|k| !k.is_zero());
+        self.tag = self.key.as_ref().map_or(0, key_tag);
         self.advance_to(timestamp);
     }
 
@@ -290,10 +299,10 @@ impl Signing {
         if ts > MAX_ACCEPTED_TIMESTAMP {
             return Err(Refusal::FarFuture);
         }
-        let found = self
-            .streams
-            .iter()
-            .position(|s| s.sysid == f.sysid && s.compid == f.compid && s.link_id == link_id);
+        let tag = self.tag;
+        let found = self.streams.iter().position(|s| {
+            s.sysid == f.sysid && s.compid == f.compid && s.link_id == link_id && s.key == tag
+        });
         match found {
             Some(i) => {
                 if ts <= self.streams[i].timestamp {
@@ -309,11 +318,24 @@ impl Signing {
                     sysid: f.sysid,
                     compid: f.compid,
                     link_id,
+                    key: tag,
                     timestamp: ts,
                 };
-                if self.streams.push(entry).is_err() {
-                    return Err(Refusal::TableFull);
+                if self.streams.is_full() {
+                    // Room from a stream of another key, the one that spoke last longest ago.
+                    let Some(i) = self
+                        .streams
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, s)| s.key != tag)
+                        .min_by_key(|(_, s)| s.timestamp)
+                        .map(|(i, _)| i)
+                    else {
+                        return Err(Refusal::TableFull);
+                    };
+                    self.streams.swap_remove(i);
                 }
+                let _ = self.streams.push(entry);
             }
         }
         self.advance_to(ts);
