@@ -89,7 +89,9 @@ impl Harness {
         if was_keyed && !may_accept && datagram {
             assert_eq!(before, after, "an invalid frame was accepted: {f:02x?}");
         }
-        if after != before {
+        // Only a datagram's acceptance is `f`'s: a stream parser may have completed another
+        // frame from bytes it held (a replay of `f` then looked like a second acceptance).
+        if after != before && datagram {
             self.accepted.push(f);
         }
     }
