@@ -132,16 +132,7 @@ fn a_full_sink_refuses_whole_messages_and_the_next_one_that_fits_reports_the_dro
 
 #[test]
 fn the_logger_writes_every_topic_of_a_flying_node_at_its_rate() {
-    let mut g = Gcs::airborne();
-    let mut w = Writer::start(sink(10_000_000), g.node.now_us());
-    let mut logger = Logger::new();
-    logger.start(&mut w, &g.node, 1_798_095_909_000_000);
-    for _ in 0..100 {
-        g.tick();
-        logger.tick(&mut w, &g.node);
-    }
-    assert_eq!((w.dropped_messages, w.oversized), (0, 0));
-    let m = messages(&w.into_sink().bytes);
+    let m = one_second_log(Gcs::airborne());
     let count = |k: u8| m.iter().filter(|(t, _)| *t == k).count();
     assert_eq!(count(b'F'), TOPICS.len());
     assert_eq!(count(b'A'), TOPICS.len());
@@ -186,12 +177,8 @@ fn the_logger_writes_every_topic_of_a_flying_node_at_its_rate() {
     }
 }
 
-/// One second of a flying node's log under SDLOG_PROFILE `profile`: the subscribed topic
-/// names and the data messages of each.
-fn one_second_under(profile: u16) -> Vec<(String, usize)> {
-    let mut settings = smh_firmware::params::Settings::default();
-    settings.logging.profile = profile;
-    let mut g = Gcs::airborne_with(settings);
+/// The messages of one second (100 ticks) of `g`'s log, none dropped.
+fn one_second_log(mut g: Gcs) -> Vec<(u8, Vec<u8>)> {
     let mut w = Writer::start(sink(10_000_000), g.node.now_us());
     let mut logger = Logger::new();
     logger.start(&mut w, &g.node, 1_798_095_909_000_000);
@@ -199,7 +186,16 @@ fn one_second_under(profile: u16) -> Vec<(String, usize)> {
         g.tick();
         logger.tick(&mut w, &g.node);
     }
-    let m = messages(&w.into_sink().bytes);
+    assert_eq!((w.dropped_messages, w.oversized), (0, 0));
+    messages(&w.into_sink().bytes)
+}
+
+/// One second of a flying node's log under SDLOG_PROFILE `profile`: the subscribed topic
+/// names and the data messages of each.
+fn one_second_under(profile: u16) -> Vec<(String, usize)> {
+    let mut settings = smh_firmware::params::Settings::default();
+    settings.logging.profile = profile;
+    let m = one_second_log(Gcs::airborne_with(settings));
     m.iter()
         .filter(|(t, _)| *t == b'A')
         .map(|(_, p)| {

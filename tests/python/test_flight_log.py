@@ -37,6 +37,16 @@ pyulog = pytest.importorskip("pyulog")
 LAND_CMD = 21
 
 
+def land_and_stop(conn, sitl):
+    """NAV_LAND, wait for the disarm (which closes the ULog), stop the SITL cleanly."""
+    command_ok(conn, LAND_CMD, (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")))
+    disarmed = recv_until(conn, "HEARTBEAT", 60.0,
+                          lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
+    assert disarmed is not None, "not disarmed after the landing"
+    time.sleep(0.5)
+    assert sitl.stop() == 0, sitl.stderr()[-2000:]
+
+
 def test_the_log_has_the_sticks_and_the_mission_result(sitl_factory, tmp_path):
     """manual_control_setpoint is the last MANUAL_CONTROL in PX4's ranges, and
     mission_result follows a two-waypoint mission to its end (ids, items reached, finished)."""
@@ -59,12 +69,7 @@ def test_the_log_has_the_sticks_and_the_mission_result(sitl_factory, tmp_path):
     assert ack is not None and ack.result == 0, f"MISSION_START: {ack}"
     assert wait_heartbeat(conn, 3.0, lambda h: mode_of(h) == MISSION) is not None
     assert wait_current(conn, lambda m: m.mission_state == COMPLETE, 60.0) is not None
-    command_ok(conn, LAND_CMD, (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")))
-    disarmed = recv_until(conn, "HEARTBEAT", 60.0,
-                          lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
-    assert disarmed is not None, "not disarmed after the landing"
-    time.sleep(0.5)
-    assert sitl.stop() == 0, sitl.stderr()[-2000:]
+    land_and_stop(conn, sitl)
 
     (log,) = sorted(data.glob("log/*/*.ulg"))
     topics = {d.name: d.data for d in pyulog.ULog(str(log)).data_list}
@@ -87,12 +92,7 @@ def test_a_flight_writes_one_ulog_pyulog_reads(sitl_factory, tmp_path):
     assert wait_heartbeat(conn, 10.0) is not None
     arm(conn)
     takeoff(conn)
-    command_ok(conn, LAND_CMD, (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")))
-    disarmed = recv_until(conn, "HEARTBEAT", 60.0,
-                          lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128)
-    assert disarmed is not None, "not disarmed after the landing"
-    time.sleep(0.5)
-    assert sitl.stop() == 0, sitl.stderr()[-2000:]
+    land_and_stop(conn, sitl)
 
     logs = sorted(data.glob("log/*/*.ulg"))
     assert len(logs) == 1, logs

@@ -180,19 +180,15 @@ def test_log_report_of_a_flight_opens_with_every_panel_drawn(sitl_factory, tmp_p
     one HTML file that Chromium opens from disk with no console error, the summary and the
     11 paper-style panels, each an SVG with its lines drawn."""
     import subprocess
-    from conftest import arm, command_ok, sim_bridge_binary, takeoff
+    from conftest import arm, sim_bridge_binary, takeoff
+    from test_flight_log import land_and_stop
     data = tmp_path / "data"
     sitl = sitl_factory(speed=5, extra=["--data-dir", str(data)])
     conn = sitl.connect()
     assert wait_heartbeat(conn, 10.0) is not None
     arm(conn)
     takeoff(conn)
-    nan = float("nan")
-    command_ok(conn, 21, (0, 0, 0, nan, nan, nan, nan))  # NAV_LAND
-    assert recv_until(conn, "HEARTBEAT", 60.0,
-                      lambda m: m.get_srcSystem() == 1 and not m.base_mode & 128) is not None
-    time.sleep(0.5)
-    assert sitl.stop() == 0
+    land_and_stop(conn, sitl)
     (ulog,) = sorted(data.glob("log/*/*.ulg"))
     with playwright_sync.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
