@@ -170,6 +170,16 @@ fn texts(g: &Gcs) -> Vec<String> {
 const T0: u64 = 500_000_000_000; // about 2031 in signing time
 
 /// A vehicle keyed (trust on first use) with sha256("passphrase") at T0.
+/// A PING to everyone: a frame that changes nothing, to open streams with.
+fn ping_frame(g: &mut Gcs) -> Vec<u8> {
+    g.frame(&MavMessage::PING(PING_DATA {
+        time_usec: 1,
+        seq: 1,
+        target_system: 0,
+        target_component: 0,
+    }))
+}
+
 fn keyed() -> (Gcs, SecretKey) {
     let mut g = Gcs::new();
     let key = passphrase_key("passphrase");
@@ -320,23 +330,15 @@ fn a_stale_new_stream_is_refused_and_a_recent_one_accepted() {
 #[test]
 fn a_full_stream_table_refuses_new_streams_but_serves_known_ones() {
     let (mut g, key) = keyed();
-    let hb = |g: &mut Gcs| {
-        g.frame(&MavMessage::PING(PING_DATA {
-            time_usec: 1,
-            seq: 1,
-            target_system: 0,
-            target_component: 0,
-        }))
-    };
     for link in 0..16u8 {
-        let f = sign(&hb(&mut g), &key, link, T0 + 1);
+        let f = sign(&ping_frame(&mut g), &key, link, T0 + 1);
         g.send_bytes(&f);
     }
     assert_eq!(g.node.signing_stats().accepted, 16);
-    let f = sign(&hb(&mut g), &key, 200, T0 + 2);
+    let f = sign(&ping_frame(&mut g), &key, 200, T0 + 2);
     g.send_bytes(&f);
     assert_eq!(g.node.signing_stats().table_full, 1);
-    let f = sign(&hb(&mut g), &key, 7, T0 + 3);
+    let f = sign(&ping_frame(&mut g), &key, 7, T0 + 3);
     g.send_bytes(&f);
     assert_eq!(g.node.signing_stats().accepted, 17);
 }
@@ -601,16 +603,8 @@ fn a_frame_replayed_after_the_key_went_away_and_came_back_is_refused() {
 #[test]
 fn a_full_table_of_another_keys_streams_makes_room_for_the_new_key() {
     let (mut g, key) = keyed();
-    let ping = |g: &mut Gcs| {
-        g.frame(&MavMessage::PING(PING_DATA {
-            time_usec: 1,
-            seq: 1,
-            target_system: 0,
-            target_component: 0,
-        }))
-    };
     for link in 0..16u8 {
-        let f = sign(&ping(&mut g), &key, link, T0 + 1 + u64::from(link));
+        let f = sign(&ping_frame(&mut g), &key, link, T0 + 1 + u64::from(link));
         g.send_bytes(&f);
     }
     let key2 = SecretKey::new([0x5A; 32]);
@@ -624,7 +618,7 @@ fn a_full_table_of_another_keys_streams_makes_room_for_the_new_key() {
     g.take_inbox();
     let before = g.node.signing_stats().accepted;
     for link in 0..16u8 {
-        let f = sign(&ping(&mut g), &key2, link, T0 + 200);
+        let f = sign(&ping_frame(&mut g), &key2, link, T0 + 200);
         g.send_bytes(&f);
     }
     assert_eq!(g.node.signing_stats().accepted, before + 16);
