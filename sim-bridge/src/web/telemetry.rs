@@ -176,23 +176,15 @@ impl PageState {
     }
 }
 
-/// The (message id, payload) of each MAVLink 2 frame of a datagram the vehicle sent (whole
-/// frames, as the node writes them), the payload as on the wire (trailing zeros cut).
-fn v2_frames(mut d: &[u8]) -> impl Iterator<Item = (u32, &[u8])> {
-    std::iter::from_fn(move || {
-        if d.len() < 12 || d[0] != 0xFD {
-            return None;
+/// The (message id, payload) of each MAVLink 2 frame of a datagram the vehicle sent, the
+/// payload as on the wire (trailing zeros cut); split as the tlog tools split datagrams.
+fn v2_frames(d: &[u8]) -> impl Iterator<Item = (u32, &[u8])> {
+    crate::sitl::tlog::split_frames(d).filter_map(|c| match c {
+        crate::sitl::tlog::Chunk::Frame(f) if f[0] == crate::sitl::tlog::MAGIC_V2 => {
+            let len = f[1] as usize;
+            Some((u32::from_le_bytes([f[7], f[8], f[9], 0]), &f[10..10 + len]))
         }
-        let len = d[1] as usize;
-        let signed = d[2] & 1 != 0;
-        let total = 12 + len + if signed { 13 } else { 0 };
-        if d.len() < total {
-            return None;
-        }
-        let id = u32::from_le_bytes([d[7], d[8], d[9], 0]);
-        let payload = &d[10..10 + len];
-        d = &d[total..];
-        Some((id, payload))
+        _ => None,
     })
 }
 
